@@ -1,0 +1,198 @@
+"""The swarm controller: one velocity command per agent from the laws of the paper.
+
+For agent i, with everything it hears (eq. 17 read as a velocity sum):
+
+    v_cmd^i = sat_outer(outer^i) + k_pot^i r_pot^i + r_obs^i + r_on^i
+
+then, when ``SaturationParams.total_max_mps`` is set, the sum is limited too.
+``outer`` is eq. 18-19 on the agent's estimate of the swarm centre (the mean
+of its own position and those of the agents it hears) and eq. 15a on its own
+altitude; ``k_pot`` is eq. 9; ``r_pot`` eq. 5; ``r_obs`` and ``r_on`` eq. 7-8.
+
+Two forms give the same numbers:
+
+- :func:`agent_command`, the decentralised form: one agent, from its own
+  position and the positions it received (this is what each agent runs on
+  the mesh; the range filters are applied here, by the agent);
+- :func:`swarm_command`, the batched form for all N agents at once.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarm_core import _validate as v
+from swarm_core.avoidance import obstacle_commands
+from swarm_core.gains import position_gains, swarm_gain
+from swarm_core.neighbours import neighbour_edges, range_pairs
+from swarm_core.obstacles import ObstacleSet
+from swarm_core.outer_loop import outer_command, saturate
+from swarm_core.params import Goal, SwarmParams
+from swarm_core.potential import dense_command, edge_command, pair_command, pair_weight
+from swarm_core.state import SwarmState
+
+_NO_OBSTACLES = ObstacleSet()
+
+
+@dataclass(frozen=True, slots=True)
+class SwarmCommand:
+    """Velocity commands and their parts, one row per agent (mission frame, m/s)."""
+
+    vel_cmd_enu_mps: np.ndarray
+    """Command to send, (N, 3), m/s."""
+    outer_enu_mps: np.ndarray
+    """Saturated outer-loop part (eq. 18, 19, 15a), (N, 3), m/s."""
+    r_pot_enu_mps: np.ndarray
+    """Aggregation steering of eq. 5 before the gain k_pot, (N, 3), m/s."""
+    k_pot: np.ndarray
+    """Swarm gain of eq. 9 (N,), dimensionless; the swarm part is k_pot * r_pot."""
+    obstacle_enu_mps: np.ndarray
+    """Obstacle repulsion of eq. 7, (N, 3), m/s."""
+    normal_enu_mps: np.ndarray
+    """Normal evasive term of eq. 8, (N, 3), m/s."""
+    centre_enu_m: np.ndarray
+    """Each agent's estimate of the swarm centre, (N, 3), m."""
+    delta_av_m: np.ndarray
+    """Mean distance to the neighbours heard (delta if none), (N,), m."""
+    n_neighbours: np.ndarray
+    """Number of agents heard, (N,)."""
+
+
+def _finish(
+    pos: np.ndarray,
+    r_pot: np.ndarray,
+    n_nb: np.ndarray,
+    delta_av: np.ndarray,
+    centre: np.ndarray,
+    goal: Goal,
+    obstacles: ObstacleSet,
+    params: SwarmParams,
+) -> SwarmCommand:
+    """The part shared by both forms, once the neighbour sums are known."""
+    k_pot = swarm_gain(params.potential.delta_m, delta_av, params.gains)
+    k_x, k_y = position_gains(k_pot, params.gains)
+    sat = params.saturation
+    outer = saturate(
+        outer_command(
+            centre, pos, goal.position_enu_m, goal.velocity_enu_mps, k_x, k_y, params.gains.k_z
+        ),
+        sat.mode,
+        sat.outer_max_mps,
+    )
+    obs, normal = obstacle_commands(
+        pos, goal.position_enu_m, obstacles, params.obstacle, params.sensing.detection_range_m
+    )
+    cmd = outer + k_pot[:, None] * r_pot + obs + normal
+    if sat.total_max_mps is not None:
+        cmd = saturate(cmd, sat.mode, sat.total_max_mps)
+    return SwarmCommand(
+        vel_cmd_enu_mps=cmd,
+        outer_enu_mps=outer,
+        r_pot_enu_mps=r_pot,
+        k_pot=k_pot,
+        obstacle_enu_mps=obs,
+        normal_enu_mps=normal,
+        centre_enu_m=centre,
+        delta_av_m=delta_av,
+        n_neighbours=n_nb,
+    )
+
+
+def _batched(pos: np.ndarray, goal: Goal, obstacles: ObstacleSet, params: SwarmParams):
+    n = pos.shape[0]
+    delta = params.potential.delta_m
+    s = params.sensing
+    if s.comm_range_m is None and s.k_nearest is None:
+        r_pot, dist_sum = dense_command(pos, params.potential)
+        n_nb = np.full(n, n - 1)
+        delta_av = dist_sum / (n - 1) if n > 1 else np.full(n, delta)
+        centre = np.broadcast_to(pos.mean(axis=0), (n, 3)).copy()
+        return _finish(pos, r_pot, n_nb, delta_av, centre, goal, obstacles, params)
+    if s.k_nearest is None:
+        # Symmetric hearing: each pair once, credited to both ends.
+        pairs = range_pairs(pos, s.comm_range_m)
+        r_pot, d = pair_command(pos, pairs, params.potential)
+        src = np.concatenate([pairs[:, 0], pairs[:, 1]])
+        dst = np.concatenate([pairs[:, 1], pairs[:, 0]])
+        d = np.concatenate([d, d])
+    else:
+        src, dst = neighbour_edges(pos, s.comm_range_m, s.k_nearest)
+        r_pot, d = edge_command(pos, src, dst, params.potential)
+    n_nb = np.bincount(src, minlength=n)
+    heard = n_nb > 0
+    delta_av = np.where(
+        heard, np.bincount(src, weights=d, minlength=n) / np.maximum(n_nb, 1), delta
+    )
+    sums = np.stack([np.bincount(src, weights=pos[dst, k], minlength=n) for k in range(3)], axis=1)
+    centre = (pos + sums) / (1 + n_nb)[:, None]
+    return _finish(pos, r_pot, n_nb, delta_av, centre, goal, obstacles, params)
+
+
+def swarm_command(
+    state: SwarmState,
+    goal: Goal,
+    params: SwarmParams,
+    obstacles: ObstacleSet = _NO_OBSTACLES,
+) -> SwarmCommand:
+    """Commands for all agents of ``state`` at once.
+
+    Invalid rows neither hear nor are heard and get a zero command (and zero
+    in every part). Equal to calling :func:`agent_command` for each valid agent
+    with the positions of all other valid agents.
+    """
+    idx = np.flatnonzero(state.valid)
+    part = _batched(state.pos_enu_m[idx], goal, obstacles, params)
+    if idx.size == state.n:
+        return part
+    fields = {}
+    for name in SwarmCommand.__slots__:
+        arr = getattr(part, name)
+        full = np.zeros((state.n, *arr.shape[1:]), dtype=arr.dtype)
+        full[idx] = arr
+        fields[name] = full
+    return SwarmCommand(**fields)
+
+
+def agent_command(
+    own_pos_enu_m,
+    others_pos_enu_m,
+    goal: Goal,
+    params: SwarmParams,
+    obstacles: ObstacleSet = _NO_OBSTACLES,
+) -> SwarmCommand:
+    """One agent's command from its own position and the positions it received.
+
+    ``others_pos_enu_m`` (K, 3) holds every other agent the agent has a state
+    for, at any distance: the communication range and the k-nearest filter
+    are applied here. Returns a :class:`SwarmCommand` with one row. Ties in
+    distance under ``k_nearest`` are broken by order in ``others_pos_enu_m``.
+    """
+    own = v.vector3("agent_command", "own_pos_enu_m", own_pos_enu_m)
+    others = v.points("agent_command others_pos_enu_m", np.reshape(others_pos_enu_m, (-1, 3)))
+    s = params.sensing
+    rel = others - own
+    d = np.linalg.norm(rel, axis=1)
+    heard = np.ones(d.shape, dtype=bool) if s.comm_range_m is None else d <= s.comm_range_m
+    if s.k_nearest is not None:
+        order = np.argsort(np.where(heard, d, np.inf), kind="stable")[: s.k_nearest]
+        keep = np.zeros_like(heard)
+        keep[order] = True
+        heard &= keep
+    rel_h, d_h = rel[heard], d[heard]
+    w = pair_weight(d_h * d_h, params.potential)
+    r_pot = (rel_h * w[:, None]).sum(axis=0)  # -(own - other) w
+    count = int(heard.sum())
+    delta_av = d_h.mean() if count else params.potential.delta_m
+    centre = (own + others[heard].sum(axis=0)) / (1 + count)
+    return _finish(
+        own[None, :],
+        r_pot[None, :],
+        np.array([count]),
+        np.array([delta_av]),
+        centre[None, :],
+        goal,
+        obstacles,
+        params,
+    )

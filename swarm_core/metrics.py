@@ -1,0 +1,116 @@
+"""Measures of a swarm's state: centre, distances, potential, separation, formation, alignment.
+
+Definitions (all over the valid agents of a state):
+
+- centre: mean position (Th1 says the aggregation alone keeps it still);
+- J_ij: eq. 4 for pairs that hear each other, b c / 2 for pairs that do not
+  (the paper's Figure 12c); total J is the sum over pairs i < j (eq. 2);
+- minimum separation: the smallest distance between two agents, m;
+- formation error: max |d_ij - delta| over pairs within communication range
+  (NaN when no pair is), m;
+- velocity alignment: |sum v_i| / sum |v_i| (the order parameter of flocking
+  models, 1 when all fly the same way); 0 when nobody moves.
+
+Pair matrices are O(N^2) in memory and meant for small swarms and figures; the
+summary in :func:`swarm_metrics` uses a k-d tree and edge lists when a
+communication range is set, so it stays cheap for large N.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+from scipy.spatial.distance import cdist
+
+from swarm_core.neighbours import neighbour_edges
+from swarm_core.params import PotentialParams, SwarmParams
+from swarm_core.potential import pair_potential
+from swarm_core.state import SwarmState
+
+
+def swarm_centre(pos_enu_m: np.ndarray) -> np.ndarray:
+    """Mean position, (3,), m."""
+    return np.asarray(pos_enu_m, dtype=float).mean(axis=0)
+
+
+def pairwise_distances(pos_enu_m: np.ndarray) -> np.ndarray:
+    """(N, N) distance matrix, m."""
+    pos = np.asarray(pos_enu_m, dtype=float)
+    return cdist(pos, pos)
+
+
+def pair_potential_matrix(
+    pos_enu_m: np.ndarray, potential: PotentialParams, comm_range_m: float | None = None
+) -> np.ndarray:
+    """(N, N) matrix of J_ij; b c / 2 for out-of-range pairs, 0 on the diagonal."""
+    dist = pairwise_distances(pos_enu_m)
+    j = pair_potential(dist, potential)
+    if comm_range_m is not None:
+        j = np.where(dist <= comm_range_m, j, potential.out_of_range_potential)
+    np.fill_diagonal(j, 0.0)
+    return j
+
+
+def min_separation(pos_enu_m: np.ndarray) -> float:
+    """Smallest distance between two agents, m (inf with fewer than two)."""
+    pos = np.asarray(pos_enu_m, dtype=float)
+    if pos.shape[0] < 2:
+        return float("inf")
+    d, _ = cKDTree(pos).query(pos, k=2)
+    return float(d[:, 1].min())
+
+
+def velocity_alignment(vel_enu_mps: np.ndarray) -> float:
+    """Order parameter |sum v| / sum |v| in [0, 1]; 0 when no agent moves."""
+    vel = np.asarray(vel_enu_mps, dtype=float)
+    total_speed = np.linalg.norm(vel, axis=1).sum()
+    if total_speed == 0.0:
+        return 0.0
+    return float(np.linalg.norm(vel.sum(axis=0)) / total_speed)
+
+
+@dataclass(frozen=True, slots=True)
+class SwarmMetrics:
+    """Summary of one instant of the swarm."""
+
+    centre_enu_m: np.ndarray
+    """Mean position of the valid agents, (3,), m."""
+    total_potential: float
+    """J of eq. 2 with out-of-range pairs counted at b c / 2, m^2/s."""
+    min_separation_m: float
+    """Smallest distance between two agents, m."""
+    formation_error_m: float
+    """max |d_ij - delta| over pairs in range, m; NaN when no pair is."""
+    velocity_alignment: float
+    """Order parameter in [0, 1]."""
+    n_pairs_in_range: int
+    """Number of unordered pairs that hear each other."""
+
+
+def swarm_metrics(state: SwarmState, params: SwarmParams) -> SwarmMetrics:
+    """Summary metrics of ``state`` under ``params`` (valid agents only).
+
+    Pairs "in range" are those within the communication range (all pairs when
+    it is unlimited); the k-nearest filter is not applied here, since J and
+    the formation are properties of the swarm, not of one agent's hearing.
+    """
+    pos = state.pos_enu_m[state.valid]
+    vel = state.vel_enu_mps[state.valid]
+    n = pos.shape[0]
+    pot = params.potential
+    n_pairs = n * (n - 1) // 2
+    src, dst = neighbour_edges(pos, params.sensing.comm_range_m, None)
+    upper = src < dst
+    d = np.linalg.norm(pos[src[upper]] - pos[dst[upper]], axis=1)
+    in_range = int(d.size)
+    total = float(pair_potential(d, pot).sum()) + (n_pairs - in_range) * pot.out_of_range_potential
+    return SwarmMetrics(
+        centre_enu_m=swarm_centre(pos) if n else np.full(3, np.nan),
+        total_potential=total,
+        min_separation_m=min_separation(pos),
+        formation_error_m=float(np.abs(d - pot.delta_m).max()) if in_range else float("nan"),
+        velocity_alignment=velocity_alignment(vel) if n else 0.0,
+        n_pairs_in_range=in_range,
+    )
