@@ -1,0 +1,12 @@
+"""Shared hypothesis settings: deterministic and bounded, so CI time stays predictable."""
+
+from hypothesis import HealthCheck, settings
+
+settings.register_profile(
+    "repo",
+    max_examples=150,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow],
+)
+settings.load_profile("repo")
