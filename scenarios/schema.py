@@ -1,0 +1,303 @@
+"""Scenario files: one TOML file per scenario, read by a strict loader.
+
+Layout (all positions ENU: x east, y north, z up, metres)::
+
+    name = "case2"                 # optional, defaults to the file's stem
+    description = "..."            # optional
+    [run]        duration_s (required), dt_s (control period, default 0.02)
+    [potential]  -> swarm_core.PotentialParams
+    [obstacle]   -> swarm_core.ObstacleParams
+    [sensing]    -> swarm_core.SensingParams
+    [gains]      -> swarm_core.GainParams
+    [saturation] -> swarm_core.SaturationParams
+    [goal]       -> swarm_core.Goal (position_enu_m, velocity_enu_mps)
+    [[obstacles]] shape = "sphere" | "cylinder" | "box", plus that shape's fields
+    [agents]     positions_enu_m = [[x, y, z], ...] (required), ids (default 1..N)
+
+Why strict: a misspelled key (``k_xmax``) that is silently ignored flies the
+default instead of the value the author meant, which is the worst kind of
+configuration bug for a flight scenario. So every key is checked against the
+fields of the dataclass it feeds (taken from ``dataclasses.fields``, never
+copied by hand, so the file format follows the parameter classes), and every
+problem becomes one :class:`ScenarioError` naming the file, the place and the
+key. Omitted keys and tables take the dataclass defaults; TOML has no null, so
+an omitted optional range means unlimited (``None``). Value checks are left to
+the swarm_core dataclasses, which already name the offending field.
+
+The loader is a pure function of the file: it builds nothing until the whole
+file has been read, and a bad file raises without side effects.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import os
+import tomllib
+from collections.abc import Collection, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from scenarios.errors import ScenarioError
+from swarm_core import (
+    Box,
+    Cylinder,
+    GainParams,
+    Goal,
+    ObstacleParams,
+    ObstacleSet,
+    PotentialParams,
+    SaturationParams,
+    SensingParams,
+    Sphere,
+    SwarmParams,
+    SwarmState,
+)
+
+SCENARIO_DIR = Path(__file__).resolve().parent
+"""Where the shipped scenario files live (installed as package data)."""
+
+DEFAULT_DT_S = 0.02
+"""Control period of the runners when ``[run]`` omits ``dt_s``, s (50 Hz)."""
+
+_PARAM_TABLES: dict[str, type] = {
+    "potential": PotentialParams,
+    "obstacle": ObstacleParams,
+    "sensing": SensingParams,
+    "gains": GainParams,
+    "saturation": SaturationParams,
+}
+_SHAPES: dict[str, type] = {"sphere": Sphere, "cylinder": Cylinder, "box": Box}
+_RUN_KEYS = ("duration_s", "dt_s")
+_AGENT_KEYS = ("positions_enu_m", "ids")
+_TOP_KEYS = ("name", "description", "run", *_PARAM_TABLES, "goal", "obstacles", "agents")
+_TOP = "top level"
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Scenario:
+    """A loaded scenario: everything a runner needs, already validated.
+
+    Compared by identity (``eq=False``): its goal and state hold numpy arrays,
+    for which a field-by-field ``==`` has no single truth value.
+    """
+
+    name: str
+    """Short name, e.g. ``case2``."""
+    description: str
+    """What the scenario shows, with its reference in the paper."""
+    source: Path
+    """The file it was loaded from (absolute)."""
+    duration_s: float
+    """Simulated time, s (> 0)."""
+    dt_s: float
+    """Control period of the runners, s (0 < dt_s <= duration_s)."""
+    params: SwarmParams
+    """Parameters of the swarm laws."""
+    goal: Goal
+    """Goal of the swarm centre and path velocity."""
+    obstacles: ObstacleSet
+    """Obstacles, in file order."""
+    state: SwarmState
+    """Initial state: the file's positions, zero velocities, every agent valid."""
+
+
+class _ParseError(Exception):
+    """A problem found while parsing; :func:`load_scenario` adds the path, in one place."""
+
+    def __init__(self, where: str, reason: str) -> None:
+        super().__init__(reason)
+        self.where = where
+        self.reason = reason
+
+
+def list_scenarios() -> list[str]:
+    """Names of the shipped scenarios, sorted."""
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
+
+
+def scenario_path(name: str) -> Path:
+    """The file of the shipped scenario ``name``; ScenarioError if there is none."""
+    shipped = list_scenarios()
+    if name not in shipped:
+        raise ScenarioError(f"unknown scenario {name!r}; shipped: {', '.join(shipped)}")
+    return SCENARIO_DIR / f"{name}.toml"
+
+
+def load_scenario(name_or_path: str | os.PathLike[str]) -> Scenario:
+    """Load a shipped scenario by name (``"case2"``) or any scenario file by path.
+
+    A string containing a path separator or ending in ``.toml`` is a path;
+    other strings are names of shipped files. Every failure is a ScenarioError.
+    """
+    path = _resolve(name_or_path)
+    try:
+        with path.open("rb") as f:
+            doc = tomllib.load(f)
+    except OSError as e:
+        raise ScenarioError(f"cannot read file: {e.strerror or e}", path=path) from e
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"invalid TOML: {e}", path=path) from e
+    try:
+        return _parse(doc, path)
+    except _ParseError as e:
+        raise ScenarioError(e.reason, path=path, where=e.where) from e.__cause__
+
+
+def _resolve(name_or_path: str | os.PathLike[str]) -> Path:
+    if not isinstance(name_or_path, str):
+        return Path(name_or_path).resolve()
+    seps = {"/", os.sep, os.altsep} - {None}
+    if name_or_path.endswith(".toml") or any(s in name_or_path for s in seps):
+        return Path(name_or_path).resolve()
+    return scenario_path(name_or_path)
+
+
+def _parse(doc: dict[str, Any], path: Path) -> Scenario:
+    _check_keys(doc, _TOP_KEYS, _TOP)
+    name = _text(doc.get("name", path.stem), _TOP, "name")
+    description = _text(doc.get("description", ""), _TOP, "description")
+    duration_s, dt_s = _run(doc.get("run", {}))
+    params = SwarmParams(
+        **{key: _build(cls, doc.get(key, {}), f"[{key}]") for key, cls in _PARAM_TABLES.items()}
+    )
+    goal = _build(Goal, doc.get("goal", {}), "[goal]")
+    obstacles = ObstacleSet(_obstacles(doc.get("obstacles", [])))
+    return Scenario(
+        name=name,
+        description=description,
+        source=path,
+        duration_s=duration_s,
+        dt_s=dt_s,
+        params=params,
+        goal=goal,
+        obstacles=obstacles,
+        state=_agents(doc.get("agents", {})),
+    )
+
+
+def _check_keys(table: Mapping[str, Any], allowed: Collection[str], where: str) -> None:
+    """Reject every key not in ``allowed``, with a spelling hint when one is close."""
+    problems = []
+    for key in table:
+        if key not in allowed:
+            close = difflib.get_close_matches(key, list(allowed), n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            problems.append(f"unknown key {key!r}{hint}")
+    if problems:
+        raise _ParseError(where, "; ".join(problems) + f"; allowed keys: {', '.join(allowed)}")
+
+
+def _table(value: Any, where: str) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise _ParseError(where, f"must be a table, got {type(value).__name__}")
+    return value
+
+
+def _text(value: Any, where: str, key: str) -> str:
+    if not isinstance(value, str):
+        raise _ParseError(where, f"{key!r} must be a string, got {type(value).__name__}")
+    return value
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _number(value: Any, where: str, key: str) -> float:
+    if not _is_number(value) or not math.isfinite(value):
+        raise _ParseError(where, f"{key!r} must be a finite number, got {value!r}")
+    return float(value)
+
+
+def _build(cls: type, table: Any, where: str, extra: Collection[str] = ()) -> Any:
+    """Construct dataclass ``cls`` from a table whose keys are its field names.
+
+    Keys in ``extra`` are allowed but not passed on (an obstacle's ``shape``).
+    A missing required field, a wrong type and a rejected value all become
+    errors at ``where``; the dataclass's own message names the field.
+    """
+    table = _table(table, where)
+    fields = [f for f in dataclasses.fields(cls) if f.init]
+    _check_keys(table, [*extra, *(f.name for f in fields)], where)
+    for f in fields:
+        required = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+        if required and f.name not in table:
+            raise _ParseError(where, f"missing required key {f.name!r}")
+    for f in fields:
+        # Vector fields (annotated ndarray or tuple) are checked here, because numpy's
+        # own complaint about a bad element would not say which key it came from.
+        vector = any(hint in str(f.type) for hint in ("ndarray", "tuple"))
+        value = table.get(f.name)
+        if (
+            vector
+            and f.name in table
+            and not (isinstance(value, list) and all(_is_number(x) for x in value))
+        ):
+            raise _ParseError(where, f"{f.name!r} must be a list of numbers, got {value!r}")
+    kwargs = {f.name: table[f.name] for f in fields if f.name in table}
+    try:
+        return cls(**kwargs)
+    except (TypeError, ValueError) as e:  # ParameterError is a ValueError
+        raise _ParseError(where, str(e)) from e
+
+
+def _run(table: Any) -> tuple[float, float]:
+    where = "[run]"
+    table = _table(table, where)
+    _check_keys(table, _RUN_KEYS, where)
+    if "duration_s" not in table:
+        raise _ParseError(where, "missing required key 'duration_s'")
+    duration_s = _number(table["duration_s"], where, "duration_s")
+    dt_s = _number(table.get("dt_s", DEFAULT_DT_S), where, "dt_s")
+    if duration_s <= 0.0:
+        raise _ParseError(where, f"'duration_s' must be > 0, got {duration_s}")
+    if not 0.0 < dt_s <= duration_s:
+        raise _ParseError(where, f"'dt_s' must lie in (0, duration_s = {duration_s}], got {dt_s}")
+    return duration_s, dt_s
+
+
+def _obstacles(entries: Any) -> list[Any]:
+    if not isinstance(entries, list):
+        raise _ParseError(_TOP, "'obstacles' must be an array of tables ([[obstacles]])")
+    shapes = []
+    for i, entry in enumerate(entries):
+        where = f"obstacles[{i}]"
+        entry = _table(entry, where)
+        kind = entry.get("shape")
+        if kind not in _SHAPES:
+            got = "missing" if kind is None else f"got {kind!r}"
+            raise _ParseError(
+                where, f"'shape' must be one of {', '.join(map(repr, _SHAPES))}; {got}"
+            )
+        shapes.append(_build(_SHAPES[kind], entry, where, extra=("shape",)))
+    return shapes
+
+
+def _agents(table: Any) -> SwarmState:
+    where = "[agents]"
+    table = _table(table, where)
+    _check_keys(table, _AGENT_KEYS, where)
+    if "positions_enu_m" not in table:
+        raise _ParseError(where, "missing required key 'positions_enu_m'")
+    rows = table["positions_enu_m"]
+    if (
+        not isinstance(rows, list)
+        or not rows
+        or not all(isinstance(r, list) and len(r) == 3 for r in rows)
+    ):
+        raise _ParseError(where, "'positions_enu_m' must be a non-empty N x 3 list of [x, y, z]")
+    positions = [[_number(x, where, "positions_enu_m") for x in r] for r in rows]
+    ids = table.get("ids")
+    if ids is not None and (
+        not isinstance(ids, list)
+        or len(ids) != len(rows)
+        or not all(isinstance(i, int) and not isinstance(i, bool) for i in ids)
+    ):
+        raise _ParseError(where, f"'ids' must be a list of {len(rows)} integers, one per position")
+    try:
+        return SwarmState.from_positions(positions, ids=ids)
+    except ValueError as e:  # ParameterError, e.g. repeated ids
+        raise _ParseError(where, str(e)) from e
