@@ -1,0 +1,44 @@
+"""``swarm``: the project's one console script.
+
+Each package that offers commands has a ``cli`` module with
+``register(subparsers)``; this module only assembles them, so adding a
+subcommand never touches the others. Heavy imports happen inside the command
+handlers, which keeps ``swarm --help`` fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# Modules exposing register(subparsers); later packages append theirs.
+COMMAND_MODULES = ("swarm_cli.demo", "scenarios.cli")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="swarm",
+        description="Fly quadrotor swarms with the artificial-potential laws of "
+        "'Cooperative Control of Swarms of Unmanned Aerial Vehicles'.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.handler(args) or 0)
+    except KeyboardInterrupt:
+        return 130
+    except ValueError as err:  # every package's error root is a ValueError subclass
+        print(f"swarm {args.command}: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
