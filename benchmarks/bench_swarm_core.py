@@ -23,8 +23,8 @@ itself to the first allowed core and limits BLAS/OpenMP to one thread before
 numpy is imported. Timing: warm-up calls, then calls timed one by one with
 ``time.perf_counter`` (garbage collector off) until about 0.5 s has passed or a
 repeat cap is hit; median, min and p90 are reported and the median is compared
-with the target. Dense N = 10000 builds several N x N float arrays (GBs of
-memory, seconds per call), so it gets one warm-up and only 3 timed calls.
+with the target. Dense N = 10000 evaluates 10^8 pairs (about a second per
+call), so it gets one warm-up and only 3 timed calls.
 
 Results are printed as a table and written as JSON (default
 ``benchmarks/results/bench_swarm_core.json``). ``--quick`` stops at N = 1000
@@ -234,7 +234,7 @@ def bench_swarm_command(setting: str, n: int, quick: bool) -> dict | None:
                 f"  skipping dense N={n}: needs ~{need / 2**30:.1f} GiB, {avail / 2**30:.1f} free"
             )
             return None
-        note = f"{DENSE_BIG_REPEATS} reps only (N^2 arrays)"
+        note = f"{DENSE_BIG_REPEATS} reps only (10^8 pairs per call)"
 
     def call():
         return swarm_command(state, goal, params)

@@ -1,0 +1,65 @@
+"""The ``swarm`` command line, run as a user would, in a child process."""
+
+import subprocess
+import sys
+
+import pytest
+
+TIMEOUT_S = 60
+
+
+def _swarm(*args):
+    return subprocess.run(
+        [sys.executable, "-m", "swarm_cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=TIMEOUT_S,
+        check=False,
+    )
+
+
+def test_help_lists_subcommands():
+    out = _swarm("--help")
+    assert out.returncode == 0
+    for command in ("demo", "scenario"):
+        assert command in out.stdout
+
+
+def test_demo_prints_measured_and_predicted_distances():
+    out = _swarm("demo")
+    assert out.returncode == 0, out.stderr
+    assert "delta = sqrt(c ln(b/a)) = 9.3629 m" in out.stdout
+    rows = [
+        line.split() for line in out.stdout.splitlines() if line.strip().startswith(("1-", "2-"))
+    ]
+    assert len(rows) == 3
+    for row in rows:
+        assert float(row[2]) == pytest.approx(9.3629, rel=0.01)  # final distance
+    assert "all pairs within 1% of delta" in out.stdout
+
+
+def test_scenario_list_and_check():
+    out = _swarm("scenario", "list")
+    assert out.returncode == 0
+    assert {line.split()[0] for line in out.stdout.splitlines()} >= {"case1", "case5"}
+    out = _swarm("scenario", "check", "case4")
+    assert out.returncode == 0
+    assert "2 obstacles" in out.stdout
+
+
+def test_bad_scenario_file_is_a_clear_error(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(
+        "[run]\nduration_s = 10\n[gains]\nk_xmax = 1\n[agents]\npositions_enu_m = [[0, 0, 0]]\n"
+    )
+    out = _swarm("scenario", "check", str(bad))
+    assert out.returncode == 2
+    assert "k_xmax" in out.stderr
+    assert "bad.toml" in out.stderr
+    assert "Traceback" not in out.stderr
+
+
+def test_unknown_scenario_name():
+    out = _swarm("demo", "--scenario", "case9")
+    assert out.returncode == 2
+    assert "case9" in out.stderr
