@@ -1,0 +1,129 @@
+"""Airframe, stabilizer gains and model options, as frozen dataclasses with units.
+
+Default airframe: the OS4 indoor quadrotor of Bouabdallah, Noth and Siegwart
+(EPFL), the vehicle of the paper's reference [4]: m = 0.65 kg, l = 0.23 m,
+Ixx = Iyy = 7.5e-3 kg m^2, Izz = 1.3e-2 kg m^2, thrust factor b = 3.13e-5
+N s^2 and drag factor d = 7.5e-7 N m s^2, so the force-to-moment coefficient
+C = d / b = 0.024 m ("PID vs LQ control techniques applied to an indoor micro
+quadrotor", IROS 2004). The per-rotor limit is ours: 4.0 N, a thrust-to-weight
+ratio of 2.5, typical of such vehicles.
+
+The stabilizer gains are ours too (the paper gives none): time scales
+separated by a factor of about four between nested loops (rate 40, attitude
+10, velocity 2 rad/s), which the verification tests hold to the settling
+and overshoot bounds of the issue.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+from sitl_quad.errors import AirframeError
+
+
+def _positive(owner: object, *names: str) -> None:
+    for name in names:
+        value = getattr(owner, name)
+        if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0:
+            raise AirframeError(f"{type(owner).__name__}.{name} must be > 0, got {value!r}")
+        object.__setattr__(owner, name, float(value))
+
+
+def _non_negative(owner: object, *names: str) -> None:
+    for name in names:
+        value = getattr(owner, name)
+        if isinstance(value, bool) or not isinstance(value, int | float) or not value >= 0:
+            raise AirframeError(f"{type(owner).__name__}.{name} must be >= 0, got {value!r}")
+        object.__setattr__(owner, name, float(value))
+
+
+@dataclass(frozen=True, slots=True)
+class Airframe:
+    """Physical parameters of one quadrotor (X frame, rotors 1 FR, 2 FL, 3 RL, 4 RR)."""
+
+    mass_kg: float = 0.65
+    """Mass, kg."""
+    arm_m: float = 0.23
+    """Moment arm l of each rotor about the roll and pitch axes, m (eq. 12a, 12b)."""
+    ixx_kgm2: float = 7.5e-3
+    """Moment of inertia about the body x axis, kg m^2."""
+    iyy_kgm2: float = 7.5e-3
+    """Moment of inertia about the body y axis, kg m^2."""
+    izz_kgm2: float = 1.3e-2
+    """Moment of inertia about the body z axis, kg m^2."""
+    yaw_coeff_m: float = 0.024
+    """Force-to-moment coefficient C: yaw moment per newton of rotor thrust, m (eq. 12c)."""
+    rotor_min_n: float = 0.0
+    """Smallest thrust one rotor can give, N."""
+    rotor_max_n: float = 4.0
+    """Largest thrust one rotor can give, N (4 x 4.0 N = 2.5 x the weight)."""
+    g_mps2: float = 9.81
+    """Gravitational acceleration, m/s^2."""
+
+    def __post_init__(self) -> None:
+        _positive(self, "mass_kg", "arm_m", "ixx_kgm2", "iyy_kgm2", "izz_kgm2", "yaw_coeff_m")
+        _positive(self, "rotor_max_n", "g_mps2")
+        _non_negative(self, "rotor_min_n")
+        if self.rotor_max_n <= self.rotor_min_n:
+            raise AirframeError(
+                f"Airframe.rotor_max_n must exceed rotor_min_n "
+                f"(got {self.rotor_max_n} <= {self.rotor_min_n})"
+            )
+        if 4.0 * self.rotor_max_n <= self.mass_kg * self.g_mps2:
+            raise AirframeError(
+                f"Airframe.rotor_max_n too small to hover: 4 x {self.rotor_max_n} N "
+                f"<= weight {self.mass_kg * self.g_mps2:.3f} N"
+            )
+
+    @property
+    def hover_thrust_n(self) -> float:
+        """Total thrust that balances the weight, N."""
+        return self.mass_kg * self.g_mps2
+
+
+@dataclass(frozen=True, slots=True)
+class ModelOptions:
+    """Effects beyond the paper's equations 12 (its recommendation 1), all off by default."""
+
+    rotor_tau_s: float = 0.0
+    """Time constant of a first-order lag from commanded to actual rotor thrust, s; 0 is none."""
+    thrust_saturation: bool = False
+    """Clip the actual rotor thrusts to the airframe's limits inside the model."""
+    drag_per_s: float = 0.0
+    """Linear aerodynamic drag on body velocities: acceleration -drag_per_s * velocity, 1/s."""
+
+    def __post_init__(self) -> None:
+        _non_negative(self, "rotor_tau_s", "drag_per_s")
+        if not isinstance(self.thrust_saturation, bool):
+            raise AirframeError("ModelOptions.thrust_saturation must be true or false")
+
+
+@dataclass(frozen=True, slots=True)
+class StabilizerGains:
+    """Gains and limits of the nested loops (eq. 13-16)."""
+
+    k_pos: float = 1.0
+    """Position-hold gain k_x = k_y of 13a/14a, 1/s."""
+    k_alt: float = 1.0
+    """Position-hold gain k_z of 15a, 1/s."""
+    vel_max_mps: float = 6.0
+    """Velocity limit of the position-hold loops (13a-15a), m/s."""
+    k_vel: float = 2.0
+    """Horizontal velocity gains k_u = k_v (13b, 14b), 1/s."""
+    k_att: float = 10.0
+    """Attitude gains k_theta = k_phi (13c, 14c), 1/s."""
+    k_rate: float = 40.0
+    """Rate gains k_q = k_p (13d, 14d), 1/s."""
+    tilt_max_rad: float = 0.5
+    """Roll and pitch limit of 13b/14b, rad (the paper's 0.5)."""
+    k_w: float = 3.0
+    """Vertical speed gain k_w (15b), 1/s."""
+    climb_accel_max_mps2: float = 1.0
+    """Vertical acceleration limit of 15b (the paper's tanh has a limit of 1), m/s^2."""
+    k_yaw: float = 4.0
+    """Heading gain k_psi (16), 1/s."""
+    k_yaw_rate: float = 15.0
+    """Yaw-rate gain k_r (16), 1/s."""
+
+    def __post_init__(self) -> None:
+        _positive(self, *(f.name for f in fields(self)))

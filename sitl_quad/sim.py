@@ -1,0 +1,131 @@
+"""A fleet of simulated quadrotors: model, stabilizer and a fixed-step RK4 integrator.
+
+One :class:`Fleet` holds N vehicles as one state array and steps them all
+together: at every physics step (400 Hz by default) the stabilizer computes
+each vehicle's rotor forces from its setpoint, and RK4 integrates the model
+with those forces held over the step. Setpoints (velocity or position hold,
+and yaw) are set from outside and held until changed, the way a vehicle holds
+the last command of a ground station. Used alike by the offline scenario
+runner and, behind UDP, by the MAVLink SITL.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sitl_quad import _kernels as k
+from sitl_quad.controller import MODE_HOLD, MODE_VELOCITY, pack_gains
+from sitl_quad.errors import SitlError
+from sitl_quad.model import pack_model
+from sitl_quad.params import Airframe, ModelOptions, StabilizerGains
+from sitl_quad.state import EULER, POS, ROTORS, STATE_DIM, hover_states, velocity_enu
+
+DEFAULT_RATE_HZ = 400.0
+
+
+class Fleet:
+    """N quadrotors stepped together. Not thread-safe; one owner steps it."""
+
+    def __init__(
+        self,
+        pos_enu_m,
+        yaw_rad=0.0,
+        *,
+        airframe: Airframe | None = None,
+        options: ModelOptions | None = None,
+        gains: StabilizerGains | None = None,
+        rate_hz: float = DEFAULT_RATE_HZ,
+    ) -> None:
+        if not (np.isfinite(rate_hz) and rate_hz > 0):
+            raise SitlError(f"rate_hz must be a positive number, got {rate_hz}")
+        self.airframe = airframe or Airframe()
+        self.options = options or ModelOptions()
+        self.gains = gains or StabilizerGains()
+        self.dt_s = 1.0 / rate_hz
+        pos = np.atleast_2d(np.asarray(pos_enu_m, dtype=float))
+        if pos.ndim != 2 or pos.shape[1] != 3 or not np.all(np.isfinite(pos)):
+            raise SitlError(f"pos_enu_m must be finite with shape (N, 3), got {pos.shape}")
+        n = pos.shape[0]
+        self.x = hover_states(pos, 0.0, self.airframe)
+        self.x[:, EULER.start + 2] = np.broadcast_to(np.asarray(yaw_rad, dtype=float), (n,))
+        self.t_s = 0.0
+        self._par = pack_model(self.airframe, self.options)
+        self._gains = pack_gains(self.gains)
+        self.mode = np.full(n, MODE_HOLD, dtype=np.int64)
+        self.vel_sp_enu_mps = np.zeros((n, 3))
+        self.pos_sp_enu_m = pos.copy()
+        self.yaw_sp_rad = self.x[:, EULER.start + 2].copy()
+        self.forces_n = self.x[:, ROTORS].copy()
+        self.att_sp_rad = np.zeros((n, 2))
+
+    @property
+    def n(self) -> int:
+        """Number of vehicles."""
+        return int(self.x.shape[0])
+
+    def command_velocity(self, vel_enu_mps, rows=None) -> None:
+        """Track these world velocities (N, 3) or (len(rows), 3) from now on."""
+        rows = slice(None) if rows is None else rows
+        vel = np.asarray(vel_enu_mps, dtype=float)
+        if not np.all(np.isfinite(vel)):
+            raise SitlError("velocity setpoint must be finite")
+        self.vel_sp_enu_mps[rows] = vel
+        self.mode[rows] = MODE_VELOCITY
+
+    def command_hold(self, pos_enu_m, rows=None) -> None:
+        """Fly to and hold these positions (13a-15a) from now on."""
+        rows = slice(None) if rows is None else rows
+        pos = np.asarray(pos_enu_m, dtype=float)
+        if not np.all(np.isfinite(pos)):
+            raise SitlError("position setpoint must be finite")
+        self.pos_sp_enu_m[rows] = pos
+        self.mode[rows] = MODE_HOLD
+
+    def command_yaw(self, yaw_rad, rows=None) -> None:
+        """Hold this heading (ENU, rad, 0 = east) from now on."""
+        rows = slice(None) if rows is None else rows
+        yaw = np.asarray(yaw_rad, dtype=float)
+        if not np.all(np.isfinite(yaw)):
+            raise SitlError("yaw setpoint must be finite")
+        self.yaw_sp_rad[rows] = yaw
+
+    def step(self, n_steps: int = 1) -> None:
+        """Advance every vehicle by ``n_steps`` physics steps."""
+        if n_steps < 0:
+            raise SitlError(f"n_steps must be >= 0, got {n_steps}")
+        k.advance(
+            self.x,
+            self.mode,
+            self.vel_sp_enu_mps,
+            self.pos_sp_enu_m,
+            self.yaw_sp_rad,
+            self._par,
+            self._gains,
+            self.dt_s,
+            int(n_steps),
+            self.forces_n,
+            self.att_sp_rad,
+        )
+        self.t_s += n_steps * self.dt_s
+
+    def advance_to(self, t_s: float) -> None:
+        """Step until the simulated clock reaches ``t_s`` (to the nearest step)."""
+        self.step(max(0, round((t_s - self.t_s) / self.dt_s)))
+
+    @property
+    def pos_enu_m(self) -> np.ndarray:
+        """Positions (N, 3), m (a copy)."""
+        return self.x[:, POS].copy()
+
+    @property
+    def vel_enu_mps(self) -> np.ndarray:
+        """World velocities (N, 3), m/s."""
+        return velocity_enu(self.x)
+
+    @property
+    def euler_rad(self) -> np.ndarray:
+        """Roll, pitch (positive nose down), yaw (0 = east), (N, 3), rad (a copy)."""
+        return self.x[:, EULER].copy()
+
+
+__all__ = ["DEFAULT_RATE_HZ", "STATE_DIM", "Fleet"]
