@@ -35,9 +35,19 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.handler(args) or 0)
     except KeyboardInterrupt:
         return 130
-    except ValueError as err:  # every package's error root is a ValueError subclass
+    except _user_errors() as err:
         print(f"swarm {args.command}: error: {err}", file=sys.stderr)
         return 2
+
+
+def _user_errors() -> tuple[type[Exception], ...]:
+    """The packages' error roots: bad input, reported in one line. Anything else is a bug
+    and keeps its traceback."""
+    from scenarios.errors import ScenarioError
+    from sitl_quad.errors import SitlError
+    from swarm_core.errors import SwarmCoreError
+
+    return (ScenarioError, SitlError, SwarmCoreError)
 
 
 if __name__ == "__main__":

@@ -15,7 +15,9 @@ closer in, instead of fading to zero on the surface.
 Normal term. For each agent, an obstacle is "on the path" when the cone test of
 eq. 8 holds: epsilon = u_away . (r^i - r_d)/||r^i - r_d|| > epsilon_d, where
 u_away points from the obstacle's nearest surface point to the agent and r_d
-is the goal. Of those within ``normal_range_m`` the closest wins. The command is
+is the goal. Of those within ``normal_range_m`` and nearer than the goal (an
+obstacle behind the goal passes the cone test too, but is not in the way) the
+closest wins. The command is
 horizontal and normal to u_away, with speed growing linearly from 0 at
 ``normal_range_m`` to ``k_on`` at the surface.
 
@@ -69,7 +71,10 @@ def normal_term(
     has_goal = gnorm > 0.0
     from_goal_u = from_goal / np.where(has_goal, gnorm, 1.0)[:, None]
     eps = np.einsum("nmk,nk->nm", away, from_goal_u)
-    cand = detected & (eps > p.epsilon_d) & (dist_m < p.normal_range_m) & has_goal[:, None]
+    # Only obstacles between the agent and its goal: one beyond the goal passes the
+    # cone test too, but flying round it would be a detour for nothing.
+    nearer = dist_m < gnorm[:, None]
+    cand = detected & (eps > p.epsilon_d) & (dist_m < p.normal_range_m) & nearer & has_goal[:, None]
     active = cand.any(axis=1)
     if not active.any():
         return out

@@ -4,7 +4,8 @@ For agent i, with everything it hears (eq. 17 read as a velocity sum):
 
     v_cmd^i = sat_outer(outer^i) + k_pot^i r_pot^i + r_obs^i + r_on^i
 
-then, when ``SaturationParams.total_max_mps`` is set, the sum is limited too.
+then, when ``SaturationParams.total_max_mps`` is set, the sum's magnitude is
+clipped to it (a hard safety bound that leaves smaller commands untouched).
 ``outer`` is eq. 18-19 on the agent's estimate of the swarm centre (the mean
 of its own position and those of the agents it hears) and eq. 15a on its own
 altitude; ``k_pot`` is eq. 9; ``r_pot`` eq. 5; ``r_obs`` and ``r_on`` eq. 7-8.
@@ -25,10 +26,11 @@ import numpy as np
 
 from swarm_core import _validate as v
 from swarm_core.avoidance import obstacle_commands
+from swarm_core.errors import ParameterError
 from swarm_core.gains import position_gains, swarm_gain
-from swarm_core.neighbours import neighbour_edges, range_pairs
+from swarm_core.neighbours import both_ways, neighbour_edges, range_pairs, scatter_rows
 from swarm_core.obstacles import ObstacleSet
-from swarm_core.outer_loop import outer_command, saturate
+from swarm_core.outer_loop import clip_norm, outer_command, saturate
 from swarm_core.params import Goal, SwarmParams
 from swarm_core.potential import dense_command, edge_command, pair_command, pair_weight
 from swarm_core.state import SwarmState
@@ -60,6 +62,17 @@ class SwarmCommand:
     """Number of agents heard, (N,)."""
 
 
+def _check_inputs(goal, params, obstacles) -> None:
+    """Wrong types would fail deep inside with an AttributeError that names nothing."""
+    for name, value, cls in (
+        ("goal", goal, Goal),
+        ("params", params, SwarmParams),
+        ("obstacles", obstacles, ObstacleSet),
+    ):
+        if not isinstance(value, cls):
+            raise ParameterError(f"{name} must be a {cls.__name__}, got {type(value).__name__}")
+
+
 def _finish(
     pos: np.ndarray,
     r_pot: np.ndarray,
@@ -86,7 +99,7 @@ def _finish(
     )
     cmd = outer + k_pot[:, None] * r_pot + obs + normal
     if sat.total_max_mps is not None:
-        cmd = saturate(cmd, sat.mode, sat.total_max_mps)
+        cmd = clip_norm(cmd, sat.total_max_mps)
     return SwarmCommand(
         vel_cmd_enu_mps=cmd,
         outer_enu_mps=outer,
@@ -101,7 +114,21 @@ def _finish(
 
 
 def _batched(pos: np.ndarray, goal: Goal, obstacles: ObstacleSet, params: SwarmParams):
+    """The batched form over valid rows only: dense, symmetric-pair or directed-edge sums."""
     n = pos.shape[0]
+    if n == 0:
+        none3, none = np.zeros((0, 3)), np.zeros(0)
+        return SwarmCommand(
+            vel_cmd_enu_mps=none3,
+            outer_enu_mps=none3,
+            r_pot_enu_mps=none3,
+            k_pot=none,
+            obstacle_enu_mps=none3,
+            normal_enu_mps=none3,
+            centre_enu_m=none3,
+            delta_av_m=none,
+            n_neighbours=np.zeros(0, dtype=np.int64),
+        )
     delta = params.potential.delta_m
     s = params.sensing
     if s.comm_range_m is None and s.k_nearest is None:
@@ -114,8 +141,7 @@ def _batched(pos: np.ndarray, goal: Goal, obstacles: ObstacleSet, params: SwarmP
         # Symmetric hearing: each pair once, credited to both ends.
         pairs = range_pairs(pos, s.comm_range_m)
         r_pot, d = pair_command(pos, pairs, params.potential)
-        src = np.concatenate([pairs[:, 0], pairs[:, 1]])
-        dst = np.concatenate([pairs[:, 1], pairs[:, 0]])
+        src, dst = both_ways(pairs)
         d = np.concatenate([d, d])
     else:
         src, dst = neighbour_edges(pos, s.comm_range_m, s.k_nearest)
@@ -125,8 +151,7 @@ def _batched(pos: np.ndarray, goal: Goal, obstacles: ObstacleSet, params: SwarmP
     delta_av = np.where(
         heard, np.bincount(src, weights=d, minlength=n) / np.maximum(n_nb, 1), delta
     )
-    sums = np.stack([np.bincount(src, weights=pos[dst, k], minlength=n) for k in range(3)], axis=1)
-    centre = (pos + sums) / (1 + n_nb)[:, None]
+    centre = (pos + scatter_rows(src, pos[dst], n)) / (1 + n_nb)[:, None]
     return _finish(pos, r_pot, n_nb, delta_av, centre, goal, obstacles, params)
 
 
@@ -142,6 +167,11 @@ def swarm_command(
     in every part). Equal to calling :func:`agent_command` for each valid agent
     with the positions of all other valid agents.
     """
+    if not isinstance(state, SwarmState):
+        raise ParameterError(
+            f"swarm_command: state must be a SwarmState, got {type(state).__name__}"
+        )
+    _check_inputs(goal, params, obstacles)
     idx = np.flatnonzero(state.valid)
     part = _batched(state.pos_enu_m[idx], goal, obstacles, params)
     if idx.size == state.n:
@@ -169,8 +199,12 @@ def agent_command(
     are applied here. Returns a :class:`SwarmCommand` with one row. Ties in
     distance under ``k_nearest`` are broken by order in ``others_pos_enu_m``.
     """
+    _check_inputs(goal, params, obstacles)
     own = v.vector3("agent_command", "own_pos_enu_m", own_pos_enu_m)
-    others = v.points("agent_command others_pos_enu_m", np.reshape(others_pos_enu_m, (-1, 3)))
+    others = np.asarray(others_pos_enu_m, dtype=float)
+    if others.size == 0:
+        others = others.reshape(0, 3)
+    others = v.points("agent_command.others_pos_enu_m", others)
     s = params.sensing
     rel = others - own
     d = np.linalg.norm(rel, axis=1)

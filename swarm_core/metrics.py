@@ -22,9 +22,9 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
-from scipy.spatial.distance import cdist
+from scipy.spatial.distance import cdist, pdist
 
-from swarm_core.neighbours import neighbour_edges
+from swarm_core.neighbours import range_pairs
 from swarm_core.params import PotentialParams, SwarmParams
 from swarm_core.potential import pair_potential
 from swarm_core.state import SwarmState
@@ -101,9 +101,11 @@ def swarm_metrics(state: SwarmState, params: SwarmParams) -> SwarmMetrics:
     n = pos.shape[0]
     pot = params.potential
     n_pairs = n * (n - 1) // 2
-    src, dst = neighbour_edges(pos, params.sensing.comm_range_m, None)
-    upper = src < dst
-    d = np.linalg.norm(pos[src[upper]] - pos[dst[upper]], axis=1)
+    if params.sensing.comm_range_m is None:
+        d = pdist(pos) if n > 1 else np.zeros(0)
+    else:
+        pairs = range_pairs(pos, params.sensing.comm_range_m)
+        d = np.linalg.norm(pos[pairs[:, 0]] - pos[pairs[:, 1]], axis=1)
     in_range = int(d.size)
     total = float(pair_potential(d, pot).sum()) + (n_pairs - in_range) * pot.out_of_range_potential
     return SwarmMetrics(

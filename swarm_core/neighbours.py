@@ -15,6 +15,19 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 
+def both_ways(pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Directed edges (src, dst) from unordered pairs (P, 2): each pair once in each direction."""
+    return (
+        np.concatenate([pairs[:, 0], pairs[:, 1]]),
+        np.concatenate([pairs[:, 1], pairs[:, 0]]),
+    )
+
+
+def scatter_rows(idx: np.ndarray, rows: np.ndarray, n: int) -> np.ndarray:
+    """Sum of ``rows`` (E, 3) grouped by ``idx`` (E,) into an (n, 3) array; zero where none."""
+    return np.stack([np.bincount(idx, weights=rows[:, k], minlength=n) for k in range(3)], axis=1)
+
+
 def range_pairs(pos_enu_m: np.ndarray, comm_range_m: float) -> np.ndarray:
     """Unordered pairs (P, 2), i < j, of agents at most ``comm_range_m`` apart."""
     if pos_enu_m.shape[0] < 2:
@@ -35,10 +48,7 @@ def neighbour_edges(
         if comm_range_m is None:
             src, dst = np.nonzero(~np.eye(n, dtype=bool))
             return src.astype(np.intp), dst.astype(np.intp)
-        pairs = range_pairs(pos_enu_m, comm_range_m)
-        src = np.concatenate([pairs[:, 0], pairs[:, 1]])
-        dst = np.concatenate([pairs[:, 1], pairs[:, 0]])
-        return src, dst
+        return both_ways(range_pairs(pos_enu_m, comm_range_m))
     k = min(int(k_nearest), n - 1)
     bound = np.inf if comm_range_m is None else comm_range_m
     # Ask for one more than k: the agent itself is among the answers. With

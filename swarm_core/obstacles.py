@@ -155,12 +155,14 @@ def _cylinder_geometry(pos, axis, radii, z_lo, z_hi):
     on_axis = rho == 0.0
     radial = np.where(on_axis[..., None], _EAST[:2], h / np.where(on_axis, 1.0, rho)[..., None])
     z = pos[:, None, 2]
-    # Nearest point of the solid cylinder; equal to the agent itself when inside.
-    q_xy = axis[None, :, :] + radial * np.minimum(rho, radii[None, :])[..., None]
-    q_z = np.clip(z, z_lo[None, :], z_hi[None, :])
-    rel = np.concatenate([pos[:, None, :2] - q_xy, (z - q_z)[..., None]], axis=2)
-    dist_out = np.linalg.norm(rel, axis=2)
+    # Outside gaps measured directly (not as agent minus nearest point, whose
+    # rounding would call interior points "outside" by 1e-16 m).
+    gap_r = np.maximum(rho - radii[None, :], 0.0)
+    gap_z = np.maximum(np.maximum(z_lo[None, :] - z, z - z_hi[None, :]), 0.0)
+    dz = np.where(z > z_hi[None, :], gap_z, -gap_z)
+    dist_out = np.hypot(gap_r, gap_z)
     outside = dist_out > 0.0
+    rel = np.concatenate([radial * gap_r[..., None], dz[..., None]], axis=2)
     away_out = rel / np.where(outside, dist_out, 1.0)[..., None]
     # Inside: the nearest of side, top and bottom faces sets depth and direction.
     depths = np.stack([radii[None, :] - rho, z_hi[None, :] - z, z - z_lo[None, :]], axis=2)

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from swarm_core.errors import ParameterError
 from swarm_core.params import SaturationMode
 
 
@@ -34,7 +35,19 @@ def saturate(vel_mps: np.ndarray, mode: SaturationMode, limit_mps: float) -> np.
         safe = np.where(moving, speed, 1.0)
         scale = np.where(moving, limit_mps * np.tanh(safe / limit_mps) / safe, 1.0)
         return vel * scale
-    raise ValueError(f"unknown saturation mode {mode!r}")
+    raise ParameterError(f"saturate: unknown saturation mode {mode!r}")
+
+
+def clip_norm(vel_mps: np.ndarray, limit_mps: float) -> np.ndarray:
+    """Scale down velocities (..., 3) longer than ``limit_mps``; shorter ones pass unchanged.
+
+    A hard clip, not the smooth tanh law, because it is a safety bound on the
+    summed command: below the bound the laws must act exactly as written (a
+    smooth law would bend even small commands and break the symmetry of eq. 5).
+    """
+    vel = np.asarray(vel_mps, dtype=float)
+    speed = np.linalg.norm(vel, axis=-1, keepdims=True)
+    return vel * np.minimum(1.0, limit_mps / np.maximum(speed, limit_mps))
 
 
 def outer_command(

@@ -178,8 +178,14 @@ class SaturationParams:
     kept (the paper's recommendation 5). New missions default to ``norm``."""
     outer_max_mps: float = 6.0
     """Limit of the outer-loop velocity command, m/s (the paper's 6)."""
-    total_max_mps: float | None = None
-    """Limit of the summed command sent to the vehicle, m/s, same mode; ``None`` leaves it free."""
+    total_max_mps: float | None = 15.0
+    """Hard limit on the magnitude of the summed command, m/s; ``None`` leaves it free.
+
+    Commands below it pass unchanged, whatever the mode. The outer loop alone
+    is bounded, but k_pot r_pot grows with distance (a spread-out swarm can ask
+    for hundreds of m/s), so a ground station needs a bound on the sum. 15 m/s
+    is above what the paper's cases fly (about 13 m/s at most) and within what
+    small quadrotors can do."""
 
     def __post_init__(self) -> None:
         own = type(self).__name__

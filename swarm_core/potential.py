@@ -23,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.distance import cdist
 
+from swarm_core.neighbours import scatter_rows
 from swarm_core.params import PotentialParams
 
 
@@ -91,14 +92,7 @@ def pair_command(
     diff = pos_enu_m[i] - pos_enu_m[j]
     d2 = np.einsum("ij,ij->i", diff, diff)
     push = diff * (-pair_weight(d2, potential))[:, None]  # on i; -push on j
-    idx = np.concatenate([i, j])
-    r_pot = np.stack(
-        [
-            np.bincount(idx, weights=np.concatenate([push[:, k], -push[:, k]]), minlength=n)
-            for k in range(3)
-        ],
-        axis=1,
-    )
+    r_pot = scatter_rows(np.concatenate([i, j]), np.concatenate([push, -push]), n)
     return r_pot, np.sqrt(d2)
 
 
@@ -114,5 +108,5 @@ def edge_command(
     diff = pos_enu_m[src] - pos_enu_m[dst]
     d2 = np.einsum("ij,ij->i", diff, diff)
     contrib = diff * (-pair_weight(d2, potential))[:, None]
-    r_pot = np.stack([np.bincount(src, weights=contrib[:, k], minlength=n) for k in range(3)], 1)
+    r_pot = scatter_rows(src, contrib, n)
     return r_pot, np.sqrt(d2)

@@ -7,6 +7,7 @@ settings.register_profile(
     max_examples=150,
     deadline=None,
     derandomize=True,
+    database=None,  # no replay of earlier failures: every run sees the same examples
     suppress_health_check=[HealthCheck.too_slow],
 )
 settings.load_profile("repo")

@@ -67,7 +67,10 @@ def test_decentralised_equals_batched(pos, sens, gain, sat, normal):
 
 def test_command_is_the_sum_of_its_parts():
     pos = np.array([[0.0, 0, 10], [30.0, 5, 12], [10.0, -20, 8]])
-    params = SwarmParams(obstacle=ObstacleParams(normal_enabled=True))
+    params = SwarmParams(
+        obstacle=ObstacleParams(normal_enabled=True),
+        saturation=SaturationParams(total_max_mps=None),
+    )
     c = swarm_command(SwarmState.from_positions(pos), Goal([150.0, -30, 10]), params, OBSTACLES)
     parts = c.outer_enu_mps + c.k_pot[:, None] * c.r_pot_enu_mps
     parts += c.obstacle_enu_mps + c.normal_enu_mps
@@ -157,3 +160,54 @@ def test_state_arrays_are_read_only_copies():
     assert s.pos_enu_m[0, 0] == 0.0
     with pytest.raises(ValueError, match="read-only"):
         s.pos_enu_m[0, 0] = 1.0
+
+
+def test_position_gains_divide_by_the_swarm_gain():
+    """Eq. 10-11: k_x = k_x_max / k_pot and k_y = k_y_max / k_pot, each with its own maximum."""
+    pos = np.array([[0.0, 0.0, 0.0], [30.0, 0.0, 0.0]])  # far from delta: k_pot well above 1
+    gains = GainParams(k_x_max=0.2, k_y_max=0.05, k_z=0.0)
+    params = SwarmParams(
+        gains=gains, saturation=SaturationParams("per_axis", outer_max_mps=1e6, total_max_mps=None)
+    )
+    goal = Goal([115.0, -40.0, 0.0])
+    c = swarm_command(SwarmState.from_positions(pos), goal, params)
+    k_pot = c.k_pot[0]
+    assert k_pot > 1.5
+    centre = pos.mean(axis=0)
+    expected_x = 1e6 * np.tanh((gains.k_x_max / k_pot) * (goal.position_enu_m[0] - centre[0]) / 1e6)
+    expected_y = 1e6 * np.tanh((gains.k_y_max / k_pot) * (goal.position_enu_m[1] - centre[1]) / 1e6)
+    assert c.outer_enu_mps[0, 0] == pytest.approx(expected_x, rel=1e-9)
+    assert c.outer_enu_mps[0, 1] == pytest.approx(expected_y, rel=1e-9)
+
+
+def test_empty_and_all_invalid_swarms_give_empty_or_zero_commands():
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        empty = swarm_command(SwarmState.from_positions(np.zeros((0, 3))), Goal(), SwarmParams())
+        assert empty.vel_cmd_enu_mps.shape == (0, 3)
+        none_valid = SwarmState.from_positions(np.ones((2, 3)), valid=np.zeros(2, dtype=bool))
+        c = swarm_command(none_valid, Goal(), SwarmParams())
+        assert np.all(c.vel_cmd_enu_mps == 0.0)
+
+
+def test_agent_command_checks_its_inputs():
+    with pytest.raises(ParameterError, match="others_pos_enu_m"):
+        agent_command([0.0, 0.0, 0.0], np.zeros((3, 2)), Goal(), SwarmParams())
+    with pytest.raises(ParameterError, match="others_pos_enu_m"):
+        agent_command([0.0, 0.0, 0.0], np.zeros(6), Goal(), SwarmParams())
+    with pytest.raises(ParameterError, match="goal"):
+        agent_command([0.0, 0.0, 0.0], np.zeros((0, 3)), [1.0, 2.0, 3.0], SwarmParams())
+    with pytest.raises(ParameterError, match="params"):
+        swarm_command(SwarmState.from_positions(np.zeros((1, 3))), Goal(), None)
+    alone = agent_command([1.0, 2.0, 3.0], [], Goal([1.0, 2.0, 3.0]), SwarmParams())
+    assert np.all(alone.vel_cmd_enu_mps == 0.0)
+
+
+def test_default_total_limit_bounds_a_spread_out_swarm():
+    pos = np.random.default_rng(5).uniform(-200.0, 200.0, (100, 3))
+    c = swarm_command(SwarmState.from_positions(pos), Goal([1e4, 0.0, 0.0]), SwarmParams())
+    raw = c.outer_enu_mps + c.k_pot[:, None] * c.r_pot_enu_mps
+    assert np.linalg.norm(raw, axis=1).max() > 100.0  # what the laws alone would ask for
+    assert np.linalg.norm(c.vel_cmd_enu_mps, axis=1).max() <= 15.0 + 1e-9

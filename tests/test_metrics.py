@@ -75,3 +75,32 @@ def test_invalid_agents_are_left_out():
     m = swarm_metrics(SwarmState.from_positions(pos, valid=valid), SwarmParams())
     np.testing.assert_allclose(m.centre_enu_m, _triangle(9.0).mean(axis=0))
     assert m.n_pairs_in_range == 3
+
+
+def test_formation_error_is_the_worst_pair_not_the_mean():
+    params = SwarmParams()
+    delta = params.potential.delta_m
+    pos = np.array([[0.0, 0, 0], [delta, 0, 0], [0.0, delta + 3.0, 0]])
+    m = swarm_metrics(SwarmState.from_positions(pos), params)
+    worst = abs(np.hypot(delta, delta + 3.0) - delta)
+    assert m.formation_error_m == pytest.approx(worst)
+
+
+def test_alignment_of_three_agents():
+    vel = np.array([[1.0, 0, 0], [1.0, 0, 0], [-1.0, 0, 0]])
+    assert velocity_alignment(vel) == pytest.approx(1.0 / 3.0)
+
+
+def test_pair_potential_range_is_inclusive():
+    pot = SwarmParams().potential
+    pos = np.array([[0.0, 0, 0], [20.0, 0, 0]])
+    j = pair_potential_matrix(pos, pot, comm_range_m=20.0)
+    assert j[0, 1] == pytest.approx(pair_potential(20.0, pot))
+    assert j[0, 1] != pytest.approx(12.5)
+
+
+def test_metrics_for_a_large_swarm_without_range_use_no_edge_lists():
+    pos = np.random.default_rng(1).uniform(-500, 500, (3000, 3))
+    m = swarm_metrics(SwarmState.from_positions(pos), SwarmParams())
+    assert m.n_pairs_in_range == 3000 * 2999 // 2
+    assert m.min_separation_m == pytest.approx(min_separation(pos))

@@ -138,3 +138,92 @@ def test_closest_aligned_obstacle_wins():
 def test_normal_off_by_default():
     _, n = _commands([[0.0, 0, 0]], [100.0, 0, 0], [Sphere([20.0, 0, 0])], ObstacleParams())
     assert np.all(n == 0.0)
+
+
+def _on_surface(shape, q):
+    """How far q is from the surface of shape, by the shape's own definition."""
+    if isinstance(shape, Sphere):
+        return abs(np.linalg.norm(q - shape.centre_enu_m) - shape.radius_m)
+    if isinstance(shape, Cylinder):
+        rho = np.hypot(q[0] - shape.centre_en_m[0], q[1] - shape.centre_en_m[1])
+        side = abs(rho - shape.radius_m) if shape.z_min_m <= q[2] <= shape.z_max_m else np.inf
+        caps = min(abs(q[2] - shape.z_min_m), abs(q[2] - shape.z_max_m))
+        cap = caps if rho <= shape.radius_m + 1e-9 else np.inf
+        return min(side, cap)
+    lo, hi = shape.min_enu_m, shape.max_enu_m
+    inside_box = np.all((q >= lo - 1e-9) & (q <= hi + 1e-9))
+    return np.min(np.abs(np.concatenate([q - lo, hi - q]))) if inside_box else np.inf
+
+
+def _inside(shape, p):
+    if isinstance(shape, Sphere):
+        return np.linalg.norm(p - shape.centre_enu_m) < shape.radius_m
+    if isinstance(shape, Cylinder):
+        rho = np.hypot(p[0] - shape.centre_en_m[0], p[1] - shape.centre_en_m[1])
+        return rho < shape.radius_m and shape.z_min_m < p[2] < shape.z_max_m
+    return bool(np.all((p > shape.min_enu_m) & (p < shape.max_enu_m)))
+
+
+def _surface_samples(shape, rng, n=20000):
+    u = rng.uniform(size=(n, 3))
+    if isinstance(shape, Sphere):
+        d = rng.normal(size=(n, 3))
+        return shape.centre_enu_m + shape.radius_m * d / np.linalg.norm(d, axis=1)[:, None]
+    if isinstance(shape, Cylinder):
+        ang = 2 * np.pi * u[:, 0]
+        cx, cy = shape.centre_en_m
+        r = np.where(u[:, 2] < 0.5, shape.radius_m, shape.radius_m * np.sqrt(u[:, 1]))
+        z = np.where(
+            u[:, 2] < 0.5,
+            shape.z_min_m + (shape.z_max_m - shape.z_min_m) * u[:, 1],
+            np.where(u[:, 2] < 0.75, shape.z_min_m, shape.z_max_m),
+        )
+        return np.stack([cx + r * np.cos(ang), cy + r * np.sin(ang), z], axis=1)
+    lo, hi = shape.min_enu_m, shape.max_enu_m
+    pts = lo + (hi - lo) * u
+    axis = rng.integers(0, 3, n)
+    side = rng.integers(0, 2, n)
+    pts[np.arange(n), axis] = np.where(side == 0, lo[axis], hi[axis])
+    return pts
+
+
+SHAPES = [
+    Sphere([13.7, -4.1, 9.3], 3.3),
+    Cylinder((7.3, -11.9), 2.7, 1.1, 17.3),
+    Cylinder((1.0, -2.0), 3.0, 2.0, 9.0),
+    Box([-3.3, 2.9, 0.7], [1.9, 8.3, 6.1]),
+]
+
+
+@pytest.mark.parametrize("shape", SHAPES, ids=["sphere", "cylinder", "cylinder2", "box"])
+def test_geometry_against_the_definition_off_origin(shape):
+    """Nearest point lies on the surface, sign says inside, and no surface point is closer."""
+    rng = np.random.default_rng(11)
+    centre = {
+        Sphere: lambda s: s.centre_enu_m,
+        Cylinder: lambda s: np.array([*s.centre_en_m, 0.5 * (s.z_min_m + s.z_max_m)]),
+        Box: lambda s: 0.5 * (s.min_enu_m + s.max_enu_m),
+    }[type(shape)](shape)
+    pts = centre + rng.uniform(-12.0, 12.0, (400, 3))
+    pts[:100] = centre + rng.uniform(-2.0, 2.0, (100, 3))  # many inside
+    dist, away = _geometry(shape, pts)
+    samples = _surface_samples(shape, rng)
+    for p, d, a in zip(pts, dist[:, 0], away[:, 0], strict=True):
+        assert np.linalg.norm(a) == pytest.approx(1.0)
+        assert (d < 0) == _inside(shape, p) or abs(d) < 1e-9
+        assert _on_surface(shape, p - d * a) < 1e-9
+        assert np.linalg.norm(samples - p, axis=1).min() >= abs(d) - 1e-9
+
+
+def test_normal_term_ignores_obstacles_beyond_the_goal():
+    p = ObstacleParams(normal_enabled=True, normal_range_m=40.0)
+    _, n = _commands([[0.0, 0.0, 0.0]], [5.0, 0.0, 0.0], [Sphere([20.0, 0.0, 0.0])], p)
+    assert np.all(n == 0.0)
+    _, n = _commands([[0.0, 0.0, 0.0]], [30.0, 0.0, 0.0], [Sphere([20.0, 0.0, 0.0])], p)
+    assert np.linalg.norm(n) > 0.0
+
+
+def test_agent_at_a_sphere_centre_is_pushed_up():
+    d, away = _geometry(Sphere([1.0, 2.0, 3.0], 2.0), [[1.0, 2.0, 3.0]])
+    assert d[0, 0] == pytest.approx(-2.0)
+    np.testing.assert_array_equal(away[0, 0], [0.0, 0.0, 1.0])

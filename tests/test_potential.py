@@ -124,3 +124,13 @@ def test_potential_minimum_is_at_delta():
     pot = SwarmParams().potential
     d = np.linspace(1.0, 30.0, 29001)
     assert d[np.argmin(pair_potential(d, pot))] == pytest.approx(pot.delta_m, abs=1e-3)
+
+
+def test_k_nearest_with_coincident_agents_drops_only_self():
+    pos = np.array([[0.0, 0, 0], [0.0, 0, 0], [0.0, 0, 0], [50.0, 0, 0]])
+    src, dst = neighbour_edges(pos, None, 2)
+    for i in range(4):
+        heard = dst[src == i]
+        assert i not in heard
+        assert heard.size == 2
+    assert sorted(dst[src == 0].tolist()) == [1, 2]

@@ -44,3 +44,17 @@ def test_small_commands_pass_almost_unchanged():
     for mode in ("per_axis", "norm"):
         np.testing.assert_allclose(saturate(v, mode, 6.0), v, rtol=1e-5)
     assert np.all(saturate(np.zeros((1, 3)), "norm", 6.0) == 0.0)
+
+
+@given(vectors, limits)
+def test_clip_norm_is_exact_below_the_limit_and_bounds_above(v, limit):
+    from swarm_core.outer_loop import clip_norm
+
+    out = clip_norm(v, limit)
+    speed = np.linalg.norm(v, axis=1)
+    below = speed <= limit
+    np.testing.assert_array_equal(out[below], v[below])
+    assert np.all(np.linalg.norm(out, axis=1) <= limit * (1 + 1e-12))
+    above = ~below
+    scaled_back = out[above] * speed[above, None] / limit
+    np.testing.assert_allclose(scaled_back, v[above], rtol=1e-9, atol=1e-12)
