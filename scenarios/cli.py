@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+_BACKENDS = ("quad", "point-mass")
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("scenario", help="list, check and run scenario files offline")
@@ -12,9 +14,31 @@ def register(sub: argparse._SubParsersAction) -> None:
     check = verbs.add_parser("check", help="load a scenario file and report errors")
     check.add_argument("scenario", help="name (case2) or path to a .toml file")
     check.set_defaults(handler=_check)
-    run = verbs.add_parser("run", help="run a scenario with the point-mass backend")
+    run = verbs.add_parser(
+        "run",
+        help="fly a scenario offline and print its figures",
+        description="Fly a scenario offline in closed loop: the swarm laws at the "
+        "scenario's control rate (20 Hz) over the nonlinear quadrotor model at 400 Hz, "
+        "or over ideal point masses. Deterministic: no randomness anywhere.",
+    )
     run.add_argument("scenario", help="name (case2) or path to a .toml file")
+    run.add_argument("--backend", choices=_BACKENDS, default="quad", help="default: quad")
+    run.add_argument("--out", metavar="DIR", help="write trajectory.npz and summary.json here")
+    run.add_argument(
+        "--saturation", choices=("per_axis", "norm"), help="override the file's saturation mode"
+    )
     run.set_defaults(handler=_run)
+    verbs.add_parser(
+        "reproduce",
+        help="fly the paper's Cases I-V and print the paper's claims next to our figures",
+    ).set_defaults(handler=_reproduce)
+
+
+def _reproduce(args: argparse.Namespace) -> int:
+    from scenarios.reproduce import markdown
+
+    print(markdown())
+    return 0
 
 
 def _list(args: argparse.Namespace) -> int:
@@ -36,24 +60,63 @@ def _check(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fmt(value, unit: str = "", digits: int = 2) -> str:
+    if value is None:
+        return "never" if unit == "s" else "n/a"
+    if isinstance(value, list):
+        return (
+            "[" + ", ".join(f"{v:.{digits}f}" for v in value) + "]" + (f" {unit}" if unit else "")
+        )
+    return f"{value:.{digits}f}" + (f" {unit}" if unit else "")
+
+
 def _run(args: argparse.Namespace) -> int:
-    import numpy as np
+    import dataclasses
+    import json
+    import time
+    from pathlib import Path
 
     from scenarios import load_scenario
-    from scenarios.pointmass import run_point_mass
-    from swarm_core import SwarmState, swarm_metrics
-    from swarm_core.metrics import min_separation
+    from scenarios.analysis import summary
+    from scenarios.runner import run_scenario
 
     s = load_scenario(args.scenario)
-    run = run_point_mass(s)
-    end = SwarmState(run.ids, run.pos_enu_m[-1], run.vel_enu_mps[-2], s.state.valid)
-    m = swarm_metrics(end, s.params)
-    lowest = min(min_separation(p) for p in run.pos_enu_m)
-    to_goal = float(np.linalg.norm(m.centre_enu_m - s.goal.position_enu_m))
-    print(f"{s.name}: {s.duration_s:g} s, point-mass backend")
-    centre, goal = np.round(m.centre_enu_m, 2).tolist(), s.goal.position_enu_m.tolist()
-    print(f"  centre      {centre} m (goal {goal})")
-    print(f"  to goal     {to_goal:.2f} m")
-    print(f"  formation   max |d_ij - delta| = {m.formation_error_m:.3f} m")
-    print(f"  separation  {m.min_separation_m:.2f} m at the end, {lowest:.2f} m at the closest")
+    params = s.params
+    if args.saturation:
+        params = dataclasses.replace(
+            params, saturation=dataclasses.replace(params.saturation, mode=args.saturation)
+        )
+    out = Path(args.out) if args.out else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)  # fail before flying, not after
+    start = time.perf_counter()
+    tr = run_scenario(s, backend=args.backend, params=params)
+    wall_s = time.perf_counter() - start
+    fig = summary(tr, params, s.goal.position_enu_m, s.obstacles)
+    fig.update(scenario=s.name, backend=args.backend, saturation=params.saturation.mode)
+    fig["wall_s"] = wall_s
+    print(f"{s.name}: {s.state.n} agents, {args.backend} backend, {s.duration_s:g} s simulated")
+    print(f"  real-time factor      {s.duration_s / wall_s:.0f}x ({wall_s:.2f} s wall)")
+    print(f"  centre at the end     {_fmt(fig['centre_final_enu_m'], 'm')}")
+    print(f"  goal                  {_fmt(s.goal.position_enu_m.tolist(), 'm')}")
+    print(f"  distance to goal      {_fmt(fig['distance_to_goal_m'], 'm')}")
+    print(f"  time to goal (1 m)    {_fmt(fig['time_to_goal_s'], 's', 1)}")
+    print(f"  final distances       {_fmt(fig['final_pair_distances_m'], 'm', 3)}")
+    print(f"  delta (eq. 6)         {_fmt(fig['delta_m'], 'm', 3)}")
+    print(f"  formation error       {_fmt(fig['formation_error_final_m'], 'm', 3)} at the end")
+    print(
+        f"  time to formation     {_fmt(fig['time_to_formation_s'], 's', 1)} (within 5% of delta)"
+    )
+    print(f"  centre drift          {_fmt(fig['centre_drift_m'], 'm', 3)}")
+    print(f"  min separation        {_fmt(fig['min_separation_m'], 'm')}")
+    print(f"  mean J_ij             {_fmt(fig['mean_pair_potential'])}")
+    print(f"  closest to obstacle   {_fmt(fig['min_obstacle_distance_m'], 'm')}")
+    print(f"  path turning          {_fmt(fig['path_turning_rad'], 'rad')} per agent")
+    print(f"  off the straight line {_fmt(fig['max_line_deviation_m'], 'm')} (centre)")
+    if out is not None:
+        tr.save_npz(out / "trajectory.npz")
+        tmp = out / "summary.json.part"
+        tmp.write_text(json.dumps(fig, indent=2) + "\n")
+        tmp.replace(out / "summary.json")
+        print(f"  wrote                 {out / 'trajectory.npz'}, {out / 'summary.json'}")
     return 0

@@ -59,8 +59,8 @@ from swarm_core import (
 SCENARIO_DIR = Path(__file__).resolve().parent
 """Where the shipped scenario files live (installed as package data)."""
 
-DEFAULT_DT_S = 0.02
-"""Control period of the runners when ``[run]`` omits ``dt_s``, s (50 Hz)."""
+DEFAULT_DT_S = 0.05
+"""Control period of the runners when ``[run]`` omits ``dt_s``, s (20 Hz, a ground station's)."""
 
 _PARAM_TABLES: dict[str, type] = {
     "potential": PotentialParams,

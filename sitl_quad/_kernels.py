@@ -28,7 +28,7 @@ MODE_VELOCITY = 0
 MODE_HOLD = 1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _actual(x, f_cmd, par, k):
     """Rotor k's thrust acting on the body: the lagged state or the command, clipped if asked."""
     f = x[12 + k] if par[TAU] > 0.0 else f_cmd[k]
@@ -37,7 +37,7 @@ def _actual(x, f_cmd, par, k):
     return f
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def _rhs_one(x, f_cmd, par, dx):
     """Eq. 12a-12l for one vehicle, plus the rotor lag; writes dx."""
     p, q, r = x[0], x[1], x[2]
@@ -78,19 +78,19 @@ def _rhs_one(x, f_cmd, par, dx):
             dx[12 + k] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rhs(x, f_cmd, par, out):
     """Derivatives of every vehicle's state, (N, 16)."""
     for i in range(x.shape[0]):
         _rhs_one(x[i], f_cmd[i], par, out[i])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _wrap(a):
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _room(base, delta, lo, hi, s):
     """Shrink s so that lo <= base + s delta <= hi for one rotor."""
     if delta > 1e-12:
@@ -100,7 +100,7 @@ def _room(base, delta, lo, hi, s):
     return s
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def mix(thrust, mx, my, mz, par, f):
     """Rotor forces from total thrust and moments, within limits: thrust, then roll/pitch, then yaw.
 
@@ -134,7 +134,7 @@ def mix(thrust, mx, my, mz, par, f):
     f[3] = min(max(b3 - sy * y, lo), hi)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def _stabilize_one(x, mode, vel_sp, pos_sp, yaw_sp, par, gains, f, att_sp):
     """Eq. 13-16 for one vehicle: rotor forces f (4,) and the commanded roll, pitch (att_sp)."""
     p, q, r = x[0], x[1], x[2]
@@ -182,7 +182,7 @@ def _stabilize_one(x, mode, vel_sp, pos_sp, yaw_sp, par, gains, f, att_sp):
     mix(thrust, mx, my, mz, par, f)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def stabilize(x, mode, vel_sp, pos_sp, yaw_sp, par, gains, f_out, att_out):
     """Rotor forces (N, 4) and commanded roll/pitch (N, 2) for every vehicle."""
     for i in range(x.shape[0]):
@@ -191,7 +191,7 @@ def stabilize(x, mode, vel_sp, pos_sp, yaw_sp, par, gains, f_out, att_out):
         )
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def advance(x, mode, vel_sp, pos_sp, yaw_sp, par, gains, dt, n_steps, f_out, att_out):
     """n_steps of (stabilizer, then RK4 with the forces held) for every vehicle, in place.
 
@@ -229,3 +229,17 @@ def advance(x, mode, vel_sp, pos_sp, yaw_sp, par, gains, dt, n_steps, f_out, att
                         f = min(max(f, par[FMIN]), par[FMAX])
                     xi[12 + k] = f
             xi[5] = _wrap(xi[5])
+
+
+@njit(cache=True, error_model="numpy")
+def world_velocity(x, out):
+    """World-frame (ENU) velocity of every vehicle from its body velocity (eq. 12j-12l)."""
+    for i in range(x.shape[0]):
+        phi, theta, psi = x[i, 3], x[i, 4], x[i, 5]
+        u, v, w = x[i, 6], x[i, 7], x[i, 8]
+        sf, cf = math.sin(phi), math.cos(phi)
+        st, ct = math.sin(theta), math.cos(theta)
+        sp, cp = math.sin(psi), math.cos(psi)
+        out[i, 0] = cp * ct * u + (cp * st * sf - sp * cf) * v + (cp * st * cf + sp * sf) * w
+        out[i, 1] = sp * ct * u + (sp * st * sf + cp * cf) * v + (sp * st * cf - cp * sf) * w
+        out[i, 2] = -st * u + ct * sf * v + ct * cf * w

@@ -18,7 +18,7 @@ from sitl_quad.controller import MODE_HOLD, MODE_VELOCITY, pack_gains
 from sitl_quad.errors import SitlError
 from sitl_quad.model import pack_model
 from sitl_quad.params import Airframe, ModelOptions, StabilizerGains
-from sitl_quad.state import EULER, POS, ROTORS, STATE_DIM, hover_states, velocity_enu
+from sitl_quad.state import EULER, POS, ROTORS, STATE_DIM, hover_states
 
 DEFAULT_RATE_HZ = 400.0
 
@@ -120,7 +120,9 @@ class Fleet:
     @property
     def vel_enu_mps(self) -> np.ndarray:
         """World velocities (N, 3), m/s."""
-        return velocity_enu(self.x)
+        out = np.empty((self.n, 3))
+        k.world_velocity(self.x, out)
+        return out
 
     @property
     def euler_rad(self) -> np.ndarray:

@@ -63,3 +63,34 @@ def test_unknown_scenario_name():
     out = _swarm("demo", "--scenario", "case9")
     assert out.returncode == 2
     assert "case9" in out.stderr
+
+
+def test_scenario_run_writes_trajectory_and_summary(tmp_path):
+    import json
+
+    import numpy as np
+
+    out = _swarm("scenario", "run", "case5", "--out", str(tmp_path / "run"))
+    assert out.returncode == 0, out.stderr
+    assert "real-time factor" in out.stdout
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["backend"] == "quad"
+    assert summary["distance_to_goal_m"] < 1.0
+    data = np.load(tmp_path / "run" / "trajectory.npz")
+    assert data["pos_enu_m"].shape == (801, 3, 3)  # 40 s at 20 Hz, and the start
+    assert data["rotor_n"].shape == (801, 3, 4)
+    assert not list((tmp_path / "run").glob("*.part"))
+
+
+def test_scenario_run_point_mass_and_norm_override():
+    out = _swarm("scenario", "run", "case2", "--backend", "point-mass", "--saturation", "norm")
+    assert out.returncode == 0, out.stderr
+    line = next(x for x in out.stdout.splitlines() if "off the straight line" in x)
+    assert float(line.split()[4]) < 1.0
+
+
+def test_scenario_reproduce_prints_every_case():
+    out = _swarm("scenario", "reproduce")
+    assert out.returncode == 0, out.stderr
+    for case in ("I:", "II-a", "II-b", "II-c", "III", "IV-a", "IV-b", "V-a", "V-b", "Rec. 5"):
+        assert f"| {case}" in out.stdout

@@ -151,7 +151,7 @@ def test_case3_same_horizontal_start_new_heights_and_paper_goal():
 
 
 @pytest.mark.parametrize(("name", "normal"), [("case4", False), ("case4_normal", True)])
-def test_case4_two_point_threats_near_the_path(name, normal):
+def test_case4_two_small_threats_near_the_path(name, normal):
     s = load_scenario(name)
     assert s.params.obstacle.normal_enabled is normal
     assert (s.params.gains.k_x_max, s.params.gains.k_y_max) == (0.3, 0.3)
@@ -161,7 +161,7 @@ def test_case4_two_point_threats_near_the_path(name, normal):
     length = np.linalg.norm(path)
     for shape in s.obstacles.shapes:
         assert isinstance(shape, Sphere)
-        assert shape.radius_m == 0.0
+        assert 0.0 < shape.radius_m < 5.0  # small, but with a surface to stay out of
         rel = shape.centre_enu_m - start
         along = rel @ path / length
         assert 0.0 < along < length  # between start and goal
@@ -243,7 +243,7 @@ def test_minimal_file_takes_every_default(tmp_path):
     s = load_scenario(write(tmp_path, MINIMAL, "tiny.toml"))
     assert s.name == "tiny"
     assert s.description == ""
-    assert s.dt_s == 0.02
+    assert s.dt_s == 0.05
     assert s.params == SwarmParams()
     np.testing.assert_array_equal(s.goal.position_enu_m, np.zeros(3))
     assert len(s.obstacles) == 0

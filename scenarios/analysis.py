@@ -1,0 +1,173 @@
+"""Figures of merit of a run, the quantities the paper's Cases I-V are judged by.
+
+Definitions (each used by the acceptance tests and printed by ``swarm scenario run``):
+
+- formation error at a sample: max |d_ij - delta| over the pairs within
+  communication range (NaN when no pair is in range);
+- time to formation: the first sample from which the formation error stays
+  below 5% of delta until the end ("settled", not "touched once");
+- time to goal: the first sample from which the swarm centre stays within
+  1 m of the goal until the end;
+- centre drift: the largest distance of the centre from where it started;
+- J_ij: eq. 4 for pairs in range, b c / 2 for pairs out of range (Fig. 12c);
+- path turning: the summed absolute change of each agent's horizontal
+  heading, sampled at the control rate while it flies faster than 0.5 m/s,
+  averaged over agents, rad; a smoother path turns less;
+- deviation from the straight line: the largest distance of the centre from
+  the straight line between its start and the goal, m.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+
+from scenarios.trajectory import Trajectory
+from swarm_core import ObstacleSet, SwarmParams
+from swarm_core.obstacles import surface_geometry
+from swarm_core.potential import pair_potential
+
+FORMATION_TOLERANCE = 0.05
+"""Formation reached when every in-range pair is within this fraction of delta."""
+GOAL_TOLERANCE_M = 1.0
+"""Goal reached when the centre is within this distance, m."""
+MOVING_MPS = 0.5
+"""Speed above which an agent's heading is defined for the path-turning measure, m/s."""
+
+
+def pairs(n: int) -> np.ndarray:
+    """Unordered index pairs (P, 2), i < j, in the order used by the pair series below."""
+    return np.array(list(itertools.combinations(range(n), 2)), dtype=int).reshape(-1, 2)
+
+
+def pair_distances(tr: Trajectory) -> np.ndarray:
+    """Distances of every pair at every sample, (T, P), m."""
+    p = pairs(tr.n)
+    return np.linalg.norm(tr.pos_enu_m[:, p[:, 0]] - tr.pos_enu_m[:, p[:, 1]], axis=2)
+
+
+def in_range(tr: Trajectory, params: SwarmParams) -> np.ndarray:
+    """Which pairs hear each other at each sample, (T, P)."""
+    d = pair_distances(tr)
+    r = params.sensing.comm_range_m
+    return np.ones(d.shape, dtype=bool) if r is None else d <= r
+
+
+def pair_potential_series(tr: Trajectory, params: SwarmParams) -> np.ndarray:
+    """J_ij of every pair at every sample, b c / 2 when out of range, (T, P)."""
+    j = pair_potential(pair_distances(tr), params.potential)
+    return np.where(in_range(tr, params), j, params.potential.out_of_range_potential)
+
+
+def formation_error_series(tr: Trajectory, params: SwarmParams) -> np.ndarray:
+    """max |d_ij - delta| over in-range pairs at each sample, (T,), m; NaN with none in range."""
+    err = np.abs(pair_distances(tr) - params.potential.delta_m)
+    err = np.where(in_range(tr, params), err, -np.inf)
+    out = err.max(axis=1, initial=-np.inf)
+    return np.where(np.isfinite(out), out, np.nan)
+
+
+def settled_time(t_s: np.ndarray, ok: np.ndarray) -> float:
+    """First time from which ``ok`` holds to the end; NaN if it does not hold at the end."""
+    if ok.size == 0 or not ok[-1]:
+        return math.nan
+    bad = np.flatnonzero(~ok)
+    return float(t_s[0] if bad.size == 0 else t_s[bad[-1] + 1])
+
+
+def time_to_formation(tr: Trajectory, params: SwarmParams) -> float:
+    """Settled time of the formation error below 5% of delta, s (NaN if never)."""
+    err = formation_error_series(tr, params)
+    limit = FORMATION_TOLERANCE * params.potential.delta_m
+    return settled_time(tr.t_s, np.nan_to_num(err, nan=np.inf) < limit)
+
+
+def time_to_goal(tr: Trajectory, goal_enu_m: np.ndarray) -> float:
+    """Settled time of the centre within 1 m of the goal, s (NaN if never)."""
+    dist = np.linalg.norm(tr.centre_enu_m - goal_enu_m, axis=1)
+    return settled_time(tr.t_s, dist < GOAL_TOLERANCE_M)
+
+
+def centre_drift_m(tr: Trajectory) -> float:
+    """Largest distance of the centre from its start, m."""
+    c = tr.centre_enu_m
+    return float(np.linalg.norm(c - c[0], axis=1).max())
+
+
+def min_obstacle_distance_m(tr: Trajectory, obstacles: ObstacleSet) -> float:
+    """Closest any agent came to any obstacle's surface over the run, m (negative: inside)."""
+    if len(obstacles) == 0:
+        return math.inf
+    d, _ = surface_geometry(tr.pos_enu_m.reshape(-1, 3), obstacles)
+    return float(d.min())
+
+
+def path_turning_rad(tr: Trajectory) -> float:
+    """Mean over agents of the summed absolute horizontal heading change while moving, rad."""
+    v = tr.vel_enu_mps[..., :2]
+    heading = np.arctan2(v[..., 1], v[..., 0])
+    moving = np.linalg.norm(v, axis=-1) > MOVING_MPS
+    turn = np.abs(np.angle(np.exp(1j * np.diff(heading, axis=0))))
+    both = moving[1:] & moving[:-1]
+    return float(np.where(both, turn, 0.0).sum(axis=0).mean())
+
+
+def max_line_deviation_m(tr: Trajectory, goal_enu_m: np.ndarray) -> float:
+    """Largest distance of the centre from the straight line from its start to the goal, m."""
+    c = tr.centre_enu_m
+    axis = goal_enu_m - c[0]
+    length = np.linalg.norm(axis)
+    if length == 0.0:
+        return float(np.linalg.norm(c - c[0], axis=1).max())
+    u = axis / length
+    rel = c - c[0]
+    return float(np.linalg.norm(rel - np.outer(rel @ u, u), axis=1).max())
+
+
+def altitude_time(tr: Trajectory, goal_enu_m: np.ndarray) -> float:
+    """Settled time of every agent within 1 m of the goal altitude, s."""
+    ok = np.all(np.abs(tr.pos_enu_m[..., 2] - goal_enu_m[2]) < GOAL_TOLERANCE_M, axis=1)
+    return settled_time(tr.t_s, ok)
+
+
+def horizontal_goal_time(tr: Trajectory, goal_enu_m: np.ndarray) -> float:
+    """Settled time of the centre within 1 m of the goal horizontally, s."""
+    dist = np.linalg.norm(tr.centre_enu_m[:, :2] - goal_enu_m[:2], axis=1)
+    return settled_time(tr.t_s, dist < GOAL_TOLERANCE_M)
+
+
+def summary(tr: Trajectory, params: SwarmParams, goal_enu_m, obstacles: ObstacleSet) -> dict:
+    """The headline figures of a run, as plain floats (JSON-ready; NaN and inf as None)."""
+    goal = np.asarray(goal_enu_m, dtype=float)
+    err = formation_error_series(tr, params)
+    j = pair_potential_series(tr, params)
+    d = pair_distances(tr)
+    figures = {
+        "duration_s": float(tr.t_s[-1]),
+        "agents": tr.n,
+        "delta_m": params.potential.delta_m,
+        "centre_final_enu_m": [float(x) for x in tr.centre_enu_m[-1]],
+        "distance_to_goal_m": float(np.linalg.norm(tr.centre_enu_m[-1] - goal)),
+        "formation_error_final_m": float(err[-1]),
+        "time_to_formation_s": time_to_formation(tr, params),
+        "time_to_goal_s": time_to_goal(tr, goal),
+        "centre_drift_m": centre_drift_m(tr),
+        "min_separation_m": float(d.min()) if d.size else math.inf,
+        "final_pair_distances_m": [float(x) for x in d[-1]],
+        "mean_pair_potential": float(j.mean()) if j.size else math.nan,
+        "min_obstacle_distance_m": min_obstacle_distance_m(tr, obstacles),
+        "path_turning_rad": path_turning_rad(tr),
+        "max_line_deviation_m": max_line_deviation_m(tr, goal),
+        "max_speed_mps": float(np.linalg.norm(tr.vel_enu_mps, axis=2).max()),
+    }
+    return {k: _plain(v) for k, v in figures.items()}
+
+
+def _plain(value):
+    if isinstance(value, list):
+        return [_plain(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value

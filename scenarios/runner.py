@@ -1,0 +1,188 @@
+"""The closed-loop scenario runner: the swarm laws flying a vehicle backend at a fixed rate.
+
+The loop is the paper's Figure 7 as a ground station runs it: every control
+period it reads each vehicle's position and velocity, computes the swarm
+command (swarm_core: eq. 5, 7, 8, 9-11, 18, 19, with the sensing limits), sends
+it, and lets the vehicles fly it for one period (zero-order hold). Backends:
+
+- ``quad``: the nonlinear quadrotor and its stabilizer (sitl_quad) at 400 Hz;
+- ``point-mass``: perfect velocity tracking, for checking the laws alone.
+
+There is no randomness anywhere in the loop, so a run is a pure function of
+the scenario and the options: the same inputs give the same arrays, bit for bit.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+
+from scenarios.errors import ScenarioError
+from scenarios.schema import Scenario
+from scenarios.trajectory import Trajectory
+from sitl_quad import Airframe, Fleet, ModelOptions, StabilizerGains
+from swarm_core import Goal, ObstacleSet, SwarmParams, SwarmState, swarm_command
+
+BACKENDS = ("quad", "point-mass")
+DEFAULT_CONTROL_RATE_HZ = 20.0
+
+
+class Backend(Protocol):
+    """What the runner needs from simulated vehicles."""
+
+    def read(self) -> tuple[np.ndarray, np.ndarray]:
+        """Positions and world velocities, each (N, 3)."""
+
+    def command(self, vel_enu_mps: np.ndarray) -> None:
+        """Hold these velocity setpoints from now on."""
+
+    def fly(self, dt_s: float) -> None:
+        """Advance the vehicles by ``dt_s``."""
+
+
+class PointMassBackend:
+    """Agents that fly exactly the velocity they are told: r += v dt."""
+
+    def __init__(self, pos_enu_m: np.ndarray) -> None:
+        self._pos = np.array(pos_enu_m, dtype=float)
+        self._vel = np.zeros_like(self._pos)
+
+    def read(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._pos.copy(), self._vel.copy()
+
+    def command(self, vel_enu_mps: np.ndarray) -> None:
+        self._vel = np.array(vel_enu_mps, dtype=float)
+
+    def fly(self, dt_s: float) -> None:
+        self._pos += self._vel * dt_s
+
+
+class QuadBackend:
+    """The nonlinear quadrotor fleet of sitl_quad, starting in hover, nose east."""
+
+    def __init__(
+        self,
+        pos_enu_m: np.ndarray,
+        *,
+        airframe: Airframe | None = None,
+        options: ModelOptions | None = None,
+        gains: StabilizerGains | None = None,
+    ) -> None:
+        self.fleet = Fleet(pos_enu_m, 0.0, airframe=airframe, options=options, gains=gains)
+
+    def read(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.fleet.pos_enu_m, self.fleet.vel_enu_mps
+
+    def command(self, vel_enu_mps: np.ndarray) -> None:
+        self.fleet.command_velocity(vel_enu_mps)
+
+    def fly(self, dt_s: float) -> None:
+        steps = round(dt_s / self.fleet.dt_s)
+        if abs(steps * self.fleet.dt_s - dt_s) > 1e-9:
+            raise ScenarioError(
+                f"control period {dt_s} s is not a whole number of physics steps "
+                f"({self.fleet.dt_s} s)"
+            )
+        self.fleet.step(steps)
+
+
+def fly(
+    backend: Backend,
+    ids: np.ndarray,
+    goal: Goal,
+    params: SwarmParams,
+    obstacles: ObstacleSet,
+    *,
+    duration_s: float,
+    control_rate_hz: float = DEFAULT_CONTROL_RATE_HZ,
+) -> Trajectory:
+    """Run the closed loop for ``duration_s`` at ``control_rate_hz``; one sample per period."""
+    if not (np.isfinite(duration_s) and duration_s > 0):
+        raise ScenarioError(f"duration_s must be a positive number, got {duration_s}")
+    if not (np.isfinite(control_rate_hz) and control_rate_hz > 0):
+        raise ScenarioError(f"control_rate_hz must be a positive number, got {control_rate_hz}")
+    dt_s = 1.0 / control_rate_hz
+    steps = round(duration_s * control_rate_hz)
+    if steps < 1 or abs(steps * dt_s - duration_s) > 1e-9 * max(1.0, duration_s):
+        raise ScenarioError(
+            f"duration_s = {duration_s} is not a whole number of control periods ({dt_s} s)"
+        )
+    n = int(np.asarray(ids).shape[0])
+    valid = np.ones(n, dtype=bool)
+    shape3 = (steps + 1, n, 3)
+    rec = {
+        name: np.zeros(shape3)
+        for name in ("pos", "vel", "cmd", "outer", "r_pot", "obstacle", "normal")
+    }
+    k_pot = np.zeros((steps + 1, n))
+    n_nb = np.zeros((steps + 1, n), dtype=np.int64)
+    quad = isinstance(backend, QuadBackend)
+    euler = np.zeros(shape3) if quad else None
+    rotors = np.zeros((steps + 1, n, 4)) if quad else None
+    for k in range(steps + 1):
+        pos, vel = backend.read()
+        c = swarm_command(SwarmState(ids, pos, vel, valid), goal, params, obstacles)
+        rec["pos"][k], rec["vel"][k], rec["cmd"][k] = pos, vel, c.vel_cmd_enu_mps
+        rec["outer"][k], rec["r_pot"][k] = c.outer_enu_mps, c.r_pot_enu_mps
+        rec["obstacle"][k], rec["normal"][k] = c.obstacle_enu_mps, c.normal_enu_mps
+        k_pot[k], n_nb[k] = c.k_pot, c.n_neighbours
+        if quad:
+            euler[k] = backend.fleet.euler_rad
+            rotors[k] = backend.fleet.forces_n
+        if k < steps:
+            backend.command(c.vel_cmd_enu_mps)
+            backend.fly(dt_s)
+    return Trajectory(
+        ids=np.asarray(ids).copy(),
+        t_s=np.arange(steps + 1) * dt_s,
+        pos_enu_m=rec["pos"],
+        vel_enu_mps=rec["vel"],
+        cmd_enu_mps=rec["cmd"],
+        outer_enu_mps=rec["outer"],
+        r_pot_enu_mps=rec["r_pot"],
+        obstacle_enu_mps=rec["obstacle"],
+        normal_enu_mps=rec["normal"],
+        k_pot=k_pot,
+        n_neighbours=n_nb,
+        euler_rad=euler,
+        rotor_n=rotors,
+    )
+
+
+def make_backend(
+    name: str,
+    pos_enu_m: np.ndarray,
+    *,
+    airframe: Airframe | None = None,
+    options: ModelOptions | None = None,
+    gains: StabilizerGains | None = None,
+) -> Backend:
+    """A backend by name: ``quad`` or ``point-mass``."""
+    if name == "quad":
+        return QuadBackend(pos_enu_m, airframe=airframe, options=options, gains=gains)
+    if name == "point-mass":
+        return PointMassBackend(pos_enu_m)
+    raise ScenarioError(f"unknown backend {name!r}; choose one of {', '.join(BACKENDS)}")
+
+
+def run_scenario(
+    scenario: Scenario,
+    *,
+    backend: str = "quad",
+    params: SwarmParams | None = None,
+    control_rate_hz: float | None = None,
+    duration_s: float | None = None,
+    options: ModelOptions | None = None,
+) -> Trajectory:
+    """Fly a loaded scenario; ``params`` and the rates override the file's for experiments."""
+    rate = control_rate_hz if control_rate_hz is not None else 1.0 / scenario.dt_s
+    return fly(
+        make_backend(backend, scenario.state.pos_enu_m, options=options),
+        scenario.state.ids,
+        scenario.goal,
+        params if params is not None else scenario.params,
+        scenario.obstacles,
+        duration_s=duration_s if duration_s is not None else scenario.duration_s,
+        control_rate_hz=rate,
+    )

@@ -1,0 +1,71 @@
+"""The time series a scenario run leaves behind, whatever the vehicle backend.
+
+One sample per control period (the ground station's rate): what each agent
+knew, what it was commanded, and where it went. Saved as one ``.npz`` file of
+named arrays, loadable with plain numpy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import numpy as np
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Trajectory:
+    """Sampled run of N agents over T control periods (mission frame ENU)."""
+
+    ids: np.ndarray
+    """Agent ids, (N,)."""
+    t_s: np.ndarray
+    """Sample times, (T,), s; the command at t_s[k] is held until t_s[k + 1]."""
+    pos_enu_m: np.ndarray
+    """Positions, (T, N, 3), m."""
+    vel_enu_mps: np.ndarray
+    """Velocities flown (world frame), (T, N, 3), m/s."""
+    cmd_enu_mps: np.ndarray
+    """Velocity commands sent, (T, N, 3), m/s."""
+    outer_enu_mps: np.ndarray
+    """Outer-loop part of the command (eq. 18, 19, 15a), (T, N, 3), m/s."""
+    r_pot_enu_mps: np.ndarray
+    """Aggregation steering of eq. 5 (before k_pot), (T, N, 3), m/s."""
+    obstacle_enu_mps: np.ndarray
+    """Obstacle repulsion of eq. 7, (T, N, 3), m/s."""
+    normal_enu_mps: np.ndarray
+    """Normal evasive term of eq. 8, (T, N, 3), m/s."""
+    k_pot: np.ndarray
+    """Swarm gain of eq. 9, (T, N)."""
+    n_neighbours: np.ndarray
+    """Agents heard, (T, N)."""
+    euler_rad: np.ndarray | None = None
+    """Roll, pitch, yaw of the model (quadrotor backend only), (T, N, 3), rad."""
+    rotor_n: np.ndarray | None = None
+    """Rotor thrusts F1..F4 (quadrotor backend only), (T, N, 4), N."""
+
+    @property
+    def n(self) -> int:
+        """Number of agents."""
+        return int(self.ids.shape[0])
+
+    @property
+    def centre_enu_m(self) -> np.ndarray:
+        """True swarm centre (mean position), (T, 3), m."""
+        return self.pos_enu_m.mean(axis=1)
+
+    def save_npz(self, path: Path) -> Path:
+        """Write every array to ``path`` (.npz), atomically: a crash leaves no half file."""
+        path = Path(path)
+        tmp = path.with_name(path.name + ".part")
+        arrays = {f.name: getattr(self, f.name) for f in fields(self)}
+        with tmp.open("wb") as fh:
+            np.savez_compressed(fh, **{k: v for k, v in arrays.items() if v is not None})
+        tmp.replace(path)
+        return path
+
+    @classmethod
+    def load_npz(cls, path: Path) -> Trajectory:
+        """Read a file written by :meth:`save_npz`."""
+        with np.load(Path(path)) as data:
+            return cls(**{f.name: data[f.name] for f in fields(cls) if f.name in data})
