@@ -114,7 +114,17 @@ def _run(args: argparse.Namespace) -> int:
     print(f"  path turning          {_fmt(fig['path_turning_rad'], 'rad')} per agent")
     print(f"  off the straight line {_fmt(fig['max_line_deviation_m'], 'm')} (centre)")
     if out is not None:
-        tr.save_npz(out / "trajectory.npz")
+        from scenarios import analysis
+
+        tr.save_npz(
+            out / "trajectory.npz",
+            extra={
+                "centre_enu_m": tr.centre_enu_m,
+                "pairs": analysis.pairs(tr.n),
+                "pair_potential": analysis.pair_potential_series(tr, params),
+                "formation_error_m": analysis.formation_error_series(tr, params),
+            },
+        )
         tmp = out / "summary.json.part"
         tmp.write_text(json.dumps(fig, indent=2) + "\n")
         tmp.replace(out / "summary.json")

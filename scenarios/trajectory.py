@@ -54,11 +54,18 @@ class Trajectory:
         """True swarm centre (mean position), (T, 3), m."""
         return self.pos_enu_m.mean(axis=1)
 
-    def save_npz(self, path: Path) -> Path:
-        """Write every array to ``path`` (.npz), atomically: a crash leaves no half file."""
+    def save_npz(self, path: Path, extra: dict[str, np.ndarray] | None = None) -> Path:
+        """Write every array (and ``extra`` derived ones) to ``path`` (.npz), atomically.
+
+        Written to a ``.part`` file and renamed, so a crash leaves no half file.
+        """
         path = Path(path)
         tmp = path.with_name(path.name + ".part")
         arrays = {f.name: getattr(self, f.name) for f in fields(self)}
+        clash = set(extra or {}) & set(arrays)
+        if clash:
+            raise ValueError(f"extra arrays would overwrite fields: {sorted(clash)}")
+        arrays.update(extra or {})
         with tmp.open("wb") as fh:
             np.savez_compressed(fh, **{k: v for k, v in arrays.items() if v is not None})
         tmp.replace(path)

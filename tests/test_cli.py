@@ -79,6 +79,10 @@ def test_scenario_run_writes_trajectory_and_summary(tmp_path):
     data = np.load(tmp_path / "run" / "trajectory.npz")
     assert data["pos_enu_m"].shape == (801, 3, 3)  # 40 s at 20 Hz, and the start
     assert data["rotor_n"].shape == (801, 3, 4)
+    assert data["pair_potential"].shape == (801, 3)  # J_ij per pair, b c / 2 out of range
+    assert data["pairs"].tolist() == [[0, 1], [0, 2], [1, 2]]
+    assert data["centre_enu_m"].shape == (801, 3)
+    assert data["k_pot"].shape == (801, 3)
     assert not list((tmp_path / "run").glob("*.part"))
 
 
