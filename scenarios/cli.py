@@ -76,8 +76,8 @@ def _run(args: argparse.Namespace) -> int:
     import time
     from pathlib import Path
 
+    from gcs.analysis import summary
     from scenarios import load_scenario
-    from scenarios.analysis import summary
     from scenarios.runner import run_scenario
 
     s = load_scenario(args.scenario)
@@ -114,7 +114,7 @@ def _run(args: argparse.Namespace) -> int:
     print(f"  path turning          {_fmt(fig['path_turning_rad'], 'rad')} per agent")
     print(f"  off the straight line {_fmt(fig['max_line_deviation_m'], 'm')} (centre)")
     if out is not None:
-        from scenarios import analysis
+        from gcs import analysis
 
         tr.save_npz(
             out / "trajectory.npz",

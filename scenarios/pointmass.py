@@ -9,10 +9,10 @@ point-mass references do. A thin front to :func:`scenarios.runner.fly`.
 
 from __future__ import annotations
 
+from gcs.trajectory import Trajectory
 from scenarios.errors import ScenarioError
 from scenarios.runner import PointMassBackend, fly
 from scenarios.schema import Scenario
-from scenarios.trajectory import Trajectory
 from swarm_core import Goal, ObstacleSet, SwarmParams, SwarmState
 
 

@@ -15,9 +15,9 @@ import math
 
 import numpy as np
 
-from scenarios import analysis as an
+from gcs import analysis as an
+from gcs.trajectory import Trajectory
 from scenarios.schema import Scenario, load_scenario
-from scenarios.trajectory import Trajectory
 from swarm_core import SwarmParams
 from swarm_core.obstacles import surface_geometry
 

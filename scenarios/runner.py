@@ -18,9 +18,9 @@ from typing import Protocol
 
 import numpy as np
 
+from gcs.trajectory import Trajectory
 from scenarios.errors import ScenarioError
 from scenarios.schema import Scenario
-from scenarios.trajectory import Trajectory
 from sitl_quad import Airframe, Fleet, ModelOptions, StabilizerGains
 from swarm_core import Goal, ObstacleSet, SwarmParams, SwarmState, swarm_command
 

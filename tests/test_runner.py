@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
+from gcs.trajectory import Trajectory
 from scenarios import ScenarioError, load_scenario
 from scenarios.runner import PointMassBackend, fly, make_backend, run_scenario
-from scenarios.trajectory import Trajectory
 from swarm_core import Goal, ObstacleSet, SwarmParams
 
 
