@@ -23,7 +23,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     run.add_argument("scenario", help="name (case2) or path to a .toml file")
     run.add_argument("--backend", choices=_BACKENDS, default="quad", help="default: quad")
-    run.add_argument("--out", metavar="DIR", help="write trajectory.npz and summary.json here")
+    run.add_argument(
+        "--out", metavar="DIR", help="record run.mcap (open it in Foxglove) and summary.json here"
+    )
+    run.add_argument(
+        "--npz", action="store_true", help="with --out, also write the arrays as trajectory.npz"
+    )
+    run.add_argument(
+        "--duration", type=float, metavar="S", help="simulated seconds (default: the file's)"
+    )
     run.add_argument(
         "--saturation", choices=("per_axis", "norm"), help="override the file's saturation mode"
     )
@@ -78,6 +86,7 @@ def _run(args: argparse.Namespace) -> int:
 
     from gcs.analysis import summary
     from scenarios import load_scenario
+    from scenarios.record import recorded_run
     from scenarios.runner import run_scenario
 
     s = load_scenario(args.scenario)
@@ -86,17 +95,23 @@ def _run(args: argparse.Namespace) -> int:
         params = dataclasses.replace(
             params, saturation=dataclasses.replace(params.saturation, mode=args.saturation)
         )
+    duration_s = args.duration if args.duration is not None else s.duration_s
     out = Path(args.out) if args.out else None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)  # fail before flying, not after
     start = time.perf_counter()
-    tr = run_scenario(s, backend=args.backend, params=params)
+    if out is None:
+        tr = run_scenario(s, backend=args.backend, params=params, duration_s=duration_s)
+    else:
+        tr = recorded_run(
+            s, out / "run.mcap", backend=args.backend, params=params, duration_s=duration_s
+        )
     wall_s = time.perf_counter() - start
     fig = summary(tr, params, s.goal.position_enu_m, s.obstacles)
     fig.update(scenario=s.name, backend=args.backend, saturation=params.saturation.mode)
     fig["wall_s"] = wall_s
-    print(f"{s.name}: {s.state.n} agents, {args.backend} backend, {s.duration_s:g} s simulated")
-    print(f"  real-time factor      {s.duration_s / wall_s:.0f}x ({wall_s:.2f} s wall)")
+    print(f"{s.name}: {s.state.n} agents, {args.backend} backend, {duration_s:g} s simulated")
+    print(f"  real-time factor      {duration_s / wall_s:.0f}x ({wall_s:.2f} s wall)")
     print(f"  centre at the end     {_fmt(fig['centre_final_enu_m'], 'm')}")
     print(f"  goal                  {_fmt(s.goal.position_enu_m.tolist(), 'm')}")
     print(f"  distance to goal      {_fmt(fig['distance_to_goal_m'], 'm')}")
@@ -114,19 +129,20 @@ def _run(args: argparse.Namespace) -> int:
     print(f"  path turning          {_fmt(fig['path_turning_rad'], 'rad')} per agent")
     print(f"  off the straight line {_fmt(fig['max_line_deviation_m'], 'm')} (centre)")
     if out is not None:
-        from gcs import analysis
-
-        tr.save_npz(
-            out / "trajectory.npz",
-            extra={
-                "centre_enu_m": tr.centre_enu_m,
-                "pairs": analysis.pairs(tr.n),
-                "pair_potential": analysis.pair_potential_series(tr, params),
-                "formation_error_m": analysis.formation_error_series(tr, params),
-            },
-        )
         tmp = out / "summary.json.part"
         tmp.write_text(json.dumps(fig, indent=2) + "\n")
         tmp.replace(out / "summary.json")
-        print(f"  wrote                 {out / 'trajectory.npz'}, {out / 'summary.json'}")
+        if args.npz:
+            from gcs import analysis
+
+            tr.save_npz(
+                out / "trajectory.npz",
+                extra={
+                    "centre_enu_m": tr.centre_enu_m,
+                    "pairs": analysis.pairs(tr.n),
+                    "pair_potential": analysis.pair_potential_series(tr, params),
+                    "formation_error_m": analysis.formation_error_series(tr, params),
+                },
+            )
+        print(f"  wrote                 {out / 'run.mcap'}, {out / 'summary.json'}")
     return 0

@@ -14,6 +14,7 @@ the scenario and the options: the same inputs give the same arrays, bit for bit.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
@@ -22,7 +23,8 @@ from gcs.trajectory import Trajectory
 from scenarios.errors import ScenarioError
 from scenarios.schema import Scenario
 from sitl_quad import Airframe, Fleet, ModelOptions, StabilizerGains
-from swarm_core import Goal, ObstacleSet, SwarmParams, SwarmState, swarm_command
+from swarm_core import Goal, ObstacleSet, SwarmCommand, SwarmParams, SwarmState, swarm_command
+from swarm_core.frames import quat_enu_flu
 
 BACKENDS = ("quad", "point-mass")
 DEFAULT_CONTROL_RATE_HZ = 20.0
@@ -40,6 +42,13 @@ class Backend(Protocol):
     def fly(self, dt_s: float) -> None:
         """Advance the vehicles by ``dt_s``."""
 
+    def attitude_wxyz(self) -> np.ndarray:
+        """Attitude quaternions (N, 4), [w, x, y, z], body FLU in world ENU."""
+
+
+Observer = Callable[[float, np.ndarray, np.ndarray, np.ndarray, SwarmCommand], None]
+"""Called every control tick with (t_s, positions, velocities, attitudes, command)."""
+
 
 class PointMassBackend:
     """Agents that fly exactly the velocity they are told: r += v dt."""
@@ -56,6 +65,12 @@ class PointMassBackend:
 
     def fly(self, dt_s: float) -> None:
         self._pos += self._vel * dt_s
+
+    def attitude_wxyz(self) -> np.ndarray:
+        """Points have no attitude: the identity, nose east."""
+        q = np.zeros((self._pos.shape[0], 4))
+        q[:, 0] = 1.0
+        return q
 
 
 class QuadBackend:
@@ -86,6 +101,10 @@ class QuadBackend:
             )
         self.fleet.step(steps)
 
+    def attitude_wxyz(self) -> np.ndarray:
+        e = self.fleet.euler_rad
+        return quat_enu_flu(e[:, 0], e[:, 1], e[:, 2])
+
 
 def fly(
     backend: Backend,
@@ -96,8 +115,13 @@ def fly(
     *,
     duration_s: float,
     control_rate_hz: float = DEFAULT_CONTROL_RATE_HZ,
+    observer: Observer | None = None,
 ) -> Trajectory:
-    """Run the closed loop for ``duration_s`` at ``control_rate_hz``; one sample per period."""
+    """Run the closed loop for ``duration_s`` at ``control_rate_hz``; one sample per period.
+
+    ``observer`` (the telemetry recorder) sees every tick as it happens, so a
+    run killed half way has already left its record.
+    """
     if not (np.isfinite(duration_s) and duration_s > 0):
         raise ScenarioError(f"duration_s must be a positive number, got {duration_s}")
     if not (np.isfinite(control_rate_hz) and control_rate_hz > 0):
@@ -130,6 +154,8 @@ def fly(
         if quad:
             euler[k] = backend.fleet.euler_rad
             rotors[k] = backend.fleet.forces_n
+        if observer is not None:
+            observer(k * dt_s, pos, vel, backend.attitude_wxyz(), c)
         if k < steps:
             backend.command(c.vel_cmd_enu_mps)
             backend.fly(dt_s)
@@ -174,6 +200,7 @@ def run_scenario(
     control_rate_hz: float | None = None,
     duration_s: float | None = None,
     options: ModelOptions | None = None,
+    observer: Observer | None = None,
 ) -> Trajectory:
     """Fly a loaded scenario; ``params`` and the rates override the file's for experiments."""
     rate = control_rate_hz if control_rate_hz is not None else 1.0 / scenario.dt_s
@@ -185,4 +212,5 @@ def run_scenario(
         scenario.obstacles,
         duration_s=duration_s if duration_s is not None else scenario.duration_s,
         control_rate_hz=rate,
+        observer=observer,
     )

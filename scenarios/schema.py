@@ -11,6 +11,7 @@ Layout (all positions ENU: x east, y north, z up, metres)::
     [gains]      -> swarm_core.GainParams
     [saturation] -> swarm_core.SaturationParams
     [goal]       -> swarm_core.Goal (position_enu_m, velocity_enu_mps)
+    [home]       -> gcs.geo.Home (lat_deg, lon_deg, alt_m; default ArduPilot's SITL field)
     [[obstacles]] shape = "sphere" | "cylinder" | "box", plus that shape's fields
     [agents]     positions_enu_m = [[x, y, z], ...] (required), ids (default 1..N)
 
@@ -40,6 +41,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from gcs.geo import Home
 from scenarios.errors import ScenarioError
 from swarm_core import (
     Box,
@@ -72,7 +74,7 @@ _PARAM_TABLES: dict[str, type] = {
 _SHAPES: dict[str, type] = {"sphere": Sphere, "cylinder": Cylinder, "box": Box}
 _RUN_KEYS = ("duration_s", "dt_s")
 _AGENT_KEYS = ("positions_enu_m", "ids")
-_TOP_KEYS = ("name", "description", "run", *_PARAM_TABLES, "goal", "obstacles", "agents")
+_TOP_KEYS = ("name", "description", "run", *_PARAM_TABLES, "goal", "home", "obstacles", "agents")
 _TOP = "top level"
 
 
@@ -98,6 +100,8 @@ class Scenario:
     """Parameters of the swarm laws."""
     goal: Goal
     """Goal of the swarm centre and path velocity."""
+    home: Home
+    """Where the mission frame's origin is on Earth (for maps and geodetic output)."""
     obstacles: ObstacleSet
     """Obstacles, in file order."""
     state: SwarmState
@@ -164,6 +168,7 @@ def _parse(doc: dict[str, Any], path: Path) -> Scenario:
         **{key: _build(cls, doc.get(key, {}), f"[{key}]") for key, cls in _PARAM_TABLES.items()}
     )
     goal = _build(Goal, doc.get("goal", {}), "[goal]")
+    home = _build(Home, doc.get("home", {}), "[home]")
     obstacles = ObstacleSet(_obstacles(doc.get("obstacles", [])))
     return Scenario(
         name=name,
@@ -173,6 +178,7 @@ def _parse(doc: dict[str, Any], path: Path) -> Scenario:
         dt_s=dt_s,
         params=params,
         goal=goal,
+        home=home,
         obstacles=obstacles,
         state=_agents(doc.get("agents", {})),
     )

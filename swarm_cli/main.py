@@ -13,7 +13,7 @@ import importlib
 import sys
 
 # Modules exposing register(subparsers); later packages append theirs.
-COMMAND_MODULES = ("swarm_cli.demo", "scenarios.cli")
+COMMAND_MODULES = ("swarm_cli.demo", "scenarios.cli", "gcs.cli")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -38,16 +38,21 @@ def main(argv: list[str] | None = None) -> int:
     except _user_errors() as err:
         print(f"swarm {args.command}: error: {err}", file=sys.stderr)
         return 2
+    except Exception as err:
+        if type(err).__name__ == "Terminated":  # SIGTERM: files were finished on the way out
+            return 143
+        raise
 
 
 def _user_errors() -> tuple[type[Exception], ...]:
     """The packages' error roots: bad input, reported in one line. Anything else is a bug
     and keeps its traceback."""
+    from gcs.errors import GcsError
     from scenarios.errors import ScenarioError
     from sitl_quad.errors import SitlError
     from swarm_core.errors import SwarmCoreError
 
-    return (ScenarioError, SitlError, SwarmCoreError)
+    return (GcsError, ScenarioError, SitlError, SwarmCoreError)
 
 
 if __name__ == "__main__":

@@ -202,3 +202,20 @@ def quat_enu_flu(phi_rad, theta_rad, psi_rad) -> np.ndarray:
 def quat_ned_frd(roll_rad, pitch_rad, yaw_rad) -> np.ndarray:
     """[w, x, y, z] of the FRD body in the NED world (MAVLink ATTITUDE_QUATERNION)."""
     return quat_from_rotmat(rot_ned_from_frd(roll_rad, pitch_rad, yaw_rad))
+
+
+def quat_x_to(direction) -> np.ndarray:
+    """Quaternions [w, x, y, z] (..., 4) of the shortest rotation taking +x onto ``direction``.
+
+    Foxglove draws an arrow along its pose's +x axis, so a velocity arrow needs
+    this rotation. A zero vector gives the identity; exactly -x, a half turn
+    about z.
+    """
+    d = np.asarray(direction, dtype=float)
+    norm = np.linalg.norm(d, axis=-1, keepdims=True)
+    u = d / np.where(norm > 0.0, norm, 1.0)
+    q = np.stack([1.0 + u[..., 0], np.zeros(u.shape[:-1]), -u[..., 2], u[..., 1]], axis=-1)
+    q = np.where((norm > 0.0), q, np.array([1.0, 0.0, 0.0, 0.0]))
+    back = (1.0 + u[..., 0] < 1e-12)[..., None] & (norm > 0.0)
+    q = np.where(back, np.array([0.0, 0.0, 0.0, 1.0]), q)
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)

@@ -70,7 +70,7 @@ def test_scenario_run_writes_trajectory_and_summary(tmp_path):
 
     import numpy as np
 
-    out = _swarm("scenario", "run", "case5", "--out", str(tmp_path / "run"))
+    out = _swarm("scenario", "run", "case5", "--out", str(tmp_path / "run"), "--npz")
     assert out.returncode == 0, out.stderr
     assert "real-time factor" in out.stdout
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
@@ -84,6 +84,7 @@ def test_scenario_run_writes_trajectory_and_summary(tmp_path):
     assert data["centre_enu_m"].shape == (801, 3)
     assert data["k_pot"].shape == (801, 3)
     assert not list((tmp_path / "run").glob("*.part"))
+    assert (tmp_path / "run" / "run.mcap").stat().st_size > 10_000
 
 
 def test_scenario_run_point_mass_and_norm_override():

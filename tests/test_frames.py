@@ -7,6 +7,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
+from swarm_core import frames
 from swarm_core.frames import (
     FRD_FROM_FLU,
     NED_FROM_ENU,
@@ -312,3 +313,12 @@ def test_shapes_and_broadcasting():
 def test_bad_shapes_raise(func, bad):
     with pytest.raises(ValueError, match="shape"):
         func(bad)
+
+
+def test_quat_x_to_points_x_along_the_direction():
+    rng = np.random.default_rng(3)
+    dirs = np.vstack([rng.normal(size=(50, 3)), [[-1.0, 0, 0], [0, 0, 1.0], [2.0, 0, 0]]])
+    rot = frames.rotmat_from_quat(frames.quat_x_to(dirs))
+    x_axis = rot[..., :, 0]
+    np.testing.assert_allclose(x_axis, dirs / np.linalg.norm(dirs, axis=1)[:, None], atol=1e-12)
+    np.testing.assert_allclose(frames.quat_x_to([0.0, 0.0, 0.0]), [1.0, 0.0, 0.0, 0.0])

@@ -1,0 +1,267 @@
+"""Swarm telemetry: what one control tick of the swarm becomes in the log.
+
+:class:`SwarmTelemetry` turns the state and commands of a tick into the
+topics of :mod:`gcs.recorder` (poses, transforms, map fixes, the 3D scene,
+metrics, per-vehicle commands) and notices events worth a line in
+``/events``: mission start, a vehicle joining or losing the swarm, arrival,
+and the end. The offline runner calls it now; the live ground station will
+call it the same way. Heavy, view-only topics (scene, map fixes) are written
+at a lower rate than the control loop; everything needed for review is
+written every tick.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from gcs import foxglove as fx
+from gcs.geo import Home, enu_to_geodetic
+from gcs.recorder import (
+    TOPIC_EVENTS,
+    TOPIC_METRICS,
+    TOPIC_MISSION,
+    TOPIC_POSES,
+    TOPIC_SCENE,
+    TOPIC_TF,
+    Recorder,
+    topic_command,
+    topic_fix,
+)
+from swarm_core import Box, Cylinder, Goal, ObstacleSet, Sphere, SwarmCommand, SwarmParams
+from swarm_core.frames import enu_to_ned
+from swarm_core.metrics import min_separation
+from swarm_core.neighbours import range_pairs
+from swarm_core.potential import pair_potential
+
+PAIR_LIMIT = 32
+"""Above this many vehicles, per-pair J_ij is left out of /swarm/metrics (N^2 numbers a tick)."""
+ARRIVAL_M = 1.0
+"""The centre within this distance of the goal counts as arrived, m."""
+
+_SHAPE_NAMES = {Sphere: "sphere", Cylinder: "cylinder", Box: "box"}
+
+
+def obstacle_records(obstacles: ObstacleSet) -> list[dict]:
+    """Obstacles as plain records: the shape name and the shape's fields."""
+    out = []
+    for s in obstacles.shapes:
+        fields = {f.name: getattr(s, f.name) for f in dataclasses.fields(s)}
+        out.append({"shape": _SHAPE_NAMES[type(s)], **fields})
+    return out
+
+
+def params_record(params: SwarmParams) -> dict:
+    """SwarmParams as nested plain dicts, field names as in the dataclasses."""
+    return {
+        f.name: {
+            g.name: getattr(getattr(params, f.name), g.name)
+            for g in dataclasses.fields(getattr(params, f.name))
+        }
+        for f in dataclasses.fields(params)
+    }
+
+
+class SwarmTelemetry:
+    """Writes the ticks of one mission into a :class:`Recorder`."""
+
+    def __init__(
+        self,
+        recorder: Recorder,
+        *,
+        ids,
+        params: SwarmParams,
+        goal: Goal,
+        obstacles: ObstacleSet,
+        home: Home,
+        start_ns: int,
+        name: str = "",
+        description: str = "",
+        source: str = "",
+        backend: str = "",
+        control_rate_hz: float = 20.0,
+        view_rate_hz: float = 5.0,
+    ) -> None:
+        self._rec = recorder
+        self.ids = np.asarray(ids).astype(int)
+        self.params = params
+        self.goal = goal
+        self.obstacles = obstacles
+        self.home = home
+        self.start_ns = int(start_ns)
+        self._view_period_s = 1.0 / view_rate_hz
+        self._next_view_s = 0.0
+        self._heard_before: np.ndarray | None = None
+        self._arrived = False
+        self._pairs = np.array(
+            [(i, j) for i in range(len(self.ids)) for j in range(i + 1, len(self.ids))], dtype=int
+        ).reshape(-1, 2)
+        mission = {
+            "timestamp": fx.stamp(self.start_ns),
+            "name": name,
+            "description": description,
+            "source": source,
+            "backend": backend,
+            "control_rate_hz": float(control_rate_hz),
+            "ids": self.ids,
+            "home": dataclasses.asdict(home),
+            "goal": {
+                "position_enu_m": goal.position_enu_m,
+                "velocity_enu_mps": goal.velocity_enu_mps,
+            },
+            "params": params_record(params),
+            "obstacles": obstacle_records(obstacles),
+        }
+        self._rec.write(TOPIC_MISSION, "swarm.Mission", self.start_ns, mission)
+        self.event(
+            0.0, fx.LOG_INFO, f"mission {name or 'unnamed'} started with {len(self.ids)} vehicles"
+        )
+
+    def _t_ns(self, t_s: float) -> int:
+        return self.start_ns + round(t_s * 1e9)
+
+    def event(self, t_s: float, level: int, message: str) -> None:
+        """One line in /events."""
+        self._rec.write(
+            TOPIC_EVENTS, "foxglove.Log", self._t_ns(t_s), fx.log(self._t_ns(t_s), level, message)
+        )
+
+    def tick(
+        self,
+        t_s: float,
+        pos_enu_m: np.ndarray,
+        vel_enu_mps: np.ndarray,
+        quat_wxyz: np.ndarray,
+        command: SwarmCommand,
+    ) -> None:
+        """Record one control tick: state, commands and metrics (row i is ``ids[i]``)."""
+        t_ns = self._t_ns(t_s)
+        rec = self._rec
+        ids = self.ids
+        rec.write(
+            TOPIC_POSES,
+            "foxglove.PosesInFrame",
+            t_ns,
+            fx.poses_in_frame(t_ns, pos_enu_m, quat_wxyz),
+        )
+        rec.write(
+            TOPIC_TF,
+            "foxglove.FrameTransforms",
+            t_ns,
+            fx.frame_transforms(t_ns, ids, pos_enu_m, quat_wxyz),
+        )
+        cmd = command.vel_cmd_enu_mps
+        cmd_ned = enu_to_ned(cmd)
+        stamp = fx.stamp(t_ns)
+        for i, sysid in enumerate(ids):
+            rec.write(
+                topic_command(sysid),
+                "swarm.VelocityCommand",
+                t_ns,
+                {
+                    "timestamp": stamp,
+                    "t_s": t_s,
+                    "sysid": int(sysid),
+                    "command_enu_mps": cmd[i],
+                    "command_ned_mps": cmd_ned[i],
+                    "outer_enu_mps": command.outer_enu_mps[i],
+                    "r_pot_enu_mps": command.r_pot_enu_mps[i],
+                    "k_pot": float(command.k_pot[i]),
+                    "obstacle_enu_mps": command.obstacle_enu_mps[i],
+                    "normal_enu_mps": command.normal_enu_mps[i],
+                    "velocity_enu_mps": vel_enu_mps[i],
+                    "n_neighbours": int(command.n_neighbours[i]),
+                },
+            )
+        links = self._metrics(t_s, t_ns, pos_enu_m, command)
+        if t_s + 1e-9 >= self._next_view_s:
+            self._next_view_s = t_s + self._view_period_s
+            rec.write(
+                TOPIC_SCENE,
+                "foxglove.SceneUpdate",
+                t_ns,
+                fx.scene_update(
+                    t_ns, pos_enu_m, cmd, links, self.obstacles.shapes, self.goal.position_enu_m
+                ),
+            )
+            lat, lon, alt = enu_to_geodetic(pos_enu_m, self.home)
+            for i, sysid in enumerate(ids):
+                rec.write(
+                    topic_fix(sysid),
+                    "foxglove.LocationFix",
+                    t_ns,
+                    fx.location_fix(t_ns, sysid, lat[i], lon[i], alt[i]),
+                )
+        self._events(t_s, command)
+
+    def _metrics(self, t_s: float, t_ns: int, pos: np.ndarray, command: SwarmCommand) -> np.ndarray:
+        """Write /swarm/metrics; return the row pairs within communication range."""
+        pot = self.params.potential
+        n = pos.shape[0]
+        comm = self.params.sensing.comm_range_m
+        links = self._pairs if comm is None else range_pairs(pos, comm)
+        d_links = np.linalg.norm(pos[links[:, 0]] - pos[links[:, 1]], axis=1)
+        n_pairs = n * (n - 1) // 2
+        total = (
+            float(pair_potential(d_links, pot).sum())
+            + (n_pairs - len(links)) * pot.out_of_range_potential
+        )
+        centre = pos.mean(axis=0)
+        sep = min_separation(pos)
+        message = {
+            "timestamp": fx.stamp(t_ns),
+            "t_s": t_s,
+            "ids": self.ids,
+            "centre_enu_m": centre,
+            "total_potential": total,
+            "formation_error_m": float(np.abs(d_links - pot.delta_m).max()) if len(links) else None,
+            "min_separation_m": sep if math.isfinite(sep) else None,
+            "distance_to_goal_m": float(np.linalg.norm(centre - self.goal.position_enu_m)),
+            "k_pot": command.k_pot,
+            "n_neighbours": command.n_neighbours,
+            "pairs_in_range": len(links),
+        }
+        if n <= PAIR_LIMIT:
+            d_all = np.linalg.norm(pos[self._pairs[:, 0]] - pos[self._pairs[:, 1]], axis=1)
+            j = pair_potential(d_all, pot)
+            if comm is not None:
+                j = np.where(d_all <= comm, j, pot.out_of_range_potential)
+            message["pair_potential"] = j
+        self._rec.write(TOPIC_METRICS, "swarm.Metrics", t_ns, message)
+        if message["distance_to_goal_m"] < ARRIVAL_M and not self._arrived:
+            self._arrived = True
+            self.event(
+                t_s,
+                fx.LOG_INFO,
+                f"arrived: centre {message['distance_to_goal_m']:.2f} m from the goal",
+            )
+        return links
+
+    def _events(self, t_s: float, command: SwarmCommand) -> None:
+        heard = command.n_neighbours > 0
+        if self._heard_before is not None:
+            for i in np.flatnonzero(heard & ~self._heard_before):
+                self.event(
+                    t_s,
+                    fx.LOG_INFO,
+                    f"vehicle {self.ids[i]} joined the swarm (hears {command.n_neighbours[i]})",
+                )
+            for i in np.flatnonzero(~heard & self._heard_before):
+                self.event(
+                    t_s, fx.LOG_WARNING, f"vehicle {self.ids[i]} lost contact with the swarm"
+                )
+        else:
+            for i in np.flatnonzero(~heard):
+                self.event(
+                    t_s, fx.LOG_INFO, f"vehicle {self.ids[i]} starts out of range of the others"
+                )
+        self._heard_before = heard
+
+    def finish(self, t_s: float, *, aborted: str | None = None) -> None:
+        """The last line: how the mission ended."""
+        if aborted:
+            self.event(t_s, fx.LOG_ERROR, f"aborted at {t_s:.2f} s: {aborted}")
+        else:
+            self.event(t_s, fx.LOG_INFO, f"mission finished at {t_s:.2f} s")

@@ -1,0 +1,322 @@
+"""The MCAP recorder: Foxglove schemas, round trip, crash safety, and the review tools."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jsonschema
+import numpy as np
+import orjson
+import pytest
+from mcap.reader import make_reader
+
+from gcs.errors import LogFileError, RecorderError
+from gcs.logfile import read_run, recover
+from gcs.recorder import Recorder
+from gcs.schemas import FOXGLOVE, OURS, schema_text
+from scenarios import load_scenario
+from scenarios.record import recorded_run
+
+REPO = Path(__file__).resolve().parent.parent
+WAIT_S = 60.0
+
+ALL_SHAPES = """
+name = "shapes"
+description = "every obstacle shape, a range limit and the normal term"
+[run]
+duration_s = 12.0
+[sensing]
+comm_range_m = 25.0
+[obstacle]
+normal_enabled = true
+[goal]
+position_enu_m = [80.0, 0.0, 10.0]
+[[obstacles]]
+shape = "sphere"
+centre_enu_m = [30.0, 2.0, 10.0]
+radius_m = 2.0
+[[obstacles]]
+shape = "sphere"
+centre_enu_m = [40.0, -12.0, 10.0]
+[[obstacles]]
+shape = "cylinder"
+centre_en_m = [50.0, 10.0]
+radius_m = 3.0
+z_min_m = 0.0
+z_max_m = 30.0
+[[obstacles]]
+shape = "box"
+min_enu_m = [60.0, -20.0, 0.0]
+max_enu_m = [62.0, -8.0, 25.0]
+[agents]
+positions_enu_m = [[0.0, 0.0, 10.0], [10.0, 5.0, 10.0], [5.0, -12.0, 10.0], [-40.0, 0.0, 10.0]]
+"""
+
+
+@pytest.fixture(scope="module")
+def shapes_run(tmp_path_factory):
+    d = tmp_path_factory.mktemp("shapes")
+    (d / "shapes.toml").write_text(ALL_SHAPES)
+    s = load_scenario(d / "shapes.toml")
+    tr = recorded_run(s, d / "run.mcap", start_ns=1_700_000_000_000_000_000)
+    return s, tr, d / "run.mcap"
+
+
+def _messages(path):
+    with open(path, "rb") as f:
+        yield from make_reader(f).iter_messages()
+
+
+def test_every_message_validates_against_its_schema(shapes_run):
+    _, _, path = shapes_run
+    validators = {
+        name: jsonschema.Draft202012Validator(json.loads(schema_text(name)))
+        for name in FOXGLOVE + OURS
+    }
+    seen = {}
+    for schema, channel, message in _messages(path):
+        assert schema.encoding == "jsonschema"
+        assert channel.message_encoding == "json"
+        assert schema.data == schema_text(schema.name)  # the official text is in the file
+        validators[schema.name].validate(orjson.loads(message.data))
+        seen[schema.name] = seen.get(schema.name, 0) + 1
+    assert set(seen) == set(FOXGLOVE) | set(OURS)
+
+
+def test_foxglove_schemas_are_the_official_ones():
+    official = REPO.parent / "shared" / "reference" / "foxglove-schemas"
+    if not official.is_dir():
+        pytest.skip("shared/reference not beside the repository")
+    for name in FOXGLOVE:
+        assert schema_text(name) == (official / f"{name.split('.')[1]}.json").read_bytes()
+
+
+def test_scene_draws_real_shapes_and_only_links_in_range(shapes_run):
+    _s, tr, path = shapes_run
+    scene = next(orjson.loads(m.data) for _, c, m in _messages(path) if c.topic == "/swarm/scene")
+    ents = {e["id"]: e for e in scene["entities"]}
+    obs = ents["obstacles"]
+    assert len(obs["spheres"]) == 2
+    assert len(obs["cylinders"]) == 1
+    assert len(obs["cubes"]) == 1
+    assert obs["spheres"][0]["size"]["x"] == pytest.approx(4.0)  # a 2 m radius ball
+    assert obs["cylinders"][0]["size"] == {"x": 6.0, "y": 6.0, "z": 30.0}
+    assert obs["cubes"][0]["size"] == {"x": 2.0, "y": 12.0, "z": 25.0}
+    # Vehicle 4 starts 40 m from the others, beyond the 25 m range: no link to it.
+    pos = tr.pos_enu_m[0]
+    points = [(p["x"], p["y"], p["z"]) for p in ents["links"]["lines"][0]["points"]]
+    assert tuple(pos[3]) not in points
+    assert len(points) == 2 * 3  # the three pairs among vehicles 1-3
+    assert len(ents["vehicles"]["spheres"]) == 4
+
+
+def test_positions_read_back_equal_the_runners(shapes_run):
+    _, tr, path = shapes_run
+    log = read_run(path)
+    np.testing.assert_array_equal(log.trajectory.pos_enu_m, tr.pos_enu_m)
+    np.testing.assert_array_equal(log.trajectory.cmd_enu_mps, tr.cmd_enu_mps)
+    np.testing.assert_array_equal(log.trajectory.k_pot, tr.k_pot)
+    np.testing.assert_allclose(log.trajectory.t_s, tr.t_s, atol=1e-9)
+    assert log.params.sensing.comm_range_m == 25.0
+    assert len(log.obstacles) == 4
+    assert [e[2] for e in log.events][:2] == [
+        "mission shapes started with 4 vehicles",
+        "vehicle 4 starts out of range of the others",
+    ]
+
+
+def test_map_fixes_are_geodetic_positions_from_home(shapes_run):
+    s, _tr, path = shapes_run
+    fixes = [orjson.loads(m.data) for _, c, m in _messages(path) if c.topic == "/vehicles/2/fix"]
+    first = fixes[0]
+    assert first["latitude"] == pytest.approx(s.home.lat_deg + 5.0 / 111_000, abs=2e-6)
+    assert first["longitude"] > s.home.lon_deg  # 10 m east
+    assert first["altitude"] == pytest.approx(s.home.alt_m + 10.0, abs=0.01)
+
+
+def test_recorder_rejects_a_topic_with_two_schemas(tmp_path):
+    with Recorder.create(tmp_path / "x.mcap") as rec:
+        rec.write("/a", "foxglove.Log", 1, {"x": 1})
+        with pytest.raises(RecorderError, match="/a"):
+            rec.write("/a", "swarm.Metrics", 2, {"x": 1})
+    with pytest.raises(RecorderError, match="cannot create"):
+        Recorder.create(tmp_path / "x.mcap" / "inside-a-file.mcap")
+
+
+def test_recover_of_a_finished_file_keeps_everything(shapes_run, tmp_path):
+    _, _, path = shapes_run
+    report = recover(path, tmp_path / "copy.mcap")
+    assert report.complete
+    total = sum(1 for _ in _messages(path))
+    assert report.messages == total
+    assert sum(1 for _ in _messages(tmp_path / "copy.mcap")) == total
+    with pytest.raises(LogFileError, match="differ"):
+        recover(path, path)
+
+
+WRITER = """
+import sys, time
+from gcs.recorder import Recorder
+rec = Recorder.create(sys.argv[1], flush_period_s=1.0)
+k = 0
+deadline = time.monotonic() + 120
+while time.monotonic() < deadline:  # bounded: the test kills it long before
+    rec.write("/events", "foxglove.Log", time.time_ns(), {"k": k, "pad": "x" * 200})
+    k += 1
+    time.sleep(0.002)
+"""
+
+
+def _wait_for(predicate, what: str, timeout_s: float = WAIT_S) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def _end(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=10)
+
+
+def _env():
+    return dict(os.environ, PYTHONPATH=str(REPO))
+
+
+def test_sigkill_loses_at_most_about_a_second(tmp_path):
+    path = tmp_path / "killed.mcap"
+    proc = subprocess.Popen([sys.executable, "-c", WRITER, str(path)], env=_env())
+    try:
+        started = time.time_ns()
+        _wait_for(lambda: path.exists() and path.stat().st_size > 0, "the log file")
+        _wait_for(lambda: time.time_ns() - started > 3.5e9, "3.5 s of recording")
+        killed_ns = time.time_ns()
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        _end(proc)
+    with pytest.raises(LogFileError, match="recover"):
+        read_run(path)
+    report = recover(path, tmp_path / "recovered.mcap")
+    assert not report.complete
+    msgs = [
+        (m.log_time, orjson.loads(m.data)["k"])
+        for _, _, m in _messages(tmp_path / "recovered.mcap")
+    ]
+    assert report.messages == len(msgs) > 100
+    ks = [k for _, k in msgs]
+    assert ks == list(range(len(ks)))  # nothing missing before the cut
+    lost_s = (killed_ns - msgs[-1][0]) / 1e9
+    assert lost_s < 1.6, f"lost the last {lost_s:.2f} s"
+
+
+def test_sigterm_finishes_the_file(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "swarm_cli",
+            "scenario",
+            "run",
+            "case1",
+            "--duration",
+            "3600",
+            "--out",
+            str(out),
+        ],
+        env=_env(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    mcap_path = out / "run.mcap"
+    try:
+        _wait_for(lambda: mcap_path.exists() and mcap_path.stat().st_size > 200_000, "recording")
+        proc.send_signal(signal.SIGTERM)
+        rc = proc.wait(timeout=30)
+    finally:
+        _end(proc)
+    assert rc == 143
+    with open(mcap_path, "rb") as f:
+        reader = make_reader(f)
+        assert reader.get_summary() is not None
+        count = sum(1 for _ in reader.iter_messages())
+    assert count > 1000
+    log = read_run(mcap_path)
+    assert log.events[-1][2].startswith("aborted")
+    assert "SIGTERM" in log.events[-1][2]
+
+
+def _swarm(*args):
+    return subprocess.run(
+        [sys.executable, "-m", "swarm_cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+        env=_env(),
+    )
+
+
+def test_log_tools_on_a_case4_run(tmp_path):
+    out = _swarm("scenario", "run", "case4", "--out", str(tmp_path / "r"))
+    assert out.returncode == 0, out.stderr
+    path = tmp_path / "r" / "run.mcap"
+    info = _swarm("log", "info", str(path), "--json")
+    assert info.returncode == 0, info.stderr
+    facts = json.loads(info.stdout)
+    assert facts["outcome"] == "arrived"
+    assert facts["vehicles"] == [1, 2, 3]
+    assert facts["topics"]["/swarm/poses"]["rate_hz"] == pytest.approx(20.0)
+    assert facts["min_separation"]["m"] > 0
+    assert facts["time_to_goal_s"] < facts["duration_s"]
+    text = _swarm("log", "info", str(path))
+    assert "outcome          arrived" in text.stdout
+    plot = _swarm("log", "plot", str(path), "-o", str(tmp_path / "fig"))
+    assert plot.returncode == 0, plot.stderr
+    import matplotlib.image as mpimg
+
+    pngs = sorted((tmp_path / "fig").glob("*.png"))
+    assert len(pngs) == 5
+    for png in pngs:
+        img = mpimg.imread(png)
+        assert img.shape[0] > 300
+        assert img.shape[1] > 300
+        assert img[..., :3].std() > 0.02
+    export = _swarm("log", "export", str(path), "--csv", str(tmp_path / "csv"))
+    assert export.returncode == 0, export.stderr
+    rows = (tmp_path / "csv" / "poses.csv").read_text().splitlines()
+    assert rows[0] == "t_s,sysid,x_east_m,y_north_m,z_up_m"
+    assert len(rows) == 1 + 1201 * 3
+    assert {p.name for p in (tmp_path / "csv").iterdir()} == {
+        "poses.csv",
+        "commands.csv",
+        "metrics.csv",
+        "events.csv",
+    }
+    same = _swarm("log", "compare", str(path), str(path), "--json")
+    pair = json.loads(same.stdout)
+    assert pair["a"] == pair["b"]
+
+
+def test_log_tools_report_bad_files_in_one_line(tmp_path):
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"not an mcap file at all")
+    out = _swarm("log", "info", str(junk))
+    assert out.returncode == 2
+    assert "junk.mcap" in out.stderr
+    assert "Traceback" not in out.stderr
+    missing = _swarm("log", "info", str(tmp_path / "nope.mcap"))
+    assert missing.returncode == 2
+    assert "nope.mcap" in missing.stderr
