@@ -103,7 +103,7 @@ def _export(args: argparse.Namespace) -> int:
     from gcs.review import export_csv
 
     log = read_run(args.file)
-    with tqdm(total=4, desc="tables", unit="csv", leave=False) as bar:
+    with tqdm(total=5, desc="tables", unit="csv", leave=False) as bar:
         paths = export_csv(log, args.csv, progress=bar.update)
     for p in paths:
         print(p)

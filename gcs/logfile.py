@@ -25,7 +25,7 @@ from mcap.writer import CompressionType, Writer
 
 from gcs.errors import LogFileError
 from gcs.geo import Home
-from gcs.recorder import TOPIC_EVENTS, TOPIC_METRICS, TOPIC_MISSION, TOPIC_POSES
+from gcs.recorder import TOPIC_EVENTS, TOPIC_METRICS, TOPIC_MISSION, TOPIC_POSES, topic_fix
 from gcs.trajectory import Trajectory
 from swarm_core import (
     Box,
@@ -97,6 +97,8 @@ class RunLog:
     """Per-topic counts and times."""
     metrics: dict[str, np.ndarray] = field(default_factory=dict)
     """/swarm/metrics as arrays: t_s, total_potential, formation_error_m, ... (NaN for null)."""
+    fixes: dict[int, np.ndarray] = field(default_factory=dict)
+    """Per sysid, the map fixes as rows (t_s, latitude deg, longitude deg, altitude m)."""
 
 
 def _open(path: Path):
@@ -167,7 +169,16 @@ def read_run(path: Path | str) -> RunLog:
         events=events,
         topics={k: TopicStats(*v) for k, v in sorted(stats.items())},
         metrics=_metrics(topics.get(TOPIC_METRICS, [])),
+        fixes={int(sysid): _fixes(topics.get(topic_fix(sysid), []), start_ns) for sysid in ids},
     )
+
+
+def _fixes(messages: list, start_ns: int) -> np.ndarray:
+    rows = []
+    for m in messages:
+        d = orjson.loads(m.data)
+        rows.append(((m.log_time - start_ns) / 1e9, d["latitude"], d["longitude"], d["altitude"]))
+    return np.array(rows, dtype=float).reshape(-1, 4)
 
 
 def _trajectory(topics: dict, ids: np.ndarray, start_ns: int, path: Path) -> Trajectory:

@@ -85,7 +85,7 @@ def _plain(value):
 def export_csv(
     log: RunLog, out_dir: Path, progress: Callable[[int], None] | None = None
 ) -> list[Path]:
-    """One CSV per topic family: poses, commands, metrics, events. Returns the paths.
+    """One CSV per topic family: poses, commands, metrics, fixes, events. Returns the paths.
 
     Each file is written to a temporary name and renamed when complete.
     """
@@ -145,6 +145,15 @@ def export_csv(
             + [f"{m[n][k]:.6g}" for n in names]
             + ([f"{v:.6g}" for v in m["pair_potential"][k]] if pair_cols else [])
             for k in range(len(m.get("t_s", [])))
+        ),
+    )
+    table(
+        "fixes",
+        ["t_s", "sysid", "latitude_deg", "longitude_deg", "altitude_m"],
+        (
+            [f"{row[0]:.3f}", sysid, f"{row[1]:.8f}", f"{row[2]:.8f}", f"{row[3]:.3f}"]
+            for sysid, rows in sorted(log.fixes.items())
+            for row in rows
         ),
     )
     table(

@@ -303,8 +303,12 @@ def test_log_tools_on_a_case4_run(tmp_path):
         "poses.csv",
         "commands.csv",
         "metrics.csv",
+        "fixes.csv",
         "events.csv",
     }
+    fixes = (tmp_path / "csv" / "fixes.csv").read_text().splitlines()
+    assert fixes[0] == "t_s,sysid,latitude_deg,longitude_deg,altitude_m"
+    assert len(fixes) == 1 + 301 * 3  # 5 Hz over 60 s, three vehicles
     same = _swarm("log", "compare", str(path), str(path), "--json")
     pair = json.loads(same.stdout)
     assert pair["a"] == pair["b"]
