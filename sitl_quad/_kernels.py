@@ -21,11 +21,12 @@ import numpy as np
 from numba import njit
 
 # Packed airframe + model options (see model.pack_model).
-M, L, IXX, IYY, IZZ, CYAW, FMIN, FMAX, G, TAU, SAT, DRAG = range(12)
+M, L, IXX, IYY, IZZ, CYAW, FMIN, FMAX, G, TAU, SAT, DRAG, GROUND = range(13)
 # Packed stabilizer gains (see controller.pack_gains).
 (K_POS, K_ALT, VMAX, K_VEL, K_ATT, K_RATE, TILT, K_W, AZMAX, K_YAW, K_YAWRATE) = range(11)
 MODE_VELOCITY = 0
 MODE_HOLD = 1
+MODE_OFF = 2
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -179,6 +180,10 @@ def _stabilize_one(x, mode, vel_sp, pos_sp, yaw_sp, par, gains, f, att_sp):
     mx = ixx * pdot + q * r * (izz - iyy)
     my = iyy * qdot + p * r * (ixx - izz)
     mz = izz * rdot + p * q * (iyy - ixx)
+    if mode == MODE_OFF:  # disarmed: the rotors give their minimum
+        for k in range(4):
+            f[k] = par[FMIN]
+        return
     mix(thrust, mx, my, mz, par, f)
 
 
@@ -192,10 +197,30 @@ def stabilize(x, mode, vel_sp, pos_sp, yaw_sp, par, gains, f_out, att_out):
 
 
 @njit(cache=True, error_model="numpy")
-def advance(x, mode, vel_sp, pos_sp, yaw_sp, par, gains, dt, n_steps, f_out, att_out):
+def _touch_ground(xi, impact_out, i):
+    """The ground at z = 0: no falling through; contact stops the vehicle and levels it."""
+    phi, theta = xi[3], xi[4]
+    u, v, w = xi[6], xi[7], xi[8]
+    sf, cf = math.sin(phi), math.cos(phi)
+    st, ct = math.sin(theta), math.cos(theta)
+    vz = -st * u + ct * sf * v + ct * cf * w
+    if -vz > impact_out[i]:
+        impact_out[i] = -vz
+    xi[11] = 0.0
+    for k in range(3):
+        xi[k] = 0.0  # rates
+        xi[6 + k] = 0.0  # velocities
+    xi[3] = 0.0
+    xi[4] = 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def advance(x, mode, vel_sp, pos_sp, yaw_sp, par, gains, dt, n_steps, f_out, att_out, impact_out):
     """n_steps of (stabilizer, then RK4 with the forces held) for every vehicle, in place.
 
-    f_out and att_out receive the forces and attitude commands of the last step.
+    f_out and att_out receive the forces and attitude commands of the last step;
+    impact_out[i] keeps the fastest descent speed at which vehicle i touched the
+    ground (when the ground is on), for the caller to report and reset.
     """
     n = x.shape[0]
     k1 = np.empty(16)
@@ -229,6 +254,8 @@ def advance(x, mode, vel_sp, pos_sp, yaw_sp, par, gains, dt, n_steps, f_out, att
                         f = min(max(f, par[FMIN]), par[FMAX])
                     xi[12 + k] = f
             xi[5] = _wrap(xi[5])
+            if par[GROUND] > 0.0 and xi[11] < 0.0:
+                _touch_ground(xi, impact_out, i)
 
 
 @njit(cache=True, error_model="numpy")

@@ -40,6 +40,8 @@ MODE_VELOCITY = k.MODE_VELOCITY
 """Track the given velocity setpoint (the swarm's command)."""
 MODE_HOLD = k.MODE_HOLD
 """Fly to and hold the given position (13a-15a): take-off, hold, landing."""
+MODE_OFF = k.MODE_OFF
+"""Motors off (disarmed): the rotors give their minimum thrust."""
 
 
 def pack_gains(gains: StabilizerGains) -> np.ndarray:

@@ -23,7 +23,7 @@ from sitl_quad.state import STATE_DIM
 
 def pack_model(airframe: Airframe, options: ModelOptions) -> np.ndarray:
     """The airframe and options as the flat float array the kernels read."""
-    par = np.empty(12)
+    par = np.empty(13)
     par[k.M] = airframe.mass_kg
     par[k.L] = airframe.arm_m
     par[k.IXX] = airframe.ixx_kgm2
@@ -36,6 +36,7 @@ def pack_model(airframe: Airframe, options: ModelOptions) -> np.ndarray:
     par[k.TAU] = options.rotor_tau_s
     par[k.SAT] = 1.0 if options.thrust_saturation else 0.0
     par[k.DRAG] = options.drag_per_s
+    par[k.GROUND] = 1.0 if options.ground else 0.0
     return par
 
 

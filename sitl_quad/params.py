@@ -91,11 +91,15 @@ class ModelOptions:
     """Clip the actual rotor thrusts to the airframe's limits inside the model."""
     drag_per_s: float = 0.0
     """Linear aerodynamic drag on body velocities: acceleration -drag_per_s * velocity, 1/s."""
+    ground: bool = False
+    """A ground at z = 0 that vehicles cannot fall through (the live SITL turns it on; the
+    paper's scenarios fly through z = 0 freely, as the paper's model does)."""
 
     def __post_init__(self) -> None:
         _non_negative(self, "rotor_tau_s", "drag_per_s")
-        if not isinstance(self.thrust_saturation, bool):
-            raise AirframeError("ModelOptions.thrust_saturation must be true or false")
+        for name in ("thrust_saturation", "ground"):
+            if not isinstance(getattr(self, name), bool):
+                raise AirframeError(f"ModelOptions.{name} must be true or false")
 
 
 @dataclass(frozen=True, slots=True)

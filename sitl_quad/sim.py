@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from sitl_quad import _kernels as k
-from sitl_quad.controller import MODE_HOLD, MODE_VELOCITY, pack_gains
+from sitl_quad.controller import MODE_HOLD, MODE_OFF, MODE_VELOCITY, pack_gains
 from sitl_quad.errors import SitlError
 from sitl_quad.model import pack_model
 from sitl_quad.params import Airframe, ModelOptions, StabilizerGains
@@ -57,6 +57,8 @@ class Fleet:
         self.yaw_sp_rad = self.x[:, EULER.start + 2].copy()
         self.forces_n = self.x[:, ROTORS].copy()
         self.att_sp_rad = np.zeros((n, 2))
+        self.impact_mps = np.zeros(n)
+        """Fastest descent speed at ground contact since last reset, per vehicle, m/s."""
 
     @property
     def n(self) -> int:
@@ -80,6 +82,11 @@ class Fleet:
             raise SitlError("position setpoint must be finite")
         self.pos_sp_enu_m[rows] = pos
         self.mode[rows] = MODE_HOLD
+
+    def command_off(self, rows=None) -> None:
+        """Motors off (disarmed): every rotor at its minimum thrust."""
+        rows = slice(None) if rows is None else rows
+        self.mode[rows] = MODE_OFF
 
     def command_yaw(self, yaw_rad, rows=None) -> None:
         """Hold this heading (ENU, rad, 0 = east) from now on."""
@@ -105,6 +112,7 @@ class Fleet:
             int(n_steps),
             self.forces_n,
             self.att_sp_rad,
+            self.impact_mps,
         )
         self.t_s += n_steps * self.dt_s
 

@@ -115,3 +115,26 @@ def test_rotor_forces_is_pure():
     before = x.copy()
     rotor_forces(x, np.array([1.0, 0.0, 0.0]), 0.0, airframe=AF)
     assert np.array_equal(x, before)
+
+
+def test_ground_stops_a_fall_and_reports_the_impact():
+    from sitl_quad import ModelOptions
+
+    fleet = Fleet([[0.0, 0.0, 5.0], [3.0, 0.0, 0.0]], options=ModelOptions(ground=True))
+    fleet.command_off()
+    fleet.step(RATE_HZ * 3)
+    pos = fleet.pos_enu_m
+    assert np.all(pos[:, 2] == 0.0)  # never below the ground
+    assert fleet.impact_mps[0] == pytest.approx(np.sqrt(2 * 9.81 * 5.0), rel=0.02)
+    assert fleet.impact_mps[1] < 0.1  # it was already on the ground
+    np.testing.assert_array_equal(fleet.vel_enu_mps, 0.0)
+    fleet.command_hold([[0.0, 0.0, 2.0], [3.0, 0.0, 2.0]])  # and it can take off again
+    fleet.step(RATE_HZ * 10)
+    np.testing.assert_allclose(fleet.pos_enu_m[:, 2], 2.0, atol=0.05)
+
+
+def test_without_ground_vehicles_fly_through_zero_as_in_the_paper():
+    fleet = Fleet([[0.0, 0.0, 1.0]])
+    fleet.command_hold([[0.0, 0.0, -5.0]])
+    fleet.step(RATE_HZ * 10)
+    assert fleet.pos_enu_m[0, 2] == pytest.approx(-5.0, abs=0.05)
