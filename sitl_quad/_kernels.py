@@ -189,10 +189,10 @@ def _stabilize_one(x, mode, vel_sp, pos_sp, yaw_sp, par, gains, f, att_sp):
 
 @njit(cache=True, error_model="numpy")
 def stabilize(x, mode, vel_sp, pos_sp, yaw_sp, par, gains, f_out, att_out):
-    """Rotor forces (N, 4) and commanded roll/pitch (N, 2) for every vehicle."""
+    """Rotor forces (N, 4) and commanded roll/pitch (N, 2) for every vehicle (gains (N, 11))."""
     for i in range(x.shape[0]):
         _stabilize_one(
-            x[i], mode[i], vel_sp[i], pos_sp[i], yaw_sp[i], par, gains, f_out[i], att_out[i]
+            x[i], mode[i], vel_sp[i], pos_sp[i], yaw_sp[i], par, gains[i], f_out[i], att_out[i]
         )
 
 
@@ -232,7 +232,7 @@ def advance(x, mode, vel_sp, pos_sp, yaw_sp, par, gains, dt, n_steps, f_out, att
         xi = x[i]
         for _ in range(n_steps):
             _stabilize_one(
-                xi, mode[i], vel_sp[i], pos_sp[i], yaw_sp[i], par, gains, f_out[i], att_out[i]
+                xi, mode[i], vel_sp[i], pos_sp[i], yaw_sp[i], par, gains[i], f_out[i], att_out[i]
             )
             fi = f_out[i]
             _rhs_one(xi, fi, par, k1)

@@ -91,7 +91,7 @@ def rotor_forces(
         pos_sp,
         yaw_sp,
         pack_model(airframe, ModelOptions()),
-        pack_gains(gains or StabilizerGains()),
+        np.tile(pack_gains(gains or StabilizerGains()), (n, 1)),
         forces,
         att,
     )

@@ -108,8 +108,12 @@ class StabilizerGains:
 
     k_pos: float = 1.0
     """Position-hold gain k_x = k_y of 13a/14a, 1/s."""
-    k_alt: float = 1.0
-    """Position-hold gain k_z of 15a, 1/s."""
+    k_alt: float = 0.3
+    """Position-hold gain k_z of 15a, 1/s.
+
+    15b limits the vertical acceleration to ``climb_accel_max_mps2`` (1 m/s^2),
+    so a climb at speed v can only stop without overshoot if k_z v stays below
+    that limit; 0.3 keeps take-off, RTL and landing holds nearly overshoot-free."""
     vel_max_mps: float = 6.0
     """Velocity limit of the position-hold loops (13a-15a), m/s."""
     k_vel: float = 2.0

@@ -50,7 +50,8 @@ class Fleet:
         self.x[:, EULER.start + 2] = np.broadcast_to(np.asarray(yaw_rad, dtype=float), (n,))
         self.t_s = 0.0
         self._par = pack_model(self.airframe, self.options)
-        self._gains = pack_gains(self.gains)
+        # One row of gains per vehicle, so a live parameter change affects one vehicle.
+        self._gains = np.tile(pack_gains(self.gains), (n, 1))
         self.mode = np.full(n, MODE_HOLD, dtype=np.int64)
         self.vel_sp_enu_mps = np.zeros((n, 3))
         self.pos_sp_enu_m = pos.copy()
@@ -82,6 +83,11 @@ class Fleet:
             raise SitlError("position setpoint must be finite")
         self.pos_sp_enu_m[rows] = pos
         self.mode[rows] = MODE_HOLD
+
+    def set_gains(self, gains: StabilizerGains, rows=None) -> None:
+        """Use these stabilizer gains for the given vehicles from now on."""
+        rows = slice(None) if rows is None else rows
+        self._gains[rows] = pack_gains(gains)
 
     def command_off(self, rows=None) -> None:
         """Motors off (disarmed): every rotor at its minimum thrust."""

@@ -13,7 +13,7 @@ import importlib
 import sys
 
 # Modules exposing register(subparsers); later packages append theirs.
-COMMAND_MODULES = ("swarm_cli.demo", "scenarios.cli", "gcs.cli")
+COMMAND_MODULES = ("swarm_cli.demo", "scenarios.cli", "gcs.cli", "sitl_quad.cli")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -52,9 +52,10 @@ def test_north_velocity_step_at_any_heading(yaw_deg):
 def test_altitude_step_settles():
     fleet = Fleet([[0.0, 0.0, 10.0]])
     fleet.command_hold([[0.0, 0.0, 15.0]])
-    t, _, pos, _, _, _ = _step_response(fleet, 15.0)
+    t, _, pos, _, _, _ = _step_response(fleet, 25.0)
     z = pos[:, 0, 2]
-    assert _settling_time(t, z, 15.0, 0.05 * 5.0) < 10.0
+    # k_alt = 0.3 1/s: about 3.3 s time constant, so 5% takes about 10 s.
+    assert _settling_time(t, z, 15.0, 0.05 * 5.0) < 12.0
     assert z.max() < 15.0 + 0.1 * 5.0
     assert z[-1] == pytest.approx(15.0, abs=0.01)
 
@@ -100,7 +101,7 @@ def test_vectorised_equals_one_at_a_time():
 def test_position_hold_flies_to_a_point_and_stops():
     fleet = Fleet([[0.0, 0.0, 10.0]], yaw_rad=0.4)
     fleet.command_hold([[30.0, -20.0, 18.0]])
-    fleet.step(RATE_HZ * 30)
+    fleet.step(RATE_HZ * 40)
     np.testing.assert_allclose(fleet.pos_enu_m[0], [30.0, -20.0, 18.0], atol=0.05)
     assert np.linalg.norm(fleet.vel_enu_mps[0]) < 0.01
 
@@ -129,12 +130,12 @@ def test_ground_stops_a_fall_and_reports_the_impact():
     assert fleet.impact_mps[1] < 0.1  # it was already on the ground
     np.testing.assert_array_equal(fleet.vel_enu_mps, 0.0)
     fleet.command_hold([[0.0, 0.0, 2.0], [3.0, 0.0, 2.0]])  # and it can take off again
-    fleet.step(RATE_HZ * 10)
+    fleet.step(RATE_HZ * 25)
     np.testing.assert_allclose(fleet.pos_enu_m[:, 2], 2.0, atol=0.05)
 
 
 def test_without_ground_vehicles_fly_through_zero_as_in_the_paper():
     fleet = Fleet([[0.0, 0.0, 1.0]])
     fleet.command_hold([[0.0, 0.0, -5.0]])
-    fleet.step(RATE_HZ * 10)
+    fleet.step(RATE_HZ * 30)
     assert fleet.pos_enu_m[0, 2] == pytest.approx(-5.0, abs=0.05)

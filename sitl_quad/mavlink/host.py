@@ -1,0 +1,342 @@
+"""The SITL host: many simulated vehicles in one process, each on its own UDP port.
+
+The only part of sitl_quad that does I/O. One :class:`~sitl_quad.sim.Fleet`
+steps every vehicle's physics as one array at 400 Hz; the protocol and mode
+logic of each vehicle (:class:`~sitl_quad.mavlink.vehicle.SimVehicle`) runs
+at ``logic_rate_hz`` (default 20 Hz: far faster than GUID_TIMEOUT or any mode
+transition needs) and whenever a message arrives. All sockets are served by
+one selector (epoll), with no busy polling: the loop sleeps until a datagram
+arrives or the next simulated tick is due on the wall clock.
+
+Time: simulated time runs ``speedup`` times faster than the wall clock, one
+clock for all vehicles; time_boot_ms, GPS time and TIMESYNC report simulated
+time. If the host cannot keep up, simulated time falls behind rather than
+skipping physics steps, and :attr:`SitlHost.real_time_factor` says so.
+
+A vehicle answers whoever talked to it last (as ArduPilot's UDP server does)
+and, with ``out``, also streams to that address (QGC's 14550 convention).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import selectors
+import socket
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from gcs.geo import Home
+from sitl_quad.errors import SitlError
+from sitl_quad.mavlink.vehicle import SimVehicle, VehicleView
+from sitl_quad.params import Airframe, ModelOptions, StabilizerGains
+from sitl_quad.sim import Fleet
+from sitl_quad.state import EULER, POS, RATES
+
+log = logging.getLogger("sitl")
+
+RCVBUF_BYTES = 4 << 20
+"""Receive buffer per socket: loopback drops datagrams above ~50k/s with the default."""
+MAX_DATAGRAMS_PER_WAKE = 256
+"""Datagrams read from one socket before serving the others (fairness, bounded work)."""
+
+
+def _rejected(msg) -> bool:
+    """Frames pymavlink hands back without a meaning: bad data and unknown message ids."""
+    kind = msg.get_type()
+    return kind == "BAD_DATA" or kind.startswith("UNKNOWN")
+
+
+def _reset(parser) -> None:
+    """Drop whatever a pymavlink parser buffered (the state its constructor sets)."""
+    parser.buf = bytearray()
+    parser.buf_index = 0
+    parser.expected_length = mav.HEADER_LEN_V1 + 2
+    parser.have_prefix_error = False
+
+
+class _Sender:
+    """The file pymavlink writes to: one datagram to each current destination."""
+
+    def __init__(self, sock: socket.socket) -> None:
+        self.sock = sock
+        self.peer: tuple | None = None
+        self.out: tuple | None = None
+        self.sent = 0
+        self.send_errors = 0
+
+    def write(self, buf: bytes) -> None:
+        for dest in (self.peer, self.out):
+            if dest is None:
+                continue
+            try:
+                self.sock.sendto(buf, dest)
+                self.sent += 1
+            except OSError:  # a full buffer or an unreachable peer must not stop the host
+                self.send_errors += 1
+
+
+@dataclass
+class HostCounters:
+    """Traffic of the whole host."""
+
+    datagrams: int = 0
+    messages: int = 0
+    bad: int = 0
+    """Datagrams or frames that did not parse (garbage, truncated, bad CRC, unknown id)."""
+    ticks: int = 0
+    per_vehicle_bad: dict = field(default_factory=dict)
+
+
+class SitlHost:
+    """N simulated ArduCopter vehicles: :meth:`open`, then :meth:`run` or :meth:`serve_once`."""
+
+    def __init__(
+        self,
+        spawn_enu_m,
+        *,
+        sysid_start: int = 1,
+        base_port: int = 14560,
+        bind: str = "127.0.0.1",
+        home: Home | None = None,
+        speedup: float = 1.0,
+        out: tuple[str, int] | None = None,
+        settle_s: float = 3.0,
+        logic_rate_hz: float = 20.0,
+        physics_rate_hz: float = 400.0,
+        airframe: Airframe | None = None,
+        gains: StabilizerGains | None = None,
+    ) -> None:
+        spawn = np.atleast_2d(np.asarray(spawn_enu_m, dtype=float))
+        n = spawn.shape[0]
+        if not (sysid_start >= 1 and sysid_start + n - 1 <= 254):
+            raise SitlError(f"sysids {sysid_start}..{sysid_start + n - 1} do not fit in 1..254")
+        if not speedup > 0:
+            raise SitlError(f"speedup must be > 0, got {speedup}")
+        if not 1 <= base_port <= 65535 - n:
+            raise SitlError(f"ports {base_port}..{base_port + n - 1} are not valid UDP ports")
+        self.n = n
+        self.home = home or Home()
+        self.speedup = float(speedup)
+        self.base_port = int(base_port)
+        self.bind = bind
+        self.out = out
+        self.gains = gains or StabilizerGains()
+        self.airframe = airframe or Airframe()
+        self.fleet = Fleet(
+            spawn,
+            airframe=self.airframe,
+            options=ModelOptions(ground=True),
+            gains=self.gains,
+            rate_hz=physics_rate_hz,
+        )
+        self.fleet.command_off()
+        self.vehicles = [
+            SimVehicle(
+                sysid_start + i,
+                spawn[i],
+                self.home,
+                gains=self.gains,
+                settle_s=settle_s,
+                mass_kg=self.airframe.mass_kg,
+            )
+            for i in range(n)
+        ]
+        self.steps_per_tick = max(1, round(physics_rate_hz / logic_rate_hz))
+        self.tick_s = self.steps_per_tick * self.fleet.dt_s
+        self.counters = HostCounters()
+        self._selector: selectors.BaseSelector | None = None
+        self._socks: list[socket.socket] = []
+        self._senders: list[_Sender] = []
+        self._links: list = []
+        self._parsers: list = []
+        self._wall0 = 0.0
+        self._closed = False
+
+    # ------------------------------------------------------------- lifecycle
+
+    def open(self) -> None:
+        """Bind every vehicle's socket (vehicle i on base_port + i)."""
+        self._selector = selectors.DefaultSelector()
+        try:
+            for i, v in enumerate(self.vehicles):
+                sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
+                sock.bind((self.bind, self.base_port + i))
+                sock.setblocking(False)
+                self._socks.append(sock)
+                sender = _Sender(sock)
+                sender.out = self.out
+                self._senders.append(sender)
+                link = mav.MAVLink(
+                    sender, srcSystem=v.sysid, srcComponent=mav.MAV_COMP_ID_AUTOPILOT1
+                )
+                self._links.append(link)
+                parser = mav.MAVLink(None)
+                parser.robust_parsing = True
+                self._parsers.append(parser)
+                self._selector.register(sock, selectors.EVENT_READ, i)
+        except OSError as e:
+            self.close()
+            raise SitlError(
+                f"cannot bind {self.bind}:{self.base_port + len(self._socks)}: {e.strerror or e}"
+            ) from e
+        self._wall0 = time.monotonic()
+        log.info(
+            "%d vehicles (sysid %d..%d) on udp %s:%d..%d, speedup %g",
+            self.n,
+            self.vehicles[0].sysid,
+            self.vehicles[-1].sysid,
+            self.bind,
+            self.base_port,
+            self.base_port + self.n - 1,
+            self.speedup,
+        )
+
+    def close(self) -> None:
+        """Close every socket; safe to call twice."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._selector is not None:
+            self._selector.close()
+        for s in self._socks:
+            s.close()
+
+    def __enter__(self) -> SitlHost:
+        self.open()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # ------------------------------------------------------------- time
+
+    @property
+    def sim_time_s(self) -> float:
+        """Simulated time since the host started, s."""
+        return self.fleet.t_s
+
+    @property
+    def real_time_factor(self) -> float:
+        """Simulated seconds per wall second so far (the speedup when keeping up)."""
+        wall = time.monotonic() - self._wall0
+        return self.sim_time_s / wall if wall > 0 else 0.0
+
+    # ------------------------------------------------------------- loop
+
+    def run(self, should_stop=lambda: False, *, max_wall_s: float = math.inf) -> None:
+        """Serve until ``should_stop()`` is true or ``max_wall_s`` passes."""
+        deadline = time.monotonic() + max_wall_s
+        while not should_stop() and time.monotonic() < deadline:
+            self.serve_once(max_wait_s=min(0.2, max(0.0, deadline - time.monotonic())))
+
+    def serve_once(self, max_wait_s: float = 0.2) -> None:
+        """Catch simulated time up with the wall clock, then wait for traffic or the next tick."""
+        target = (time.monotonic() - self._wall0) * self.speedup
+        for _ in range(64):  # bounded catch-up; the rest on the next call
+            if self.sim_time_s + self.tick_s > target + 1e-9:
+                break
+            self._tick()
+        wait_wall = (self.sim_time_s + self.tick_s - target) / self.speedup
+        timeout = min(max(wait_wall, 0.0), max_wait_s)
+        for key, _ in self._selector.select(timeout):
+            self._drain(key.data)
+
+    def _view(self, i: int, vel: np.ndarray) -> VehicleView:
+        x = self.fleet.x[i]
+        return VehicleView(
+            pos_enu_m=x[POS],
+            vel_enu_mps=vel[i],
+            euler_rad=x[EULER],
+            rates_flu_rps=x[RATES],
+            thrust_n=float(self.fleet.forces_n[i].sum()),
+        )
+
+    def _apply(self, i: int, v: SimVehicle, view: VehicleView) -> None:
+        sp = v.setpoint(view)
+        f = self.fleet
+        if sp.kind == "off":
+            f.mode[i] = 2
+        elif sp.kind == "hold":
+            f.mode[i] = 1
+            f.pos_sp_enu_m[i] = sp.pos_enu_m
+        else:
+            f.mode[i] = 0
+            f.vel_sp_enu_mps[i] = sp.vel_enu_mps
+        f.yaw_sp_rad[i] = sp.yaw_rad
+        if v.gains_changed:
+            v.gains_changed = False
+            f.set_gains(v.params.gains(self.gains), rows=[i])
+
+    def _tick(self) -> None:
+        self.fleet.step(self.steps_per_tick)
+        self.counters.ticks += 1
+        now = self.sim_time_s
+        vel = self.fleet.vel_enu_mps
+        impacts = self.fleet.impact_mps.copy()
+        self.fleet.impact_mps[:] = 0.0
+        for i, v in enumerate(self.vehicles):
+            view = self._view(i, vel)
+            link = self._links[i]
+            for m in v.update(now, self.tick_s, view, float(impacts[i])):
+                link.send(m)
+                log.warning("[%d] %s", v.sysid, m.text)
+            self._apply(i, v, view)
+            if self._senders[i].peer is not None or self._senders[i].out is not None:
+                for m in v.streams(now, view):
+                    link.send(m)
+
+    def _drain(self, i: int) -> None:
+        sock = self._socks[i]
+        v = self.vehicles[i]
+        for _ in range(MAX_DATAGRAMS_PER_WAKE):
+            try:
+                data, addr = sock.recvfrom(65536)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                return  # e.g. ICMP port unreachable reported on a UDP socket
+            self.counters.datagrams += 1
+            parser = self._parsers[i]
+            try:
+                msgs = parser.parse_buffer(data) or []
+            except Exception:  # pymavlink raises assorted errors on hostile input
+                msgs = None
+            leftover = parser.buf_index < len(parser.buf)
+            _reset(parser)  # a datagram holds whole frames: never carry bytes to the next one
+            if msgs is None:
+                self._count_bad(i)
+                continue
+            if leftover:
+                self._count_bad(i)
+            good = [m for m in msgs if not _rejected(m)]
+            if len(good) < len(msgs) or not msgs:
+                self._count_bad(i)
+            if not good:
+                continue
+            self._senders[i].peer = addr
+            vel = self.fleet.vel_enu_mps
+            view = self._view(i, vel)
+            link = self._links[i]
+            for m in good:
+                self.counters.messages += 1
+                try:
+                    replies = v.handle(m, self.sim_time_s, view)
+                except Exception:  # a message we cannot make sense of must not stop the host
+                    log.exception("[%d] error handling %s", v.sysid, m.get_type())
+                    self._count_bad(i)
+                    continue
+                for r in replies:
+                    link.send(r)
+            self._apply(i, v, view)
+
+    def _count_bad(self, i: int) -> None:
+        """One more datagram or frame that did not parse, for the host and the vehicle."""
+        self.counters.bad += 1
+        self.vehicles[i].counters.rx_errors += 1
+        sysid = self.vehicles[i].sysid
+        self.counters.per_vehicle_bad[sysid] = self.counters.per_vehicle_bad.get(sysid, 0) + 1

@@ -1,0 +1,95 @@
+"""The parameter table of one simulated vehicle (PARAM_* protocol, C-cast encoding).
+
+ArduPilot encodes integer parameters "C-cast": the float field carries the
+number itself, not its bit pattern, and says so in AUTOPILOT_VERSION
+(PARAM_ENCODE_C_CAST). Names follow ArduCopter where it has one
+(SYSID_THISMAV, GUID_TIMEOUT, LAND_SPEED, RTL_ALT, DISARM_DELAY); our
+stabilizer's gains are under SQ_* and the readiness delay under SIM_SETTLE_S.
+"""
+
+from __future__ import annotations
+
+from dataclasses import fields, replace
+
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from sitl_quad.params import StabilizerGains
+
+INT = mav.MAV_PARAM_TYPE_INT16
+REAL = mav.MAV_PARAM_TYPE_REAL32
+
+# name -> (StabilizerGains field) for the stabilizer's gains and limits.
+GAIN_PARAMS = {
+    "SQ_K_POS": "k_pos",
+    "SQ_K_ALT": "k_alt",
+    "SQ_VEL_MAX": "vel_max_mps",
+    "SQ_K_VEL": "k_vel",
+    "SQ_K_ATT": "k_att",
+    "SQ_K_RATE": "k_rate",
+    "SQ_TILT_MAX": "tilt_max_rad",
+    "SQ_K_W": "k_w",
+    "SQ_ACC_Z_MAX": "climb_accel_max_mps2",
+    "SQ_K_YAW": "k_yaw",
+    "SQ_K_YAWRATE": "k_yaw_rate",
+}
+assert set(GAIN_PARAMS.values()) == {f.name for f in fields(StabilizerGains)}
+
+
+class ParamError(ValueError):
+    """A PARAM_SET the vehicle refuses (unknown name, bad value)."""
+
+
+class ParamTable:
+    """Ordered parameters with their MAVLink types; values are floats."""
+
+    def __init__(self, sysid: int, gains: StabilizerGains, settle_s: float) -> None:
+        self._types: dict[str, int] = {}
+        self._values: dict[str, float] = {}
+        self._add("SYSID_THISMAV", sysid, INT)
+        self._add("SYSID_MYGCS", 255, INT)
+        self._add("GUID_TIMEOUT", 3.0, REAL)
+        self._add("LAND_SPEED", 50, INT)  # cm/s, ArduCopter's unit
+        self._add("WPNAV_SPEED_UP", 250, INT)  # cm/s
+        self._add("RTL_ALT", 1500, INT)  # cm
+        self._add("DISARM_DELAY", 10, INT)  # s
+        self._add("SIM_SETTLE_S", settle_s, REAL)
+        for name, attr in GAIN_PARAMS.items():
+            self._add(name, getattr(gains, attr), REAL)
+
+    def _add(self, name: str, value: float, ptype: int) -> None:
+        self._types[name] = ptype
+        self._values[name] = float(value)
+
+    def __getitem__(self, name: str) -> float:
+        return self._values[name]
+
+    def __len__(self) -> int:
+        return len(self._values)
+
+    def names(self) -> list[str]:
+        return list(self._values)
+
+    def index(self, name: str) -> int:
+        return self.names().index(name)
+
+    def type_of(self, name: str) -> int:
+        return self._types[name]
+
+    def set(self, name: str, value: float) -> float:
+        """Change one parameter; returns the value stored (integers are rounded)."""
+        if name not in self._values:
+            raise ParamError(f"unknown parameter {name}")
+        if value != value or value in (float("inf"), float("-inf")):
+            raise ParamError(f"{name}: value must be finite")
+        if name in GAIN_PARAMS and value <= 0:
+            raise ParamError(f"{name} must be > 0")
+        if name == "SYSID_THISMAV" and not 1 <= value <= 254:
+            raise ParamError("SYSID_THISMAV must be in 1..254")
+        if self._types[name] == INT:
+            value = float(round(value))
+        self._values[name] = float(value)
+        return self._values[name]
+
+    def gains(self, base: StabilizerGains) -> StabilizerGains:
+        """The stabilizer gains as the table now says."""
+        return replace(base, **{attr: self._values[name] for name, attr in GAIN_PARAMS.items()})

@@ -1,0 +1,699 @@
+"""One simulated ArduCopter as MAVLink sees it: a pure state machine over parsed messages.
+
+No sockets and no clock here: :meth:`SimVehicle.handle` takes a message and
+the simulated time and returns the replies; :meth:`SimVehicle.update` runs
+the flight-mode logic (take-off, guided targets and their timeout, land,
+RTL, auto-disarm, hard-landing reports); :meth:`SimVehicle.setpoint` says
+what the stabilizer must do; :meth:`SimVehicle.streams` returns the
+telemetry that is due. The host feeds it and moves the bytes.
+
+Frames: each vehicle's LOCAL_NED origin is its own home (where it was
+spawned), as on a real ArduCopter; the physics is in the host's ENU frame.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from gcs.geo import Home, enu_to_geodetic, geodetic_to_enu
+from sitl_quad.mavlink import ardupilot as ap
+from sitl_quad.mavlink.params import GAIN_PARAMS, ParamError, ParamTable
+from sitl_quad.params import StabilizerGains
+from swarm_core import frames
+
+FORCE_MAGIC = 21196
+"""param2 of COMPONENT_ARM_DISARM that forces arming or disarming (ArduPilot)."""
+HARD_LANDING_MPS = 3.0
+"""Touching the ground faster than this is reported as a hard landing, m/s."""
+TAKEOFF_DONE_M = 0.5
+"""Take-off is complete within this distance of its altitude, m."""
+
+# Default stream intervals, s. ArduPilot's defaults on a GCS link are a few Hz;
+# these keep 1000 vehicles in one host affordable and are what QGC and MAVProxy show smoothly.
+DEFAULT_INTERVALS_S = {
+    mav.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+    mav.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    mav.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
+    mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 1.0,
+    mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1.0,
+    mav.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
+    mav.MAVLINK_MSG_ID_HOME_POSITION: 5.0,
+    mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.25,
+    mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.25,
+    mav.MAVLINK_MSG_ID_ATTITUDE: 0.25,
+    mav.MAVLINK_MSG_ID_VFR_HUD: 0.5,
+    mav.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 0.5,
+}
+# REQUEST_DATA_STREAM groups as ArduPilot maps them.
+STREAM_GROUPS = {
+    mav.MAV_DATA_STREAM_EXTENDED_STATUS: (
+        mav.MAVLINK_MSG_ID_SYS_STATUS,
+        mav.MAVLINK_MSG_ID_GPS_RAW_INT,
+        mav.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED,
+    ),
+    mav.MAV_DATA_STREAM_POSITION: (
+        mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+        mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+    ),
+    mav.MAV_DATA_STREAM_EXTRA1: (mav.MAVLINK_MSG_ID_ATTITUDE,),
+    mav.MAV_DATA_STREAM_EXTRA2: (mav.MAVLINK_MSG_ID_VFR_HUD,),
+    mav.MAV_DATA_STREAM_EXTRA3: (
+        mav.MAVLINK_MSG_ID_BATTERY_STATUS,
+        mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT,
+        mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+    ),
+}
+STREAM_GROUPS[mav.MAV_DATA_STREAM_ALL] = tuple(m for g in STREAM_GROUPS.values() for m in g)
+
+_LOCAL_FRAMES = (
+    mav.MAV_FRAME_LOCAL_NED,
+    mav.MAV_FRAME_LOCAL_OFFSET_NED,
+    mav.MAV_FRAME_BODY_NED,
+    mav.MAV_FRAME_BODY_OFFSET_NED,
+)
+_GLOBAL_FRAMES = (
+    mav.MAV_FRAME_GLOBAL_INT,
+    mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+    mav.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
+    mav.MAV_FRAME_GLOBAL,
+    mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+)
+
+
+@dataclass
+class VehicleView:
+    """What the physics says of one vehicle now (host frame ENU, body FLU)."""
+
+    pos_enu_m: np.ndarray
+    vel_enu_mps: np.ndarray
+    euler_rad: np.ndarray
+    """phi, theta (positive nose down), psi (0 = east)."""
+    rates_flu_rps: np.ndarray
+    thrust_n: float
+
+
+@dataclass
+class Setpoint:
+    """What the stabilizer should do for this vehicle."""
+
+    kind: str
+    """``off`` (motors at minimum), ``hold`` (position), or ``vel`` (velocity)."""
+    pos_enu_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    vel_enu_mps: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    yaw_rad: float = 0.0
+    """Heading, ENU (0 = east)."""
+
+
+@dataclass
+class Counters:
+    """What the vehicle received and refused, for tests and the operator."""
+
+    received: int = 0
+    commands: int = 0
+    setpoints: int = 0
+    ignored_not_guided: int = 0
+    wrong_target: int = 0
+    bad_setpoint: int = 0
+    refused: int = 0
+    unsupported: int = 0
+    rx_errors: int = 0
+    """Datagrams or frames that did not parse (set by the host); reported in SYS_STATUS."""
+
+
+class SimVehicle:
+    """Protocol and flight-mode logic of one vehicle."""
+
+    def __init__(
+        self,
+        sysid: int,
+        spawn_enu_m,
+        host_home: Home,
+        *,
+        gains: StabilizerGains,
+        settle_s: float = 3.0,
+        mass_kg: float = 0.65,
+    ) -> None:
+        self.sysid = int(sysid)
+        self.spawn_enu_m = np.asarray(spawn_enu_m, dtype=float).copy()
+        lat, lon, alt = enu_to_geodetic(self.spawn_enu_m, host_home)
+        self.home = Home(float(lat), float(lon), float(alt))
+        self.host_home = host_home
+        self.base_gains = gains
+        self.params = ParamTable(sysid, gains, settle_s)
+        self.mode = ap.STABILIZE
+        self.armed = False
+        self.in_air = False
+        self.counters = Counters()
+        self.intervals_s = dict(DEFAULT_INTERVALS_S)
+        self._next_due = dict.fromkeys(self.intervals_s, 0.0)
+        self._armed_at = 0.0
+        self._takeoff_alt_m: float | None = None
+        self._hold_enu_m = self.spawn_enu_m.copy()
+        self._vel_enu_mps = np.zeros(3)
+        self._target = "hold"
+        self._last_setpoint_s = -math.inf
+        self._yaw_rad: float | None = None
+        self._yaw_rate_rps = 0.0
+        self._rtl_phase = ""
+        self._mass_kg = mass_kg
+        self._mask = 0
+        self._frame = mav.MAV_FRAME_LOCAL_NED
+        self.gains_changed = False
+
+    # ---------------------------------------------------------------- helpers
+
+    def ready(self, now_s: float) -> bool:
+        """GPS 3D fix, EKF position flags and pre-arm checks all good."""
+        return now_s >= self.params["SIM_SETTLE_S"]
+
+    def local_ned(self, pos_enu_m: np.ndarray) -> np.ndarray:
+        """Position in this vehicle's LOCAL_NED (origin at its home)."""
+        return frames.enu_to_ned(pos_enu_m - self.spawn_enu_m)
+
+    def _text(self, severity: int, text: str):
+        return mav.MAVLink_statustext_message(severity, text[:50].encode())
+
+    def _ack(self, command: int, result: int):
+        return mav.MAVLink_command_ack_message(command, result, 0, 0, 0, 0)
+
+    def _set_mode(self, mode: int, view: VehicleView) -> tuple[bool, str]:
+        if mode not in ap.SUPPORTED_MODES:
+            return False, f"Mode {mode} not supported"
+        if mode in (ap.GUIDED, ap.LOITER, ap.BRAKE, ap.ALT_HOLD, ap.STABILIZE):
+            self._hold_enu_m = view.pos_enu_m.copy()
+            self._target = "hold"
+            self._yaw_rad = None
+        if mode == ap.RTL:
+            self._rtl_phase = "climb"
+            self._hold_enu_m = view.pos_enu_m.copy()
+        self.mode = mode
+        return True, ""
+
+    # ---------------------------------------------------------------- messages
+
+    def handle(self, msg, now_s: float, view: VehicleView) -> list:
+        """Replies to one parsed message (empty when none is due)."""
+        self.counters.received += 1
+        kind = msg.get_type()
+        target = getattr(msg, "target_system", None)
+        if target is not None and target not in (0, self.sysid):
+            self.counters.wrong_target += 1
+            return []
+        handler = _HANDLERS.get(kind)
+        return handler(self, msg, now_s, view) if handler else []
+
+    def _on_command(self, msg, now_s: float, view: VehicleView) -> list:
+        self.counters.commands += 1
+        cmd = msg.command
+        p = [msg.param1, msg.param2, msg.param3, msg.param4]
+        _p5, _p6, p7 = (
+            (msg.param5, msg.param6, msg.param7)
+            if hasattr(msg, "param5")
+            else (msg.x, msg.y, msg.z)
+        )
+        ok, deny, unsupported = (
+            mav.MAV_RESULT_ACCEPTED,
+            mav.MAV_RESULT_DENIED,
+            mav.MAV_RESULT_UNSUPPORTED,
+        )
+        extra: list = []
+        reason = ""
+        if cmd == mav.MAV_CMD_DO_SET_MODE:
+            if int(p[0]) & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                done, reason = self._set_mode(int(p[1]), view)
+            else:
+                done, reason = False, "Only custom modes are supported"
+            result = ok if done else deny
+        elif cmd == mav.MAV_CMD_COMPONENT_ARM_DISARM:
+            force = round(p[1]) == FORCE_MAGIC
+            if p[0] >= 0.5:
+                if self.armed:
+                    result = ok
+                elif not (self.ready(now_s) or force):
+                    result, reason = deny, "PreArm: Waiting for GPS and EKF"
+                elif self.mode in (ap.RTL, ap.LAND, ap.AUTO) and not force:
+                    result, reason = deny, f"Arm: Mode not armable ({ap.MODE_NAMES[self.mode]})"
+                else:
+                    self.armed, self._armed_at, result = True, now_s, ok
+                    self._hold_enu_m = view.pos_enu_m.copy()
+                    extra.append(self._text(mav.MAV_SEVERITY_INFO, "Arming motors"))
+            else:
+                if self.in_air and not force:
+                    result, reason = deny, "Disarm: vehicle in the air"
+                else:
+                    self._disarm()
+                    result = ok
+                    extra.append(self._text(mav.MAV_SEVERITY_INFO, "Disarming motors"))
+        elif cmd == mav.MAV_CMD_NAV_TAKEOFF:
+            if self.mode != ap.GUIDED:
+                result, reason = deny, "Takeoff: not in GUIDED"
+            elif not self.armed:
+                result, reason = deny, "Takeoff: not armed"
+            elif self.in_air:
+                result, reason = deny, "Takeoff: already flying"
+            elif not p7 > 0:
+                result, reason = deny, "Takeoff: altitude must be > 0"
+            else:
+                self._takeoff_alt_m = float(p7)
+                self.in_air = True
+                self._hold_enu_m = view.pos_enu_m.copy()
+                self._hold_enu_m[2] = self.spawn_enu_m[2] + float(p7)
+                self._target = "hold"
+                result = ok
+        elif cmd == mav.MAV_CMD_NAV_LAND:
+            self._set_mode(ap.LAND, view)
+            result = ok
+        elif cmd == mav.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            self._set_mode(ap.RTL, view)
+            result = ok
+        elif cmd == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
+            msg_id, interval_us = int(p[0]), p[1]
+            if msg_id not in DEFAULT_INTERVALS_S:
+                result, reason = unsupported, f"No stream for message {msg_id}"
+            else:
+                self._set_interval(msg_id, interval_us, now_s)
+                result = ok
+        elif cmd == mav.MAV_CMD_REQUEST_MESSAGE:
+            reply = self._one_shot(int(p[0]), now_s, view)
+            if reply is None:
+                result, reason = unsupported, f"Cannot send message {int(p[0])}"
+            else:
+                extra.append(reply)
+                result = ok
+        elif cmd == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            extra.append(self._autopilot_version())
+            result = ok
+        else:
+            result = unsupported
+        if result == deny:
+            self.counters.refused += 1
+        elif result == unsupported:
+            self.counters.unsupported += 1
+        replies = [self._ack(cmd, result)]
+        if reason:
+            severity = mav.MAV_SEVERITY_WARNING if result == deny else mav.MAV_SEVERITY_INFO
+            replies.append(self._text(severity, reason))
+        # The acknowledged message (REQUEST_MESSAGE) follows its ACK, as ArduPilot does.
+        return replies + extra
+
+    def _set_interval(self, msg_id: int, interval_us: float, now_s: float) -> None:
+        if interval_us < 0:
+            self.intervals_s.pop(msg_id, None)
+        elif interval_us == 0:
+            self.intervals_s[msg_id] = DEFAULT_INTERVALS_S[msg_id]
+        else:
+            self.intervals_s[msg_id] = interval_us / 1e6
+        self._next_due[msg_id] = now_s
+
+    def _on_request_data_stream(self, msg, now_s: float, view: VehicleView) -> list:
+        ids = STREAM_GROUPS.get(msg.req_stream_id, ())
+        for msg_id in ids:
+            if not msg.start_stop or msg.req_message_rate <= 0:
+                self.intervals_s.pop(msg_id, None)
+            else:
+                self.intervals_s[msg_id] = 1.0 / msg.req_message_rate
+                self._next_due[msg_id] = now_s
+        return []
+
+    def _on_set_mode(self, msg, now_s: float, view: VehicleView) -> list:
+        if msg.base_mode & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            done, reason = self._set_mode(int(msg.custom_mode), view)
+            if not done:
+                return [self._text(mav.MAV_SEVERITY_WARNING, reason)]
+        return []
+
+    def _on_param_request_list(self, msg, now_s: float, view: VehicleView) -> list:
+        return [self._param_value(name) for name in self.params.names()]
+
+    def _on_param_request_read(self, msg, now_s: float, view: VehicleView) -> list:
+        name = _param_name(msg.param_id)
+        if msg.param_index >= 0:
+            names = self.params.names()
+            if msg.param_index >= len(names):
+                return []
+            name = names[msg.param_index]
+        return [self._param_value(name)] if name in self.params.names() else []
+
+    def _on_param_set(self, msg, now_s: float, view: VehicleView) -> list:
+        name = _param_name(msg.param_id)
+        try:
+            self.params.set(name, float(msg.param_value))
+        except ParamError as e:
+            return [self._text(mav.MAV_SEVERITY_WARNING, str(e))]
+        if name in GAIN_PARAMS:
+            self.gains_changed = True
+        if name == "SYSID_THISMAV":
+            self.sysid = int(self.params["SYSID_THISMAV"])
+        return [self._param_value(name)]
+
+    def _param_value(self, name: str):
+        return mav.MAVLink_param_value_message(
+            name.encode(),
+            self.params[name],
+            self.params.type_of(name),
+            len(self.params),
+            self.params.index(name),
+        )
+
+    def _on_mission_request_list(self, msg, now_s: float, view: VehicleView) -> list:
+        return [
+            mav.MAVLink_mission_count_message(
+                msg.get_srcSystem(), msg.get_srcComponent(), 0, msg.mission_type
+            )
+        ]
+
+    def _on_timesync(self, msg, now_s: float, view: VehicleView) -> list:
+        if msg.tc1 != 0:
+            return []  # a reply to someone else's request
+        return [mav.MAVLink_timesync_message(int(now_s * 1e9), msg.ts1)]
+
+    def _on_setpoint_local(self, msg, now_s: float, view: VehicleView) -> list:
+        return self._setpoint(msg, now_s, view, global_frame=False)
+
+    def _on_setpoint_global(self, msg, now_s: float, view: VehicleView) -> list:
+        return self._setpoint(msg, now_s, view, global_frame=True)
+
+    def _setpoint(self, msg, now_s: float, view: VehicleView, *, global_frame: bool) -> list:
+        self.counters.setpoints += 1
+        if self.mode != ap.GUIDED:
+            self.counters.ignored_not_guided += 1
+            return []
+        mask = msg.type_mask
+        use_pos = not (mask & ap.MASK_POS)
+        use_vel = not (mask & ap.MASK_VEL)
+        frames_ok = _GLOBAL_FRAMES if global_frame else _LOCAL_FRAMES
+        partial = (mask & ap.MASK_POS) not in (0, ap.MASK_POS) or (mask & ap.MASK_VEL) not in (
+            0,
+            ap.MASK_VEL,
+        )
+        if (
+            msg.coordinate_frame not in frames_ok
+            or partial
+            or not (use_pos or use_vel)
+            or mask & ap.MASK_ACC != ap.MASK_ACC
+        ):
+            # An invalid frame or mask: hold where it is (ArduCopter ignores it and keeps position).
+            self.counters.bad_setpoint += 1
+            self._hold_enu_m = view.pos_enu_m.copy()
+            self._target = "hold"
+            return []
+        psi = float(view.euler_rad[2])
+        body = msg.coordinate_frame in (mav.MAV_FRAME_BODY_NED, mav.MAV_FRAME_BODY_OFFSET_NED)
+        if use_pos:
+            if global_frame:
+                lat, lon = msg.lat_int / 1e7, msg.lon_int / 1e7
+                alt = (
+                    msg.alt
+                    if msg.coordinate_frame in (mav.MAV_FRAME_GLOBAL_INT, mav.MAV_FRAME_GLOBAL)
+                    else self.home.alt_m + msg.alt
+                )
+                target = self.spawn_enu_m + geodetic_to_enu(lat, lon, alt, self.home)
+            else:
+                ned = np.array([msg.x, msg.y, msg.z])
+                if body:
+                    ned = _rotate_heading(ned, psi)
+                if msg.coordinate_frame == mav.MAV_FRAME_LOCAL_NED:
+                    target = self.spawn_enu_m + frames.ned_to_enu(ned)
+                else:
+                    target = view.pos_enu_m + frames.ned_to_enu(ned)
+            self._hold_enu_m = np.asarray(target, dtype=float)
+            self._target = "hold"
+        else:
+            ned_v = np.array([msg.vx, msg.vy, msg.vz])
+            if body:
+                ned_v = _rotate_heading(ned_v, psi)
+            self._vel_enu_mps = frames.ned_to_enu(ned_v)
+            self._target = "vel"
+            self._last_setpoint_s = now_s
+        if not (mask & ap.MASK_YAW):
+            self._yaw_rad = float(frames.yaw_ned_to_enu(msg.yaw))
+            self._yaw_rate_rps = 0.0
+        elif not (mask & ap.MASK_YAW_RATE):
+            self._yaw_rate_rps = -float(msg.yaw_rate)  # NED clockwise -> ENU counter-clockwise
+            if self._yaw_rad is None:
+                self._yaw_rad = psi
+        self._mask, self._frame = mask, msg.coordinate_frame
+        return []
+
+    # ---------------------------------------------------------------- flight logic
+
+    def _disarm(self) -> None:
+        self.armed = False
+        self.in_air = False
+        self._takeoff_alt_m = None
+        self._target = "hold"
+
+    def update(self, now_s: float, dt_s: float, view: VehicleView, impact_mps: float) -> list:
+        """Advance the mode logic; returns any STATUSTEXT to send."""
+        out = []
+        on_ground = (
+            view.pos_enu_m[2] <= self.spawn_enu_m[2] + 0.05 and abs(view.vel_enu_mps[2]) < 0.2
+        )
+        if impact_mps > HARD_LANDING_MPS:
+            out.append(
+                self._text(
+                    mav.MAV_SEVERITY_CRITICAL, f"Crash: hard landing at {impact_mps:.1f} m/s"
+                )
+            )
+        if not self.armed:
+            return out
+        if self._yaw_rate_rps and self._yaw_rad is not None:
+            self._yaw_rad = float(frames.wrap_pi(self._yaw_rad + self._yaw_rate_rps * dt_s))
+        if self.mode == ap.GUIDED and self._target == "vel":
+            if now_s - self._last_setpoint_s > self.params["GUID_TIMEOUT"]:
+                self._hold_enu_m = view.pos_enu_m.copy()  # brake and hover, still GUIDED
+                self._target = "hold"
+        if (
+            self._takeoff_alt_m is not None
+            and abs(view.pos_enu_m[2] - self._hold_enu_m[2]) < TAKEOFF_DONE_M
+        ):
+            self._takeoff_alt_m = None
+        if self.mode == ap.RTL:
+            out += self._rtl(view)
+        if self.mode == ap.LAND or (self.mode == ap.RTL and self._rtl_phase == "land"):
+            if on_ground:
+                self._disarm()
+                out.append(self._text(mav.MAV_SEVERITY_INFO, "Land complete, disarming"))
+                return out
+        if not self.in_air and now_s - self._armed_at > self.params["DISARM_DELAY"]:
+            self._disarm()
+            out.append(self._text(mav.MAV_SEVERITY_INFO, "Disarming motors (auto)"))
+        return out
+
+    def _rtl(self, view: VehicleView) -> list:
+        rtl_alt = self.spawn_enu_m[2] + self.params["RTL_ALT"] / 100.0
+        if self._rtl_phase == "climb":
+            self._hold_enu_m[2] = max(rtl_alt, view.pos_enu_m[2])
+            if view.pos_enu_m[2] >= self._hold_enu_m[2] - TAKEOFF_DONE_M:
+                self._rtl_phase = "return"
+                self._hold_enu_m[:2] = self.spawn_enu_m[:2]
+        elif self._rtl_phase == "return":
+            if np.linalg.norm(view.pos_enu_m[:2] - self.spawn_enu_m[:2]) < 1.0:
+                self._rtl_phase = "land"
+        return []
+
+    def setpoint(self, view: VehicleView) -> Setpoint:
+        """What the stabilizer must track now."""
+        yaw = float(view.euler_rad[2]) if self._yaw_rad is None else self._yaw_rad
+        if not self.armed or (
+            not self.in_air and self._takeoff_alt_m is None and self.mode != ap.GUIDED
+        ):
+            return Setpoint("off", yaw_rad=yaw)
+        if not self.in_air:
+            return Setpoint("off", yaw_rad=yaw)  # armed on the ground: idle until take-off
+        landing = self.mode == ap.LAND or (self.mode == ap.RTL and self._rtl_phase == "land")
+        if landing:
+            v = np.array([0.0, 0.0, -self.params["LAND_SPEED"] / 100.0])
+            return Setpoint("vel", vel_enu_mps=v, yaw_rad=yaw)
+        if self.mode == ap.GUIDED and self._target == "vel":
+            return Setpoint("vel", vel_enu_mps=self._vel_enu_mps.copy(), yaw_rad=yaw)
+        return Setpoint("hold", pos_enu_m=self._hold_enu_m.copy(), yaw_rad=yaw)
+
+    # ---------------------------------------------------------------- telemetry
+
+    def heartbeat(self, now_s: float):
+        status = mav.MAV_STATE_STANDBY if not self.armed else mav.MAV_STATE_ACTIVE
+        return mav.MAVLink_heartbeat_message(
+            mav.MAV_TYPE_QUADROTOR,
+            mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
+            ap.base_mode(self.mode, self.armed),
+            self.mode,
+            status,
+            3,
+        )
+
+    def streams(self, now_s: float, view: VehicleView) -> list:
+        """Every stream message that is due now."""
+        out = []
+        for msg_id, interval in self.intervals_s.items():
+            due = self._next_due.get(msg_id, 0.0)
+            if now_s + 1e-9 >= due:
+                self._next_due[msg_id] = max(due + interval, now_s)
+                m = self._one_shot(msg_id, now_s, view)
+                if m is not None:
+                    out.append(m)
+        return out
+
+    def _autopilot_version(self):
+        return mav.MAVLink_autopilot_version_message(
+            ap.CAPABILITIES, 0x040600FF, 0, 0, 0, b"\0" * 8, b"\0" * 8, b"\0" * 8, 0, 0, self.sysid
+        )
+
+    def _one_shot(self, msg_id: int, now_s: float, view: VehicleView):
+        """Build message ``msg_id`` from the current state; None if we do not send it."""
+        t_ms = int(now_s * 1000) & 0xFFFFFFFF
+        ned = self.local_ned(view.pos_enu_m)
+        vel_ned = frames.enu_to_ned(view.vel_enu_mps)
+        ready = self.ready(now_s)
+        if msg_id == mav.MAVLINK_MSG_ID_HEARTBEAT:
+            return self.heartbeat(now_s)
+        if msg_id == mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            return mav.MAVLink_local_position_ned_message(t_ms, *ned, *vel_ned)
+        lat, lon, alt = enu_to_geodetic(view.pos_enu_m, self.host_home)
+        roll, pitch, yaw_ned = frames.euler_flu_enu_to_frd_ned(*view.euler_rad)
+        heading_cdeg = round(math.degrees(float(yaw_ned)) % 360 * 100) % 36000
+        rel_alt_m = float(view.pos_enu_m[2] - self.spawn_enu_m[2])
+        if msg_id == mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            return mav.MAVLink_global_position_int_message(
+                t_ms,
+                round(float(lat) * 1e7),
+                round(float(lon) * 1e7),
+                round(float(alt) * 1000),
+                round(rel_alt_m * 1000),
+                *(int(np.clip(round(v * 100), -32768, 32767)) for v in vel_ned),
+                heading_cdeg,
+            )
+        if msg_id == mav.MAVLINK_MSG_ID_ATTITUDE:
+            p, q, r = view.rates_flu_rps
+            return mav.MAVLink_attitude_message(
+                t_ms, float(roll), float(pitch), float(yaw_ned), p, -q, -r
+            )
+        if msg_id == mav.MAVLINK_MSG_ID_SYS_STATUS:
+            health = ap.SENSORS | (ap.PREARM if ready else 0)
+            return mav.MAVLink_sys_status_message(
+                ap.SENSORS | ap.PREARM,
+                ap.SENSORS | ap.PREARM,
+                health,
+                250,
+                12600,
+                500,
+                95,  # battery remaining, %
+                0,  # drop_rate_comm
+                min(self.counters.rx_errors, 0xFFFF),  # errors_comm: what did not parse
+                0,
+                0,
+                0,
+                0,
+            )
+        if msg_id == mav.MAVLINK_MSG_ID_GPS_RAW_INT:
+            speed = float(np.linalg.norm(view.vel_enu_mps[:2]))
+            return mav.MAVLink_gps_raw_int_message(
+                int(now_s * 1e6),
+                3 if ready else 1,
+                round(float(lat) * 1e7),
+                round(float(lon) * 1e7),
+                round(float(alt) * 1000),
+                80 if ready else 9999,
+                120 if ready else 9999,
+                int(speed * 100),
+                heading_cdeg,
+                12 if ready else 3,
+            )
+        if msg_id == mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT:
+            flags = ap.EKF_READY if ready else ap.EKF_SETTLING
+            return mav.MAVLink_ekf_status_report_message(flags, 0.05, 0.05, 0.05, 0.05, 0.0)
+        if msg_id == mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+            landed = mav.MAV_LANDED_STATE_IN_AIR if self.in_air else mav.MAV_LANDED_STATE_ON_GROUND
+            if self.in_air and (
+                self.mode == ap.LAND or (self._rtl_phase == "land" and self.mode == ap.RTL)
+            ):
+                landed = mav.MAV_LANDED_STATE_LANDING
+            elif self._takeoff_alt_m is not None:
+                landed = mav.MAV_LANDED_STATE_TAKEOFF
+            return mav.MAVLink_extended_sys_state_message(mav.MAV_VTOL_STATE_MC, landed)
+        if msg_id == mav.MAVLINK_MSG_ID_BATTERY_STATUS:
+            return mav.MAVLink_battery_status_message(
+                0,
+                mav.MAV_BATTERY_FUNCTION_ALL,
+                mav.MAV_BATTERY_TYPE_LIPO,
+                2500,
+                [4200, 4200, 4200] + [65535] * 7,
+                500,
+                -1,
+                -1,
+                95,
+            )
+        if msg_id == mav.MAVLINK_MSG_ID_VFR_HUD:
+            throttle = int(np.clip(100 * view.thrust_n / (2.5 * self._mass_kg * 9.81), 0, 100))
+            return mav.MAVLink_vfr_hud_message(
+                0.0,
+                float(np.linalg.norm(view.vel_enu_mps[:2])),
+                heading_cdeg // 100,
+                throttle,
+                float(alt),
+                float(view.vel_enu_mps[2]),
+            )
+        if msg_id == mav.MAVLINK_MSG_ID_HOME_POSITION:
+            return mav.MAVLink_home_position_message(
+                round(self.home.lat_deg * 1e7),
+                round(self.home.lon_deg * 1e7),
+                round(self.home.alt_m * 1000),
+                0.0,
+                0.0,
+                0.0,
+                [1.0, 0.0, 0.0, 0.0],
+                0.0,
+                0.0,
+                0.0,
+            )
+        if msg_id == mav.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED:
+            sp = self.setpoint(view)
+            tgt = self.local_ned(sp.pos_enu_m) if sp.kind == "hold" else np.zeros(3)
+            v = frames.enu_to_ned(sp.vel_enu_mps)
+            return mav.MAVLink_position_target_local_ned_message(
+                t_ms,
+                mav.MAV_FRAME_LOCAL_NED,
+                self._mask,
+                *tgt,
+                *v,
+                0.0,
+                0.0,
+                0.0,
+                float(frames.yaw_enu_to_ned(sp.yaw_rad)),
+                0.0,
+            )
+        if msg_id == mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            return self._autopilot_version()
+        return None
+
+
+def _rotate_heading(ned: np.ndarray, psi_enu_rad: float) -> np.ndarray:
+    """A body-heading NED vector (x forward, y right) into local NED, for the BODY_* frames."""
+    yaw = float(frames.yaw_enu_to_ned(psi_enu_rad))
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([c * ned[0] - s * ned[1], s * ned[0] + c * ned[1], ned[2]])
+
+
+def _param_name(raw) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode(errors="replace")
+    return raw.rstrip("\0")
+
+
+_HANDLERS = {
+    "COMMAND_LONG": SimVehicle._on_command,
+    "COMMAND_INT": SimVehicle._on_command,
+    "SET_MODE": SimVehicle._on_set_mode,
+    "REQUEST_DATA_STREAM": SimVehicle._on_request_data_stream,
+    "PARAM_REQUEST_LIST": SimVehicle._on_param_request_list,
+    "PARAM_REQUEST_READ": SimVehicle._on_param_request_read,
+    "PARAM_SET": SimVehicle._on_param_set,
+    "MISSION_REQUEST_LIST": SimVehicle._on_mission_request_list,
+    "TIMESYNC": SimVehicle._on_timesync,
+    "SET_POSITION_TARGET_LOCAL_NED": SimVehicle._on_setpoint_local,
+    "SET_POSITION_TARGET_GLOBAL_INT": SimVehicle._on_setpoint_global,
+}

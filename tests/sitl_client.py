@@ -1,0 +1,82 @@
+"""A plain pymavlink client for the SITL tests: start a host process, wait on messages, clean up."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink import mavutil
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def free_ports(count: int) -> int:
+    """A base port with ``count`` consecutive free UDP ports on loopback."""
+    for base in range(21000 + os.getpid() % 2000 * 10, 60000, 97):
+        socks = []
+        try:
+            for i in range(count):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", base + i))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no free UDP ports")
+
+
+def start_host(*args: str) -> subprocess.Popen:
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    return subprocess.Popen(
+        [sys.executable, "-m", "swarm_cli", "sitl", *args],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+
+
+def stop(proc: subprocess.Popen) -> None:
+    """End the process by its pid: SIGTERM, then kill."""
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=10)
+    if proc.stderr:
+        proc.stderr.close()
+
+
+def connect(port: int):
+    return mavutil.mavlink_connection(
+        f"udpout:127.0.0.1:{port}", source_system=255, source_component=190
+    )
+
+
+def wait(conn, kind, cond=lambda m: True, timeout_s: float = 20.0, poke=None):
+    """The first message of ``kind`` satisfying ``cond``; ``poke()`` is called while waiting."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if poke:
+            poke()
+        msg = conn.recv_match(type=kind, blocking=True, timeout=0.2)
+        if msg is not None and cond(msg):
+            return msg
+    raise AssertionError(f"no {kind} within {timeout_s} s")
+
+
+def hello(conn) -> None:
+    """Tell the vehicle we are here (it answers whoever talked to it last)."""
+    conn.mav.heartbeat_send(
+        mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
+    )
