@@ -4,7 +4,8 @@ RTF = simulated seconds / wall seconds. Two numbers per case, because they
 answer different questions:
 
 - ``loop``: the run itself (swarm laws at 20 Hz, 400 Hz model and
-  stabilizer, recording), timed inside one warm process;
+  stabilizer, the in-memory trajectory; no MCAP recording, which
+  bench_recorder.py measures), timed inside one warm process;
 - ``process``: a whole ``python -c`` child process that imports the project,
   loads the compiled kernels from numba's cache, and runs the case, the cost a
   user pays per ``swarm scenario run``. Its fixed start-up (about 0.7 s here)

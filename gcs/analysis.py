@@ -162,12 +162,15 @@ def summary(tr: Trajectory, params: SwarmParams, goal_enu_m, obstacles: Obstacle
         "max_line_deviation_m": max_line_deviation_m(tr, goal),
         "max_speed_mps": float(np.linalg.norm(tr.vel_enu_mps, axis=2).max()),
     }
-    return {k: _plain(v) for k, v in figures.items()}
+    return plain(figures)
 
 
-def _plain(value):
+def plain(value):
+    """``value`` with every non-finite float as None, recursively: what JSON can carry."""
+    if isinstance(value, dict):
+        return {k: plain(v) for k, v in value.items()}
     if isinstance(value, list):
-        return [_plain(v) for v in value]
+        return [plain(v) for v in value]
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value

@@ -41,6 +41,9 @@ from swarm_core import (
     SwarmParams,
 )
 
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+"""The eight bytes every MCAP file starts with (the specification's magic)."""
+
 _PARAM_CLASSES = {
     "potential": PotentialParams,
     "obstacle": ObstacleParams,
@@ -275,6 +278,11 @@ def recover(src: Path | str, dst: Path | str) -> RecoveryReport:
     src, dst = Path(src), Path(dst)
     if src.resolve() == dst.resolve():
         raise LogFileError("recover writes a new file: OUT must differ from IN")
+    with _open(src) as f:
+        if f.read(8) != MCAP_MAGIC:
+            raise LogFileError(f"{src}: not an MCAP file (no MCAP magic at the start)")
+    if not dst.parent.is_dir():
+        raise LogFileError(f"cannot write {dst}: {dst.parent} is not a directory")
     tmp = dst.with_name(dst.name + ".part")
     copied = 0
     complete = False

@@ -130,8 +130,16 @@ class Recorder:
         )
         self._sequence += 1
         self.messages_written += 1
-        now = self._clock()
-        if now - self._last_flush >= self._flush_period_s:
+        self.maybe_flush()
+
+    def maybe_flush(self) -> None:
+        """Flush if the chunk in progress is older than ``flush_period_s``.
+
+        Every write calls it; an owner whose topics can fall quiet (a live
+        ground station between missions) calls it from its loop as well, so
+        the one-second bound holds without writes.
+        """
+        if self._clock() - self._last_flush >= self._flush_period_s:
             self.flush()
 
     def flush(self) -> None:

@@ -7,7 +7,6 @@ log, so a live run and an offline run are judged by the same definitions.
 from __future__ import annotations
 
 import csv
-import math
 from collections.abc import Callable
 from pathlib import Path
 
@@ -64,22 +63,12 @@ def info(log: RunLog) -> dict:
         },
         "events": [{"t_s": t, "level": lv, "message": m} for t, lv, m in log.events],
     }
-    return _plain(out)
+    return an.plain(out)
 
 
 def summary_metrics(log: RunLog) -> dict:
     """The figures of merit of :func:`gcs.analysis.summary` for a logged run."""
     return an.summary(log.trajectory, log.params, log.goal.position_enu_m, log.obstacles)
-
-
-def _plain(value):
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_plain(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 def export_csv(

@@ -103,9 +103,24 @@ def _run(args: argparse.Namespace) -> int:
     if out is None:
         tr = run_scenario(s, backend=args.backend, params=params, duration_s=duration_s)
     else:
-        tr = recorded_run(
-            s, out / "run.mcap", backend=args.backend, params=params, duration_s=duration_s
-        )
+        import signal
+
+        stop: list[str] = []
+        # The handler only sets a flag: the run stops between ticks, never inside a write.
+        previous = signal.signal(signal.SIGTERM, lambda *_: stop.append("SIGTERM"))
+        previous_int = signal.signal(signal.SIGINT, lambda *_: stop.append("Ctrl-C"))
+        try:
+            tr = recorded_run(
+                s,
+                out / "run.mcap",
+                backend=args.backend,
+                params=params,
+                duration_s=duration_s,
+                should_stop=lambda: stop[0] if stop else None,
+            )
+        finally:
+            signal.signal(signal.SIGTERM, previous)
+            signal.signal(signal.SIGINT, previous_int)
     wall_s = time.perf_counter() - start
     fig = summary(tr, params, s.goal.position_enu_m, s.obstacles)
     fig.update(scenario=s.name, backend=args.backend, saturation=params.saturation.mode)

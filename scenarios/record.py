@@ -8,10 +8,11 @@ loses at most the last second.
 
 from __future__ import annotations
 
-import signal
 import time
+from collections.abc import Callable
 from pathlib import Path
 
+from gcs.foxglove import LOG_ERROR
 from gcs.recorder import Recorder
 from gcs.telemetry import SwarmTelemetry
 from gcs.trajectory import Trajectory
@@ -21,11 +22,7 @@ from swarm_core import SwarmParams
 
 
 class Terminated(Exception):  # noqa: N818 (a signal, not an error)
-    """SIGTERM arrived: unwind, finishing files on the way."""
-
-
-def _raise_terminated(signum, frame) -> None:
-    raise Terminated(f"signal {signum}")
+    """A stop was asked for (SIGTERM): raised between two ticks, never inside a write."""
 
 
 def recorded_run(
@@ -36,52 +33,56 @@ def recorded_run(
     params: SwarmParams | None = None,
     duration_s: float | None = None,
     start_ns: int | None = None,
+    should_stop: Callable[[], str | None] = lambda: None,
 ) -> Trajectory:
     """Fly ``scenario`` and record it to ``path``; returns the trajectory.
 
     Log times are ``start_ns`` (default: the wall clock at the start) plus the
     simulated time, so Foxglove shows real dates and the run's own timeline.
+    ``should_stop`` is polled between ticks (the CLI's SIGTERM handler only
+    sets a flag it reads): a reason string ends the run with an "aborted"
+    event, and the file is finished either way. Any other error is written as
+    an error event before it propagates.
     """
     params = params if params is not None else scenario.params
     start_ns = time.time_ns() if start_ns is None else int(start_ns)
     last_t = [0.0]
-    previous = signal.signal(signal.SIGTERM, _raise_terminated)
-    try:
-        with Recorder.create(path) as rec:
-            tel = SwarmTelemetry(
-                rec,
-                ids=scenario.state.ids,
-                params=params,
-                goal=scenario.goal,
-                obstacles=scenario.obstacles,
-                home=scenario.home,
-                start_ns=start_ns,
-                name=scenario.name,
-                description=scenario.description,
-                source=str(scenario.source),
-                backend=backend,
-                control_rate_hz=1.0 / scenario.dt_s,
+    with Recorder.create(path) as rec:
+        tel = SwarmTelemetry(
+            rec,
+            ids=scenario.state.ids,
+            params=params,
+            goal=scenario.goal,
+            obstacles=scenario.obstacles,
+            home=scenario.home,
+            start_ns=start_ns,
+            name=scenario.name,
+            description=scenario.description,
+            source=str(scenario.source),
+            backend=backend,
+            control_rate_hz=1.0 / scenario.dt_s,
+        )
+
+        def observe(t_s, pos, vel, quat, command) -> None:
+            reason = should_stop()
+            if reason:
+                raise Terminated(reason)
+            last_t[0] = t_s
+            tel.tick(t_s, pos, vel, quat, command)
+
+        try:
+            tr = run_scenario(
+                scenario, backend=backend, params=params, duration_s=duration_s, observer=observe
             )
-
-            def observe(t_s, pos, vel, quat, command) -> None:
-                last_t[0] = t_s
-                tel.tick(t_s, pos, vel, quat, command)
-
-            try:
-                tr = run_scenario(
-                    scenario,
-                    backend=backend,
-                    params=params,
-                    duration_s=duration_s,
-                    observer=observe,
-                )
-            except (KeyboardInterrupt, Terminated) as stop:
-                reason = (
-                    "interrupted (Ctrl-C)" if isinstance(stop, KeyboardInterrupt) else "SIGTERM"
-                )
-                tel.finish(last_t[0], aborted=reason)
-                raise
-            tel.finish(last_t[0])
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+        except Terminated as stop:
+            tel.finish(last_t[0], aborted=str(stop))
+            raise
+        except KeyboardInterrupt:
+            tel.finish(last_t[0], aborted="interrupted (Ctrl-C)")
+            raise
+        except Exception as err:
+            tel.event(last_t[0], LOG_ERROR, f"error: {type(err).__name__}: {err}")
+            tel.finish(last_t[0], aborted="error")
+            raise
+        tel.finish(last_t[0])
     return tr

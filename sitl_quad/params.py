@@ -86,7 +86,10 @@ class ModelOptions:
     """Effects beyond the paper's equations 12 (its recommendation 1), all off by default."""
 
     rotor_tau_s: float = 0.0
-    """Time constant of a first-order lag from commanded to actual rotor thrust, s; 0 is none."""
+    """Time constant of a first-order lag from commanded to actual rotor thrust, s; 0 is none.
+
+    The default stabilizer gains were tuned without lag: they stay stable up to
+    about 0.05 s (small rotors are 0.02-0.05 s); beyond that lower k_rate."""
     thrust_saturation: bool = False
     """Clip the actual rotor thrusts to the airframe's limits inside the model."""
     drag_per_s: float = 0.0

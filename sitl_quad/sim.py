@@ -42,6 +42,13 @@ class Fleet:
         self.options = options or ModelOptions()
         self.gains = gains or StabilizerGains()
         self.dt_s = 1.0 / rate_hz
+        tau = self.options.rotor_tau_s
+        if 0.0 < tau < 2.0 * self.dt_s:
+            # RK4 on the lag is unstable once the step exceeds about 2.8 tau; stay well inside.
+            raise SitlError(
+                f"rotor_tau_s = {tau} s is too short for a {self.dt_s} s step: use 0 (no lag) "
+                f"or at least {2.0 * self.dt_s} s"
+            )
         pos = np.atleast_2d(np.asarray(pos_enu_m, dtype=float))
         if pos.ndim != 2 or pos.shape[1] != 3 or not np.all(np.isfinite(pos)):
             raise SitlError(f"pos_enu_m must be finite with shape (N, 3), got {pos.shape}")

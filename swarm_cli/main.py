@@ -39,8 +39,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"swarm {args.command}: error: {err}", file=sys.stderr)
         return 2
     except Exception as err:
-        if type(err).__name__ == "Terminated":  # SIGTERM: files were finished on the way out
-            return 143
+        if type(err).__name__ == "Terminated":  # a signal: files were finished on the way out
+            return 130 if str(err) == "Ctrl-C" else 143
         raise
 
 

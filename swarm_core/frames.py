@@ -71,12 +71,12 @@ def _vec3(v, name: str) -> np.ndarray:
 
 def ned_to_enu(v_ned) -> np.ndarray:
     """World NED vectors (positions or velocities, shape (..., 3)) to ENU."""
-    return _vec3(v_ned, "v_ned")[..., _NED_ENU_INDEX] * _FLIP_Z
+    return np.ascontiguousarray(_vec3(v_ned, "v_ned")[..., _NED_ENU_INDEX] * _FLIP_Z)
 
 
 def enu_to_ned(v_enu) -> np.ndarray:
     """World ENU vectors (positions or velocities, shape (..., 3)) to NED."""
-    return _vec3(v_enu, "v_enu")[..., _NED_ENU_INDEX] * _FLIP_Z
+    return np.ascontiguousarray(_vec3(v_enu, "v_enu")[..., _NED_ENU_INDEX] * _FLIP_Z)
 
 
 def body_flu_to_frd(v_flu) -> np.ndarray:

@@ -51,8 +51,17 @@ def test_case2b_variable_gains_get_the_best_of_both_fixed_gains():
 
 
 def test_case2c_out_of_range_pairs_report_bc_over_2_exactly():
+    from swarm_core.metrics import pair_potential_matrix
+
     s, params, tr = _flown("case2_comm20")
-    j = an.pair_potential_series(tr, params)
+    iu = np.triu_indices(tr.n, 1)
+    # J_ij from swarm_core's own matrix, not from the analysis module under test.
+    j = np.array(
+        [
+            pair_potential_matrix(p, params.potential, params.sensing.comm_range_m)[iu]
+            for p in tr.pos_enu_m
+        ]
+    )
     out = ~an.in_range(tr, params)
     assert out.any(), "some pair must start out of range"
     assert np.all(j[out] == 12.5)

@@ -324,3 +324,30 @@ def test_log_tools_report_bad_files_in_one_line(tmp_path):
     missing = _swarm("log", "info", str(tmp_path / "nope.mcap"))
     assert missing.returncode == 2
     assert "nope.mcap" in missing.stderr
+
+
+def test_recover_refuses_what_is_not_an_mcap_file_and_bad_outputs(tmp_path):
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"definitely not MCAP")
+    with pytest.raises(LogFileError, match="not an MCAP file"):
+        recover(junk, tmp_path / "out.mcap")
+    assert not (tmp_path / "out.mcap").exists()
+    good = tmp_path / "good.mcap"
+    with Recorder.create(good) as rec:
+        rec.write("/events", "foxglove.Log", 1, {"k": 1})
+    with pytest.raises(LogFileError, match="not a directory"):
+        recover(good, tmp_path / "missing-dir" / "out.mcap")
+
+
+def test_a_quiet_recorder_still_flushes_on_time(tmp_path):
+    """Without writes, maybe_flush() from the owner's loop keeps the one-second bound."""
+    now = [0.0]
+    with Recorder.create(tmp_path / "q.mcap", clock=lambda: now[0]) as rec:
+        rec.write("/events", "foxglove.Log", 1, {"k": 1})
+        size_before = (tmp_path / "q.mcap").stat().st_size
+        now[0] = 0.5
+        rec.maybe_flush()
+        assert (tmp_path / "q.mcap").stat().st_size == size_before  # not yet due
+        now[0] = 1.2
+        rec.maybe_flush()
+        assert (tmp_path / "q.mcap").stat().st_size > size_before  # the chunk is on disk

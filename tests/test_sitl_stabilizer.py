@@ -139,3 +139,16 @@ def test_without_ground_vehicles_fly_through_zero_as_in_the_paper():
     fleet.command_hold([[0.0, 0.0, -5.0]])
     fleet.step(RATE_HZ * 30)
     assert fleet.pos_enu_m[0, 2] == pytest.approx(-5.0, abs=0.05)
+
+
+def test_north_step_with_rotor_lag_and_drag_still_settles():
+    from sitl_quad import ModelOptions, SitlError
+
+    lagged = Fleet([[0.0, 0.0, 10.0]], options=ModelOptions(rotor_tau_s=0.05, drag_per_s=0.1))
+    lagged.command_velocity([[0.0, 2.0, 0.0]])
+    _t, vel, pos, _, _, _ = _step_response(lagged, 8.0)
+    assert np.abs(lagged.euler_rad[0, :2]).max() < 0.1  # stable, level again
+    assert vel[-1, 0, 1] == pytest.approx(2.0, rel=0.1)  # drag costs a few percent, no more
+    assert abs(pos[-1, 0, 2] - 10.0) < 0.5
+    with pytest.raises(SitlError, match="rotor_tau_s"):
+        Fleet([[0.0, 0.0, 0.0]], options=ModelOptions(rotor_tau_s=0.001))
