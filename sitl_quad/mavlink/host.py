@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from gcs.geo import Home
+from gcs.geo import Home, enu_to_geodetic
 from sitl_quad.errors import SitlError
 from sitl_quad.mavlink.vehicle import SimVehicle, VehicleView
 from sitl_quad.params import Airframe, ModelOptions, StabilizerGains
@@ -42,6 +42,15 @@ RCVBUF_BYTES = 4 << 20
 """Receive buffer per socket: loopback drops datagrams above ~50k/s with the default."""
 MAX_DATAGRAMS_PER_WAKE = 256
 """Datagrams read from one socket before serving the others (fairness, bounded work)."""
+
+
+def sysid_of(sysid_start: int, index: int) -> int:
+    """The sysid of vehicle ``index``: one MAVLink network holds 254, so past that they repeat.
+
+    Every vehicle has its own UDP link, and a ground station tells vehicles
+    apart by (link, sysid), so a thousand vehicles in one host is fine.
+    """
+    return 1 + (sysid_start - 1 + index) % 254
 
 
 def _rejected(msg) -> bool:
@@ -112,8 +121,8 @@ class SitlHost:
     ) -> None:
         spawn = np.atleast_2d(np.asarray(spawn_enu_m, dtype=float))
         n = spawn.shape[0]
-        if not (sysid_start >= 1 and sysid_start + n - 1 <= 254):
-            raise SitlError(f"sysids {sysid_start}..{sysid_start + n - 1} do not fit in 1..254")
+        if not 1 <= sysid_start <= 254:
+            raise SitlError(f"sysid_start must be in 1..254, got {sysid_start}")
         if not speedup > 0:
             raise SitlError(f"speedup must be > 0, got {speedup}")
         if not 1 <= base_port <= 65535 - n:
@@ -136,7 +145,7 @@ class SitlHost:
         self.fleet.command_off()
         self.vehicles = [
             SimVehicle(
-                sysid_start + i,
+                sysid_of(sysid_start, i),
                 spawn[i],
                 self.home,
                 gains=self.gains,
@@ -246,7 +255,7 @@ class SitlHost:
         for key, _ in self._selector.select(timeout):
             self._drain(key.data)
 
-    def _view(self, i: int, vel: np.ndarray) -> VehicleView:
+    def _view(self, i: int, vel: np.ndarray, geo=None) -> VehicleView:
         x = self.fleet.x[i]
         return VehicleView(
             pos_enu_m=x[POS],
@@ -254,6 +263,9 @@ class SitlHost:
             euler_rad=x[EULER],
             rates_flu_rps=x[RATES],
             thrust_n=float(self.fleet.forces_n[i].sum()),
+            geodetic=None
+            if geo is None
+            else (float(geo[0][i]), float(geo[1][i]), float(geo[2][i])),
         )
 
     def _apply(self, i: int, v: SimVehicle, view: VehicleView) -> None:
@@ -279,8 +291,10 @@ class SitlHost:
         vel = self.fleet.vel_enu_mps
         impacts = self.fleet.impact_mps.copy()
         self.fleet.impact_mps[:] = 0.0
+        # Geodesy once for the whole fleet (pymap3d is iterative and costly per call).
+        geo = enu_to_geodetic(self.fleet.x[:, POS], self.home)
         for i, v in enumerate(self.vehicles):
-            view = self._view(i, vel)
+            view = self._view(i, vel, geo)
             link = self._links[i]
             for m in v.update(now, self.tick_s, view, float(impacts[i])):
                 link.send(m)

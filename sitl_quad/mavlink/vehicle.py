@@ -94,6 +94,8 @@ class VehicleView:
     """phi, theta (positive nose down), psi (0 = east)."""
     rates_flu_rps: np.ndarray
     thrust_n: float
+    geodetic: tuple[float, float, float] | None = None
+    """Latitude, longitude (deg), altitude (m), when the host computed them for all at once."""
 
 
 @dataclass
@@ -545,17 +547,26 @@ class SimVehicle:
 
     def _one_shot(self, msg_id: int, now_s: float, view: VehicleView):
         """Build message ``msg_id`` from the current state; None if we do not send it."""
+        # Scalar arithmetic on purpose: this runs for every stream message of
+        # every vehicle, where numpy's per-call cost would dominate.
         t_ms = int(now_s * 1000) & 0xFFFFFFFF
-        ned = self.local_ned(view.pos_enu_m)
-        vel_ned = frames.enu_to_ned(view.vel_enu_mps)
-        ready = self.ready(now_s)
         if msg_id == mav.MAVLINK_MSG_ID_HEARTBEAT:
             return self.heartbeat(now_s)
+        p, s0 = view.pos_enu_m, self.spawn_enu_m
+        e, n_, u = float(p[0] - s0[0]), float(p[1] - s0[1]), float(p[2] - s0[2])
+        ve, vn, vu = (float(x) for x in view.vel_enu_mps)
+        ned = (n_, e, -u)
+        vel_ned = (vn, ve, -vu)
         if msg_id == mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
             return mav.MAVLink_local_position_ned_message(t_ms, *ned, *vel_ned)
-        lat, lon, alt = enu_to_geodetic(view.pos_enu_m, self.host_home)
-        roll, pitch, yaw_ned = frames.euler_flu_enu_to_frd_ned(*view.euler_rad)
-        heading_cdeg = round(math.degrees(float(yaw_ned)) % 360 * 100) % 36000
+        ready = self.ready(now_s)
+        if view.geodetic is None:
+            view.geodetic = tuple(float(x) for x in enu_to_geodetic(view.pos_enu_m, self.host_home))
+        lat, lon, alt = view.geodetic
+        phi, theta, psi = (float(x) for x in view.euler_rad)
+        roll, pitch = phi, -theta
+        yaw_ned = (math.pi / 2 - psi + math.pi) % (2 * math.pi) - math.pi
+        heading_cdeg = round(math.degrees(yaw_ned) % 360 * 100) % 36000
         rel_alt_m = float(view.pos_enu_m[2] - self.spawn_enu_m[2])
         if msg_id == mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
             return mav.MAVLink_global_position_int_message(
@@ -564,7 +575,7 @@ class SimVehicle:
                 round(float(lon) * 1e7),
                 round(float(alt) * 1000),
                 round(rel_alt_m * 1000),
-                *(int(np.clip(round(v * 100), -32768, 32767)) for v in vel_ned),
+                *(min(max(round(v * 100), -32768), 32767) for v in vel_ned),
                 heading_cdeg,
             )
         if msg_id == mav.MAVLINK_MSG_ID_ATTITUDE:
