@@ -255,6 +255,22 @@ class SitlHost:
         for key, _ in self._selector.select(timeout):
             self._drain(key.data)
 
+    def tick(self, count: int = 1) -> None:
+        """Advance simulated time by ``count`` logic ticks now, whatever the wall clock says."""
+        for _ in range(count):
+            self._tick()
+
+    def inject(self, i: int, msg) -> list:
+        """Hand vehicle ``i`` a parsed message as if it came over its link; returns its replies.
+
+        For in-process tests and tools: the same path as a datagram, without the socket.
+        """
+        v = self.vehicles[i]
+        view = self._view(i, self.fleet.vel_enu_mps)
+        replies = v.handle(msg, self.sim_time_s, view)
+        self._apply(i, v, view)
+        return replies
+
     def _view(self, i: int, vel: np.ndarray, geo=None) -> VehicleView:
         x = self.fleet.x[i]
         return VehicleView(

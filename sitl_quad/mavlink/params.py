@@ -52,6 +52,7 @@ class ParamTable:
         self._add("WPNAV_SPEED_UP", 250, INT)  # cm/s
         self._add("RTL_ALT", 1500, INT)  # cm
         self._add("DISARM_DELAY", 10, INT)  # s
+        self._add("ARMING_CHECK", 1, INT)  # all pre-arm checks on (ArduCopter's default)
         self._add("SIM_SETTLE_S", settle_s, REAL)
         for name, attr in GAIN_PARAMS.items():
             self._add(name, getattr(gains, attr), REAL)

@@ -361,6 +361,29 @@ class SimVehicle:
             self.params.index(name),
         )
 
+    def _on_ftp(self, msg, now_s: float, view: VehicleView) -> list:
+        """MAVFTP is not implemented: NAK every request with 'file not found'.
+
+        Ground stations (MAVProxy, QGC) first try to fetch parameters as a file
+        over FTP and fall back to PARAM_REQUEST_LIST at once on this NAK, instead
+        of after several seconds of time-outs. AUTOPILOT_VERSION does not
+        advertise FTP.
+        """
+        req = bytes(msg.payload)
+        seq = int.from_bytes(req[0:2], "little")
+        reply = bytearray(251)
+        reply[0:2] = ((seq + 1) & 0xFFFF).to_bytes(2, "little")
+        reply[2] = req[2]  # session
+        reply[3] = 129  # NAK
+        reply[4] = 1  # one byte of data: the error
+        reply[5] = req[3]  # the opcode being answered
+        reply[12] = 10  # FileNotFound
+        return [
+            mav.MAVLink_file_transfer_protocol_message(
+                0, msg.get_srcSystem(), msg.get_srcComponent(), list(reply)
+            )
+        ]
+
     def _on_mission_request_list(self, msg, now_s: float, view: VehicleView) -> list:
         return [
             mav.MAVLink_mission_count_message(
@@ -500,6 +523,8 @@ class SimVehicle:
 
     def setpoint(self, view: VehicleView) -> Setpoint:
         """What the stabilizer must track now."""
+        if self._yaw_rad is None and self.armed:
+            self._yaw_rad = float(view.euler_rad[2])  # hold the heading it had (ArduCopter)
         yaw = float(view.euler_rad[2]) if self._yaw_rad is None else self._yaw_rad
         if not self.armed or (
             not self.in_air and self._takeoff_alt_m is None and self.mode != ap.GUIDED
@@ -584,7 +609,8 @@ class SimVehicle:
                 t_ms, float(roll), float(pitch), float(yaw_ned), p, -q, -r
             )
         if msg_id == mav.MAVLINK_MSG_ID_SYS_STATUS:
-            health = ap.SENSORS | (ap.PREARM if ready else 0)
+            # GEOFENCE healthy (no breach) is a health bit only, as ArduPilot reports it.
+            health = ap.SENSORS | mav.MAV_SYS_STATUS_GEOFENCE | (ap.PREARM if ready else 0)
             return mav.MAVLink_sys_status_message(
                 ap.SENSORS | ap.PREARM,
                 ap.SENSORS | ap.PREARM,
@@ -705,6 +731,7 @@ _HANDLERS = {
     "PARAM_SET": SimVehicle._on_param_set,
     "MISSION_REQUEST_LIST": SimVehicle._on_mission_request_list,
     "TIMESYNC": SimVehicle._on_timesync,
+    "FILE_TRANSFER_PROTOCOL": SimVehicle._on_ftp,
     "SET_POSITION_TARGET_LOCAL_NED": SimVehicle._on_setpoint_local,
     "SET_POSITION_TARGET_GLOBAL_INT": SimVehicle._on_setpoint_global,
 }

@@ -1,0 +1,237 @@
+"""ArduCopter behaviour of a simulated vehicle, in process: modes, targets, params, streams."""
+
+import os
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import ardupilotmega as M  # noqa: N812
+
+from sitl_quad.mavlink.host import SitlHost, sysid_of
+
+TICK_HZ = 20
+
+
+@pytest.fixture
+def host():
+    h = SitlHost(
+        [[0.0, 0.0, 0.0], [20.0, 0.0, 0.0]],
+        base_port=0 or 25800 + os.getpid() % 500 * 4,
+        settle_s=2.0,
+    )
+    h.open()
+    try:
+        yield h
+    finally:
+        h.close()
+
+
+def _cmd(command, *params, target=1):
+    p = [*params, 0, 0, 0, 0, 0, 0, 0][:7]
+    return M.MAVLink_command_long_message(target, 1, command, 0, *p)
+
+
+def _result(replies, command):
+    acks = [r for r in replies if r.get_type() == "COMMAND_ACK" and r.command == command]
+    assert len(acks) == 1
+    return acks[0].result
+
+
+def _texts(replies):
+    return [r.text for r in replies if r.get_type() == "STATUSTEXT"]
+
+
+def _fly_to(host, alt_m=10.0, i=0):
+    assert _result(host.inject(i, _cmd(176, 1, 4)), 176) == 0
+    assert _result(host.inject(i, _cmd(400, 1)), 400) == 0
+    assert _result(host.inject(i, _cmd(22, 0, 0, 0, 0, 0, 0, alt_m)), 22) == 0
+    for _ in range(40 * TICK_HZ):
+        host.tick()
+        if (
+            abs(host.fleet.pos_enu_m[i, 2] - alt_m) < 0.2
+            and abs(host.fleet.vel_enu_mps[i, 2]) < 0.1
+        ):
+            return
+    raise AssertionError("no take-off")
+
+
+def test_arming_waits_for_readiness_then_auto_disarms(host):
+    replies = host.inject(0, _cmd(400, 1))
+    assert _result(replies, 400) == M.MAV_RESULT_DENIED
+    assert any("PreArm" in t for t in _texts(replies))
+    host.tick(3 * TICK_HZ)  # past SIM_SETTLE_S
+    assert _result(host.inject(0, _cmd(400, 1)), 400) == 0
+    assert host.vehicles[0].armed
+    host.tick(11 * TICK_HZ)  # DISARM_DELAY without take-off
+    assert not host.vehicles[0].armed
+
+
+def test_forced_arming_and_unsupported_mode(host):
+    assert _result(host.inject(0, _cmd(400, 1, 21196)), 400) == 0  # 21196 forces
+    replies = host.inject(0, _cmd(176, 1, 23))  # no such copter mode here
+    assert _result(replies, 176) == M.MAV_RESULT_DENIED
+    assert _texts(replies)
+
+
+def test_position_targets_in_every_frame(host):
+    host.tick(3 * TICK_HZ)
+    _fly_to(host)
+    v = host.vehicles[0]
+
+    def go(frame, x, y, z, mask=3576, seconds=25):
+        host.inject(
+            0,
+            M.MAVLink_set_position_target_local_ned_message(
+                0, 1, 1, frame, mask, x, y, z, 0, 0, 0, 0, 0, 0, 0, 0
+            ),
+        )
+        host.tick(seconds * TICK_HZ)
+        return host.fleet.pos_enu_m[0]
+
+    # LOCAL_NED: north 10, east 5, 12 m up (ENU: east 5, north 10, up 12).
+    np.testing.assert_allclose(go(M.MAV_FRAME_LOCAL_NED, 10, 5, -12), [5, 10, 12], atol=0.3)
+    # LOCAL_OFFSET_NED: 4 m further north.
+    np.testing.assert_allclose(go(M.MAV_FRAME_LOCAL_OFFSET_NED, 4, 0, 0), [5, 14, 12], atol=0.3)
+    # BODY_OFFSET_NED: 3 m forward; the nose points east (yaw 0 ENU), so 3 m east.
+    np.testing.assert_allclose(go(M.MAV_FRAME_BODY_OFFSET_NED, 3, 0, 0), [8, 14, 12], atol=0.3)
+    # An invalid frame holds where it is.
+    before = host.fleet.pos_enu_m[0].copy()
+    np.testing.assert_allclose(go(M.MAV_FRAME_MISSION, 100, 100, -50), before, atol=0.3)
+    assert v.counters.bad_setpoint == 1
+    # GLOBAL_INT: back above home at 8 m relative.
+    home = v.home
+    host.inject(
+        0,
+        M.MAVLink_set_position_target_global_int_message(
+            0,
+            1,
+            1,
+            M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            3576,
+            round(home.lat_deg * 1e7),
+            round(home.lon_deg * 1e7),
+            8.0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+        ),
+    )
+    host.tick(30 * TICK_HZ)
+    np.testing.assert_allclose(host.fleet.pos_enu_m[0], [0, 0, 8], atol=0.3)
+
+
+def test_velocity_with_yaw_and_targets_ignored_outside_guided(host):
+    host.tick(3 * TICK_HZ)
+    _fly_to(host)
+    host.inject(
+        0,
+        M.MAVLink_set_position_target_local_ned_message(
+            0, 1, 1, M.MAV_FRAME_LOCAL_NED, 2503, 0, 0, 0, 0, 1.0, 0, 0, 0, 0, 0.0, 0
+        ),
+    )  # east 1 m/s, yaw north
+    host.tick(2 * TICK_HZ)  # within GUID_TIMEOUT (3 s)
+    assert host.fleet.vel_enu_mps[0, 0] == pytest.approx(1.0, abs=0.1)
+    assert host.fleet.euler_rad[0, 2] == pytest.approx(np.pi / 2, abs=0.05)  # nose north (ENU pi/2)
+    host.inject(0, _cmd(176, 1, 5))  # LOITER
+    before = host.vehicles[0].counters.ignored_not_guided
+    host.inject(
+        0,
+        M.MAVLink_set_position_target_local_ned_message(
+            0, 1, 1, M.MAV_FRAME_LOCAL_NED, 3527, 0, 0, 0, 5.0, 0, 0, 0, 0, 0, 0, 0
+        ),
+    )
+    assert host.vehicles[0].counters.ignored_not_guided == before + 1
+
+
+def test_rtl_climbs_returns_and_lands(host):
+    host.tick(3 * TICK_HZ)
+    _fly_to(host, alt_m=5.0)
+    host.inject(
+        0,
+        M.MAVLink_set_position_target_local_ned_message(
+            0, 1, 1, M.MAV_FRAME_LOCAL_NED, 3576, 20, 10, -5, 0, 0, 0, 0, 0, 0, 0, 0
+        ),
+    )
+    host.tick(30 * TICK_HZ)
+    assert _result(host.inject(0, _cmd(20)), 20) == 0
+    peak = 0.0
+    for _ in range(120 * TICK_HZ):
+        host.tick()
+        peak = max(peak, host.fleet.pos_enu_m[0, 2])
+        if not host.vehicles[0].armed:
+            break
+    assert peak == pytest.approx(15.0, abs=0.6)  # RTL_ALT 15 m
+    np.testing.assert_allclose(host.fleet.pos_enu_m[0], [0, 0, 0], atol=0.5)
+    assert not host.vehicles[0].armed
+
+
+def test_params_change_live_and_streams_follow_set_message_interval(host):
+    v = host.vehicles[0]
+    names = [r.param_id for r in host.inject(0, M.MAVLink_param_request_list_message(1, 1))]
+    assert {"SYSID_THISMAV", "GUID_TIMEOUT", "SQ_K_VEL", "SQ_TILT_MAX"} <= set(names)
+    replies = host.inject(
+        0, M.MAVLink_param_set_message(1, 1, b"SQ_K_VEL", 3.5, M.MAV_PARAM_TYPE_REAL32)
+    )
+    assert replies[0].param_value == pytest.approx(3.5)
+    host.tick()
+    assert host.fleet._gains[0, 3] == pytest.approx(3.5)  # K_VEL of vehicle 0 only
+    assert host.fleet._gains[1, 3] == pytest.approx(2.0)
+    bad = host.inject(
+        0, M.MAVLink_param_set_message(1, 1, b"SQ_K_VEL", -1.0, M.MAV_PARAM_TYPE_REAL32)
+    )
+    assert _texts(bad)
+    assert v.params["SQ_K_VEL"] == pytest.approx(3.5)
+    host.inject(0, _cmd(511, M.MAVLINK_MSG_ID_ATTITUDE, 100_000))  # 10 Hz
+    assert v.intervals_s[M.MAVLINK_MSG_ID_ATTITUDE] == pytest.approx(0.1)
+    host.inject(0, _cmd(511, M.MAVLINK_MSG_ID_ATTITUDE, -1))  # off
+    assert M.MAVLINK_MSG_ID_ATTITUDE not in v.intervals_s
+    assert _result(host.inject(0, _cmd(511, 99999, 1000)), 511) == M.MAV_RESULT_UNSUPPORTED
+
+
+def test_hard_landing_is_reported():
+    h = SitlHost([[0.0, 0.0, 0.0]], base_port=26900 + os.getpid() % 500, settle_s=0.0)
+    h.open()
+    try:
+        h.tick()
+        _fly_to(h, alt_m=20.0)
+        v = h.vehicles[0]
+        texts = []
+        h.inject(0, _cmd(400, 0, 21196))  # forced disarm in the air: it falls
+        for _ in range(5 * TICK_HZ):
+            view = h._view(0, h.fleet.vel_enu_mps)
+            h.fleet.step(h.steps_per_tick)
+            texts += [
+                m.text for m in v.update(h.sim_time_s, h.tick_s, view, float(h.fleet.impact_mps[0]))
+            ]
+            h.fleet.impact_mps[:] = 0.0
+            h._apply(0, v, view)
+        assert any("hard landing" in t for t in texts)
+        assert h.fleet.pos_enu_m[0, 2] == 0.0
+    finally:
+        h.close()
+
+
+def test_sysids_repeat_past_254_one_network_per_link():
+    assert [sysid_of(1, i) for i in (0, 253, 254, 999)] == [1, 254, 1, 238]
+
+
+def test_ftp_requests_get_a_nak_so_ground_stations_fall_back_at_once(host):
+    payload = bytearray(251)
+    payload[0:2] = (41).to_bytes(2, "little")
+    payload[3] = 4  # OpenFileRO
+    replies = host.inject(0, M.MAVLink_file_transfer_protocol_message(0, 1, 1, list(payload)))
+    (nak,) = replies
+    data = bytes(nak.payload)
+    assert int.from_bytes(data[0:2], "little") == 42
+    assert (data[3], data[5], data[12]) == (129, 4, 10)  # NAK of OpenFileRO: file not found
+    health = host.vehicles[0]._one_shot(
+        M.MAVLINK_MSG_ID_SYS_STATUS, 0.0, host._view(0, host.fleet.vel_enu_mps)
+    )
+    assert health.onboard_control_sensors_health & M.MAV_SYS_STATUS_GEOFENCE
+    assert host.vehicles[0].params["ARMING_CHECK"] == 1
