@@ -188,3 +188,20 @@ def test_garbage_never_crashes_never_moves_and_is_counted(fleet):
     after = wait(c, "LOCAL_POSITION_NED")
     assert (after.x, after.y, after.z) == pytest.approx((before.x, before.y, before.z), abs=1e-3)
     assert proc.poll() is None  # the host is still running
+
+
+def test_sigterm_stops_the_host_cleanly():
+    base = free_ports(2)
+    proc = start_host("--count", "2", "--base-port", str(base), "--duration", "120")
+    try:
+        c = connect(base)
+        hello(c)
+        hb = wait(c, "HEARTBEAT", poke=lambda: hello(c))
+        assert hb.system_status == M.MAV_STATE_STANDBY
+        proc.terminate()
+        rc = proc.wait(timeout=20)
+        err = proc.stderr.read().decode()
+    finally:
+        stop(proc)
+    assert rc == 0
+    assert "stopped (SIGTERM)" in err

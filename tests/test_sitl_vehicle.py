@@ -213,6 +213,7 @@ def test_hard_landing_is_reported():
             h._apply(0, v, view)
         assert any("hard landing" in t for t in texts)
         assert h.fleet.pos_enu_m[0, 2] == 0.0
+        assert v.heartbeat(h.sim_time_s).system_status == M.MAV_STATE_CRITICAL
     finally:
         h.close()
 

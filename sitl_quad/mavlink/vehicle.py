@@ -165,6 +165,7 @@ class SimVehicle:
         self._mask = 0
         self._frame = mav.MAV_FRAME_LOCAL_NED
         self.gains_changed = False
+        self.crashed = False
 
     # ---------------------------------------------------------------- helpers
 
@@ -241,6 +242,7 @@ class SimVehicle:
                     result, reason = deny, f"Arm: Mode not armable ({ap.MODE_NAMES[self.mode]})"
                 else:
                     self.armed, self._armed_at, result = True, now_s, ok
+                    self.crashed = False
                     self._hold_enu_m = view.pos_enu_m.copy()
                     extra.append(self._text(mav.MAV_SEVERITY_INFO, "Arming motors"))
             else:
@@ -479,6 +481,7 @@ class SimVehicle:
             view.pos_enu_m[2] <= self.spawn_enu_m[2] + 0.05 and abs(view.vel_enu_mps[2]) < 0.2
         )
         if impact_mps > HARD_LANDING_MPS:
+            self.crashed = True  # CRITICAL until the next arming, as a failsafe state
             out.append(
                 self._text(
                     mav.MAV_SEVERITY_CRITICAL, f"Crash: hard landing at {impact_mps:.1f} m/s"
@@ -543,7 +546,12 @@ class SimVehicle:
     # ---------------------------------------------------------------- telemetry
 
     def heartbeat(self, now_s: float):
-        status = mav.MAV_STATE_STANDBY if not self.armed else mav.MAV_STATE_ACTIVE
+        if self.crashed:
+            status = mav.MAV_STATE_CRITICAL
+        elif not self.armed:
+            status = mav.MAV_STATE_STANDBY
+        else:
+            status = mav.MAV_STATE_ACTIVE
         return mav.MAVLink_heartbeat_message(
             mav.MAV_TYPE_QUADROTOR,
             mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
