@@ -13,6 +13,7 @@ import numpy as np
 import orjson
 import pytest
 from mcap.reader import make_reader
+from sitl_client import stop
 
 from gcs.errors import LogFileError, RecorderError
 from gcs.logfile import read_run, recover
@@ -180,16 +181,6 @@ def _wait_for(predicate, what: str, timeout_s: float = WAIT_S) -> None:
     raise AssertionError(f"timed out waiting for {what}")
 
 
-def _end(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=10)
-
-
 def _env():
     return dict(os.environ, PYTHONPATH=str(REPO))
 
@@ -205,7 +196,7 @@ def test_sigkill_loses_at_most_about_a_second(tmp_path):
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=10)
     finally:
-        _end(proc)
+        stop(proc)
     with pytest.raises(LogFileError, match="recover"):
         read_run(path)
     report = recover(path, tmp_path / "recovered.mcap")
@@ -246,7 +237,7 @@ def test_sigterm_finishes_the_file(tmp_path):
         proc.send_signal(signal.SIGTERM)
         rc = proc.wait(timeout=30)
     finally:
-        _end(proc)
+        stop(proc)
     assert rc == 143
     with open(mcap_path, "rb") as f:
         reader = make_reader(f)
