@@ -6,6 +6,7 @@ import os
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -35,13 +36,24 @@ def free_ports(count: int) -> int:
 
 
 def start_host(*args: str) -> subprocess.Popen:
+    """A ``swarm sitl`` child; its log goes to a temporary file (a pipe nobody reads could fill
+    and stall it), readable afterwards with :func:`log_of`."""
     env = dict(os.environ, PYTHONPATH=str(REPO))
-    return subprocess.Popen(
+    log = tempfile.TemporaryFile()  # noqa: SIM115 (closed by stop())
+    proc = subprocess.Popen(
         [sys.executable, "-m", "swarm_cli", "sitl", *args],
         env=env,
         stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
+        stderr=log,
     )
+    proc.log_file = log
+    return proc
+
+
+def log_of(proc: subprocess.Popen) -> str:
+    """Everything the child logged so far."""
+    proc.log_file.seek(0)
+    return proc.log_file.read().decode(errors="replace")
 
 
 def stop(proc: subprocess.Popen) -> None:
@@ -55,6 +67,9 @@ def stop(proc: subprocess.Popen) -> None:
             proc.wait(timeout=10)
     if proc.stderr:
         proc.stderr.close()
+    log = getattr(proc, "log_file", None)
+    if log is not None and not log.closed:
+        log.close()
 
 
 def connect(port: int):

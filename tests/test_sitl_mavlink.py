@@ -5,7 +5,7 @@ import struct
 
 import numpy as np
 import pytest
-from sitl_client import connect, free_ports, hello, start_host, stop, wait
+from sitl_client import connect, free_ports, hello, log_of, start_host, stop, wait
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
@@ -88,15 +88,17 @@ def test_guided_flight_take_off_fly_north_brake_land(fleet):
     assert last.x - x0 == pytest.approx(2.0 * 5.0, abs=3.0)
     stopped_setpoints = _boot_s(last)
     # No more setpoints: after GUID_TIMEOUT (3 s) it brakes and hovers, still GUIDED.
-    still = wait(
-        c,
-        "LOCAL_POSITION_NED",
-        lambda p: abs(p.vx) < 0.1 and _boot_s(p) > stopped_setpoints + 3,
-        timeout_s=30,
-    )
-    assert 3.0 <= _boot_s(still) - stopped_setpoints < 8.0
-    early = [m for m in [last] if _boot_s(m) < stopped_setpoints + 2.5]
-    assert all(m.vx > 1.5 for m in early)
+    seen = []
+
+    def stopped(p):
+        seen.append(p)
+        return abs(p.vx) < 0.1 and _boot_s(p) > stopped_setpoints + 3
+
+    still = wait(c, "LOCAL_POSITION_NED", stopped, timeout_s=30)
+    assert _boot_s(still) - stopped_setpoints < 8.0
+    early = [p for p in seen if _boot_s(p) < stopped_setpoints + 2.5]
+    assert early, "samples before the timeout"
+    assert all(p.vx > 1.5 for p in early)  # still flying north until GUID_TIMEOUT
     hb = wait(c, "HEARTBEAT")
     assert hb.custom_mode == 4
     assert hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
@@ -200,7 +202,7 @@ def test_sigterm_stops_the_host_cleanly():
         assert hb.system_status == M.MAV_STATE_STANDBY
         proc.terminate()
         rc = proc.wait(timeout=20)
-        err = proc.stderr.read().decode()
+        err = log_of(proc)
     finally:
         stop(proc)
     assert rc == 0

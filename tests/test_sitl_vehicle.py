@@ -7,6 +7,7 @@ import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as M  # noqa: N812
+from sitl_client import free_ports
 
 from sitl_quad.mavlink.host import SitlHost, sysid_of
 
@@ -15,11 +16,7 @@ TICK_HZ = 20
 
 @pytest.fixture
 def host():
-    h = SitlHost(
-        [[0.0, 0.0, 0.0], [20.0, 0.0, 0.0]],
-        base_port=0 or 25800 + os.getpid() % 500 * 4,
-        settle_s=2.0,
-    )
+    h = SitlHost([[0.0, 0.0, 0.0], [20.0, 0.0, 0.0]], base_port=free_ports(2), settle_s=2.0)
     h.open()
     try:
         yield h
@@ -195,7 +192,7 @@ def test_params_change_live_and_streams_follow_set_message_interval(host):
 
 
 def test_hard_landing_is_reported():
-    h = SitlHost([[0.0, 0.0, 0.0]], base_port=26900 + os.getpid() % 500, settle_s=0.0)
+    h = SitlHost([[0.0, 0.0, 0.0]], base_port=free_ports(1), settle_s=0.0)
     h.open()
     try:
         h.tick()
@@ -236,3 +233,77 @@ def test_ftp_requests_get_a_nak_so_ground_stations_fall_back_at_once(host):
     )
     assert health.onboard_control_sensors_health & M.MAV_SYS_STATUS_GEOFENCE
     assert host.vehicles[0].params["ARMING_CHECK"] == 1
+
+
+def _target(host, frame, mask, x=0.0, y=0.0, z=0.0, vx=0.0, vy=0.0, vz=0.0, yaw=0.0, yaw_rate=0.0):
+    msg = M.MAVLink_set_position_target_local_ned_message(
+        0, 1, 1, frame, mask, x, y, z, vx, vy, vz, 0, 0, 0, yaw, yaw_rate
+    )
+    return host.inject(0, msg)
+
+
+def test_non_finite_setpoints_and_command_params_are_refused(host):
+    host.tick(3 * TICK_HZ)
+    _fly_to(host)
+    v = host.vehicles[0]
+    before = host.fleet.pos_enu_m[0].copy()
+    for bad in (float("nan"), float("inf")):
+        _target(host, M.MAV_FRAME_LOCAL_NED, 3576, x=bad, y=1.0, z=-10.0)
+        _target(host, M.MAV_FRAME_LOCAL_NED, 3527, vx=bad)
+    assert v.counters.bad_setpoint == 4
+    host.tick(2 * TICK_HZ)  # and the host ticks on
+    assert np.all(np.isfinite(host.fleet.x))
+    np.testing.assert_allclose(host.fleet.pos_enu_m[0], before, atol=0.3)
+    replies = host.inject(0, _cmd(22, 0, 0, 0, 0, 0, 0, float("nan")))
+    assert _result(replies, 22) == M.MAV_RESULT_DENIED
+    assert any("finite" in t for t in _texts(replies))
+
+
+def test_yaw_rate_stops_with_the_next_target_and_on_timeout(host):
+    host.tick(3 * TICK_HZ)
+    _fly_to(host)
+    _target(host, M.MAV_FRAME_LOCAL_NED, 1479, vx=0.5, yaw_rate=0.5)  # velocity + yaw rate
+    host.tick(TICK_HZ)
+    assert abs(host.fleet.x[0, 2]) > 0.3  # turning
+    _target(host, M.MAV_FRAME_LOCAL_NED, 3527, vx=0.5)  # velocity only: the turn stops
+    host.tick(2 * TICK_HZ)
+    assert abs(host.fleet.x[0, 2]) < 0.05
+    _target(host, M.MAV_FRAME_LOCAL_NED, 1479, vx=0.5, yaw_rate=0.5)
+    host.tick(5 * TICK_HZ)  # past GUID_TIMEOUT
+    assert abs(host.fleet.x[0, 2]) < 0.05
+
+
+def test_set_mode_message_is_acknowledged(host):
+    replies = host.inject(0, M.MAVLink_set_mode_message(1, 1, 4))
+    assert _result(replies, M.MAVLINK_MSG_ID_SET_MODE) == M.MAV_RESULT_ACCEPTED
+    assert host.vehicles[0].mode == 4
+    replies = host.inject(0, M.MAVLink_set_mode_message(1, 0, 4))  # no custom-mode flag
+    assert _result(replies, M.MAVLINK_MSG_ID_SET_MODE) == M.MAV_RESULT_DENIED
+
+
+def test_guided_landing_below_ground_is_detected_and_allows_take_off_again(host):
+    host.tick(3 * TICK_HZ)
+    _fly_to(host, alt_m=3.0)
+    _target(host, M.MAV_FRAME_LOCAL_NED, 3576, z=50.0)  # 50 m below home
+    for _ in range(30 * TICK_HZ):
+        host.tick()
+        if not host.vehicles[0].in_air:
+            break
+    v = host.vehicles[0]
+    assert not v.in_air
+    assert v.armed
+    assert host.fleet.pos_enu_m[0, 2] == 0.0
+    assert _result(host.inject(0, _cmd(22, 0, 0, 0, 0, 0, 0, 4.0)), 22) == 0
+
+
+def test_parameter_ranges_are_enforced(host):
+    v = host.vehicles[0]
+    for name, value in (("LAND_SPEED", -300.0), ("LAND_SPEED", 0.0), ("SQ_K_ATT", 1e6)):
+        replies = host.inject(0, M.MAVLink_param_set_message(1, 1, name.encode(), value, 9))
+        assert _texts(replies)
+    assert v.params["LAND_SPEED"] == 50
+    host.inject(0, M.MAVLink_param_set_message(1, 1, b"DISARM_DELAY", 0.0, 4))
+    host.tick(3 * TICK_HZ)
+    host.inject(0, _cmd(400, 1))
+    host.tick(15 * TICK_HZ)
+    assert v.armed  # DISARM_DELAY = 0 turns auto-disarm off, as on ArduCopter

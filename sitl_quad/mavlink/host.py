@@ -30,6 +30,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from gcs.geo import Home, enu_to_geodetic
+from sitl_quad import _kernels as k
 from sitl_quad.errors import SitlError
 from sitl_quad.mavlink.vehicle import SimVehicle, VehicleView
 from sitl_quad.params import Airframe, ModelOptions, StabilizerGains
@@ -79,8 +80,8 @@ class _Sender:
 
     def write(self, buf: bytes) -> None:
         for dest in (self.peer, self.out):
-            if dest is None:
-                continue
+            if dest is None or (dest is self.out and self.out == self.peer):
+                continue  # a ground station on the --out address gets each message once
             try:
                 self.sock.sendto(buf, dest)
                 self.sent += 1
@@ -266,10 +267,26 @@ class SitlHost:
         For in-process tests and tools: the same path as a datagram, without the socket.
         """
         v = self.vehicles[i]
-        view = self._view(i, self.fleet.vel_enu_mps)
+        view = self._one_view(i)
         replies = v.handle(msg, self.sim_time_s, view)
         self._apply(i, v, view)
         return replies
+
+    def _vel_one(self, i: int) -> np.ndarray:
+        """World velocity of vehicle i alone (a datagram must not cost O(N))."""
+        out = np.empty((1, 3))
+        k.world_velocity(self.fleet.x[i : i + 1], out)
+        return out
+
+    def _one_view(self, i: int) -> VehicleView:
+        x = self.fleet.x[i]
+        return VehicleView(
+            pos_enu_m=x[POS],
+            vel_enu_mps=self._vel_one(i)[0],
+            euler_rad=x[EULER],
+            rates_flu_rps=x[RATES],
+            thrust_n=float(self.fleet.forces_n[i].sum()),
+        )
 
     def _view(self, i: int, vel: np.ndarray, geo=None) -> VehicleView:
         x = self.fleet.x[i]
@@ -312,13 +329,16 @@ class SitlHost:
         for i, v in enumerate(self.vehicles):
             view = self._view(i, vel, geo)
             link = self._links[i]
-            for m in v.update(now, self.tick_s, view, float(impacts[i])):
-                link.send(m)
-                log.warning("[%d] %s", v.sysid, m.text)
-            self._apply(i, v, view)
-            if self._senders[i].peer is not None or self._senders[i].out is not None:
-                for m in v.streams(now, view):
+            try:
+                for m in v.update(now, self.tick_s, view, float(impacts[i])):
                     link.send(m)
+                    log.warning("[%d] %s", v.sysid, m.text)
+                self._apply(i, v, view)
+                if self._senders[i].peer is not None or self._senders[i].out is not None:
+                    for m in v.streams(now, view):
+                        link.send(m)
+            except Exception:  # one vehicle's fault must not stop the others
+                log.exception("[%d] error in the vehicle's tick", v.sysid)
 
     def _drain(self, i: int) -> None:
         sock = self._socks[i]
@@ -349,8 +369,7 @@ class SitlHost:
             if not good:
                 continue
             self._senders[i].peer = addr
-            vel = self.fleet.vel_enu_mps
-            view = self._view(i, vel)
+            view = self._one_view(i)
             link = self._links[i]
             for m in good:
                 self.counters.messages += 1

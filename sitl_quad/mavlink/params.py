@@ -9,6 +9,7 @@ stabilizer's gains are under SQ_* and the readiness delay under SIM_SETTLE_S.
 
 from __future__ import annotations
 
+import math
 from dataclasses import fields, replace
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
@@ -33,6 +34,19 @@ GAIN_PARAMS = {
     "SQ_K_YAWRATE": "k_yaw_rate",
 }
 assert set(GAIN_PARAMS.values()) == {f.name for f in fields(StabilizerGains)}
+
+
+# Ranges where ArduCopter documents one (LAND_SPEED 30-200 cm/s, ...); 0 disables DISARM_DELAY.
+_RANGES = {
+    "GUID_TIMEOUT": (0.1, 5.0),
+    "LAND_SPEED": (30, 200),
+    "WPNAV_SPEED_UP": (10, 1000),
+    "RTL_ALT": (200, 300000),
+    "DISARM_DELAY": (0, 127),
+    "ARMING_CHECK": (0, 1 << 20),
+    "SIM_SETTLE_S": (0.0, 600.0),
+    "SYSID_MYGCS": (1, 255),
+}
 
 
 class ParamError(ValueError):
@@ -82,8 +96,11 @@ class ParamTable:
             raise ParamError(f"unknown parameter {name}")
         if value != value or value in (float("inf"), float("-inf")):
             raise ParamError(f"{name}: value must be finite")
-        if name in GAIN_PARAMS and value <= 0:
-            raise ParamError(f"{name} must be > 0")
+        low, high = _RANGES.get(name, (-math.inf, math.inf))
+        if name in GAIN_PARAMS:
+            low, high = 1e-6, 1000.0
+        if not low <= value <= high:
+            raise ParamError(f"{name} must be in [{low:g}, {high:g}], got {value:g}")
         if name == "SYSID_THISMAV" and not 1 <= value <= 254:
             raise ParamError("SYSID_THISMAV must be in 1..254")
         if self._types[name] == INT:

@@ -186,6 +186,7 @@ class SimVehicle:
     def _set_mode(self, mode: int, view: VehicleView) -> tuple[bool, str]:
         if mode not in ap.SUPPORTED_MODES:
             return False, f"Mode {mode} not supported"
+        self._yaw_rate_rps = 0.0
         if mode in (ap.GUIDED, ap.LOITER, ap.BRAKE, ap.ALT_HOLD, ap.STABILIZE):
             self._hold_enu_m = view.pos_enu_m.copy()
             self._target = "hold"
@@ -224,6 +225,12 @@ class SimVehicle:
             mav.MAV_RESULT_UNSUPPORTED,
         )
         extra: list = []
+        if not all(math.isfinite(x) for x in (*p, p7)):
+            self.counters.refused += 1
+            return [
+                self._ack(cmd, mav.MAV_RESULT_DENIED),
+                self._text(mav.MAV_SEVERITY_WARNING, f"Command {cmd}: parameters must be finite"),
+            ]
         reason = ""
         if cmd == mav.MAV_CMD_DO_SET_MODE:
             if int(p[0]) & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
@@ -324,11 +331,16 @@ class SimVehicle:
         return []
 
     def _on_set_mode(self, msg, now_s: float, view: VehicleView) -> list:
+        """The older SET_MODE message; ArduPilot answers it with a COMMAND_ACK for id 11."""
         if msg.base_mode & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             done, reason = self._set_mode(int(msg.custom_mode), view)
-            if not done:
-                return [self._text(mav.MAV_SEVERITY_WARNING, reason)]
-        return []
+        else:
+            done, reason = False, "Only custom modes are supported"
+        result = mav.MAV_RESULT_ACCEPTED if done else mav.MAV_RESULT_DENIED
+        replies = [self._ack(mav.MAVLINK_MSG_ID_SET_MODE, result)]
+        if not done:
+            replies.append(self._text(mav.MAV_SEVERITY_WARNING, reason))
+        return replies
 
     def _on_param_request_list(self, msg, now_s: float, view: VehicleView) -> list:
         return [self._param_value(name) for name in self.params.names()]
@@ -350,8 +362,7 @@ class SimVehicle:
             return [self._text(mav.MAV_SEVERITY_WARNING, str(e))]
         if name in GAIN_PARAMS:
             self.gains_changed = True
-        if name == "SYSID_THISMAV":
-            self.sysid = int(self.params["SYSID_THISMAV"])
+        # SYSID_THISMAV is stored and, as on ArduPilot, takes effect on the next start.
         return [self._param_value(name)]
 
     def _param_value(self, name: str):
@@ -412,6 +423,26 @@ class SimVehicle:
         mask = msg.type_mask
         use_pos = not (mask & ap.MASK_POS)
         use_vel = not (mask & ap.MASK_VEL)
+        used = []
+        if use_pos:
+            used += [msg.alt] if global_frame else [msg.x, msg.y, msg.z]
+        if use_vel:
+            used += [msg.vx, msg.vy, msg.vz]
+        if not mask & ap.MASK_YAW:
+            used.append(msg.yaw)
+        if not mask & ap.MASK_YAW_RATE:
+            used.append(msg.yaw_rate)
+        lat_lon_bad = (
+            global_frame
+            and use_pos
+            and (abs(msg.lat_int) > 900_000_000 or abs(msg.lon_int) > 1_800_000_000)
+        )
+        if lat_lon_bad or not all(math.isfinite(x) for x in used):
+            # NaN, inf or an impossible latitude: refuse it and hold (ArduCopter checks these).
+            self.counters.bad_setpoint += 1
+            self._hold_enu_m = view.pos_enu_m.copy()
+            self._target = "hold"
+            return []
         frames_ok = _GLOBAL_FRAMES if global_frame else _LOCAL_FRAMES
         partial = (mask & ap.MASK_POS) not in (0, ap.MASK_POS) or (mask & ap.MASK_VEL) not in (
             0,
@@ -456,9 +487,9 @@ class SimVehicle:
             self._vel_enu_mps = frames.ned_to_enu(ned_v)
             self._target = "vel"
             self._last_setpoint_s = now_s
+        self._yaw_rate_rps = 0.0  # every new target resets the yaw mode (ArduCopter)
         if not (mask & ap.MASK_YAW):
             self._yaw_rad = float(frames.yaw_ned_to_enu(msg.yaw))
-            self._yaw_rate_rps = 0.0
         elif not (mask & ap.MASK_YAW_RATE):
             self._yaw_rate_rps = -float(msg.yaw_rate)  # NED clockwise -> ENU counter-clockwise
             if self._yaw_rad is None:
@@ -495,6 +526,7 @@ class SimVehicle:
             if now_s - self._last_setpoint_s > self.params["GUID_TIMEOUT"]:
                 self._hold_enu_m = view.pos_enu_m.copy()  # brake and hover, still GUIDED
                 self._target = "hold"
+                self._yaw_rate_rps = 0.0
         if (
             self._takeoff_alt_m is not None
             and abs(view.pos_enu_m[2] - self._hold_enu_m[2]) < TAKEOFF_DONE_M
@@ -507,7 +539,17 @@ class SimVehicle:
                 self._disarm()
                 out.append(self._text(mav.MAV_SEVERITY_INFO, "Land complete, disarming"))
                 return out
-        if not self.in_air and now_s - self._armed_at > self.params["DISARM_DELAY"]:
+        if self.in_air and self.mode == ap.GUIDED and on_ground and self._takeoff_alt_m is None:
+            sp = self.setpoint(view)
+            pushing_down = (sp.kind == "vel" and sp.vel_enu_mps[2] <= 0.0) or (
+                sp.kind == "hold" and sp.pos_enu_m[2] <= self.spawn_enu_m[2] + 0.2
+            )
+            if pushing_down:  # the land detector: motors to idle, ready to take off again
+                self.in_air = False
+                self._armed_at = now_s
+                out.append(self._text(mav.MAV_SEVERITY_INFO, "Landed"))
+        delay = self.params["DISARM_DELAY"]
+        if not self.in_air and delay > 0 and now_s - self._armed_at > delay:
             self._disarm()
             out.append(self._text(mav.MAV_SEVERITY_INFO, "Disarming motors (auto)"))
         return out
