@@ -15,3 +15,19 @@ class LogFileError(GcsError, ValueError):
 
 class GeoError(GcsError, ValueError):
     """A geodetic position (home, fix) is out of range."""
+
+
+class LinkError(GcsError, ValueError):
+    """A MAVLink link cannot be opened or its address is malformed; the message names it."""
+
+
+class CommandError(GcsError):
+    """A vehicle answered a command with something other than ACCEPTED, or not at all.
+
+    ``result`` is the MAV_RESULT (None on a time-out); ``command`` the MAV_CMD.
+    """
+
+    def __init__(self, message: str, *, command: int, result: int | None) -> None:
+        super().__init__(message)
+        self.command = command
+        self.result = result

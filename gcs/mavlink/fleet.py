@@ -1,0 +1,187 @@
+"""The fleet registry: what each vehicle last said, keyed by (link, sysid).
+
+Updated from parsed messages only (no sockets, no clock of its own: the
+caller passes the time), so it is tested without a network. Positions and
+velocities are NED in the vehicle's own LOCAL_NED frame, whose origin is the
+vehicle's home; :meth:`VehicleRecord.pos_mission_enu_m` puts them in the
+shared mission frame through the homes (HOME_POSITION, or the first
+GLOBAL_POSITION_INT if no home arrived yet).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from gcs.geo import Home, geodetic_to_enu
+from swarm_core import frames
+
+LOST_AFTER_S = 3.0
+"""A vehicle silent this long is lost; when it speaks again it is back."""
+_EKF_POSITION = mav.EKF_POS_HORIZ_ABS | mav.EKF_POS_VERT_ABS
+
+
+@dataclass
+class VehicleRecord:
+    """One vehicle as the ground station knows it."""
+
+    link: str
+    sysid: int
+    compid: int = 1
+    mode: int | None = None
+    """ArduCopter custom mode from the last HEARTBEAT."""
+    armed: bool = False
+    system_status: int = 0
+    last_heard_s: float = 0.0
+    """Ground-station clock (monotonic) when the vehicle last spoke."""
+    lost: bool = False
+    time_boot_ms: int = 0
+    """The vehicle's clock, from LOCAL_POSITION_NED (simulated time on a sped-up SITL)."""
+    pos_ned_m: np.ndarray | None = None
+    vel_ned_mps: np.ndarray | None = None
+    home: Home | None = None
+    battery_pct: int | None = None
+    gps_fix: int = 0
+    ekf_flags: int = 0
+    prearm_ok: bool = False
+    received: int = 0
+    """Packets received from it."""
+    missed: int = 0
+    """Packets missing, from gaps in its sequence numbers."""
+    statustexts: list[str] = field(default_factory=list)
+    """The last 20 STATUSTEXT lines."""
+    statustext_count: int = 0
+    """STATUSTEXT lines ever received (to tell new ones from old)."""
+    _last_seq: int | None = None
+
+    @property
+    def key(self) -> tuple[str, int]:
+        return (self.link, self.sysid)
+
+    @property
+    def ready(self) -> bool:
+        """What a ground script waits for before arming: 3D fix, EKF position, pre-arm checks."""
+        return (
+            self.gps_fix >= 3 and self.ekf_flags & _EKF_POSITION == _EKF_POSITION and self.prearm_ok
+        )
+
+    @property
+    def link_quality(self) -> float:
+        """Fraction of its packets that arrived (1.0 when none missed)."""
+        total = self.received + self.missed
+        return self.received / total if total else 1.0
+
+    def pos_mission_enu_m(self, mission_home: Home) -> np.ndarray | None:
+        """Position in the shared mission frame (ENU from ``mission_home``), or None if unknown."""
+        if self.pos_ned_m is None or self.home is None:
+            return None
+        origin = geodetic_to_enu(
+            self.home.lat_deg, self.home.lon_deg, self.home.alt_m, mission_home
+        )
+        return origin + frames.ned_to_enu(self.pos_ned_m)
+
+    def vel_mission_enu_mps(self) -> np.ndarray | None:
+        """Velocity in the mission frame (no origin needed)."""
+        return None if self.vel_ned_mps is None else frames.ned_to_enu(self.vel_ned_mps)
+
+
+class FleetRegistry:
+    """Every vehicle heard, by (link, sysid)."""
+
+    def __init__(self, lost_after_s: float = LOST_AFTER_S) -> None:
+        self.vehicles: dict[tuple[str, int], VehicleRecord] = {}
+        self.lost_after_s = lost_after_s
+
+    def on_message(self, link: str, msg, now_s: float) -> VehicleRecord | None:
+        """Fold one message in; returns the vehicle it came from (None for non-vehicles)."""
+        sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
+        key = (link, sysid)
+        rec = self.vehicles.get(key)
+        kind = msg.get_type()
+        if rec is None:
+            if (
+                kind != "HEARTBEAT"
+                or msg.type == mav.MAV_TYPE_GCS
+                or msg.autopilot == mav.MAV_AUTOPILOT_INVALID
+            ):
+                return None  # a vehicle announces itself with an autopilot HEARTBEAT
+            rec = VehicleRecord(link=link, sysid=sysid, compid=compid)
+            self.vehicles[key] = rec
+        if compid != rec.compid:
+            return rec  # another component of the same system (a gimbal, a companion)
+        seq = msg.get_seq()
+        if rec._last_seq is not None:
+            gap = (seq - rec._last_seq - 1) % 256
+            if gap < 128:  # larger means reordering or a restart, not loss
+                rec.missed += gap
+        rec._last_seq = seq
+        rec.received += 1
+        rec.last_heard_s = now_s
+        rec.lost = False
+        handler = _FOLD.get(kind)
+        if handler is not None:
+            handler(rec, msg)
+        return rec
+
+    def check_lost(self, now_s: float) -> list[VehicleRecord]:
+        """Mark vehicles silent for ``lost_after_s`` as lost; returns those newly lost."""
+        newly = []
+        for rec in self.vehicles.values():
+            if not rec.lost and now_s - rec.last_heard_s > self.lost_after_s:
+                rec.lost = True
+                newly.append(rec)
+        return newly
+
+
+def _heartbeat(rec: VehicleRecord, m) -> None:
+    rec.mode = m.custom_mode if m.base_mode & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED else None
+    rec.armed = bool(m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+    rec.system_status = m.system_status
+
+
+def _local_position(rec: VehicleRecord, m) -> None:
+    rec.time_boot_ms = m.time_boot_ms
+    rec.pos_ned_m = np.array([m.x, m.y, m.z])
+    rec.vel_ned_mps = np.array([m.vx, m.vy, m.vz])
+
+
+def _home(rec: VehicleRecord, m) -> None:
+    rec.home = Home(m.latitude / 1e7, m.longitude / 1e7, m.altitude / 1000.0)
+
+
+def _global_position(rec: VehicleRecord, m) -> None:
+    if rec.home is None and rec.pos_ned_m is not None and abs(rec.pos_ned_m).max() < 0.5:
+        # No HOME_POSITION yet and still at its origin: this position is its home.
+        rec.home = Home(m.lat / 1e7, m.lon / 1e7, (m.alt - m.relative_alt) / 1000.0)
+
+
+def _sys_status(rec: VehicleRecord, m) -> None:
+    rec.prearm_ok = bool(m.onboard_control_sensors_health & mav.MAV_SYS_STATUS_PREARM_CHECK)
+    rec.battery_pct = m.battery_remaining if m.battery_remaining >= 0 else None
+
+
+def _gps(rec: VehicleRecord, m) -> None:
+    rec.gps_fix = m.fix_type
+
+
+def _ekf(rec: VehicleRecord, m) -> None:
+    rec.ekf_flags = m.flags
+
+
+def _statustext(rec: VehicleRecord, m) -> None:
+    rec.statustexts = [*rec.statustexts[-19:], m.text]
+    rec.statustext_count += 1
+
+
+_FOLD = {
+    "HEARTBEAT": _heartbeat,
+    "LOCAL_POSITION_NED": _local_position,
+    "HOME_POSITION": _home,
+    "GLOBAL_POSITION_INT": _global_position,
+    "SYS_STATUS": _sys_status,
+    "GPS_RAW_INT": _gps,
+    "EKF_STATUS_REPORT": _ekf,
+    "STATUSTEXT": _statustext,
+}

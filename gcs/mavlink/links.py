@@ -1,0 +1,139 @@
+"""MAVLink links over UDP: the only part of the ground station's MAVLink side that touches sockets.
+
+Connection strings follow pymavlink's spelling:
+
+- ``udpout:HOST:PORT``: we talk to a vehicle listening there (as our SITL and
+  ArduPilot's SITL do); a port range ``udpout:HOST:P1-P2`` is one link per port;
+- ``udpin:HOST:PORT``: we listen, and vehicles (or a router) send to us; one
+  socket serves several vehicles, replies go to the address each sysid spoke
+  from.
+
+Links are non-blocking and expose ``fileno()`` so one selector serves them all.
+Every datagram is parsed on its own (per source address), so a cut frame
+never joins the next datagram.
+"""
+
+from __future__ import annotations
+
+import socket
+from dataclasses import dataclass, field
+
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from gcs.errors import LinkError
+
+RCVBUF_BYTES = 4 << 20
+MAX_DATAGRAMS = 512
+
+
+def expand(url: str) -> list[str]:
+    """One connection string per link: ``udpout:H:P1-P2`` becomes P2 - P1 + 1 strings."""
+    scheme, _, rest = url.partition(":")
+    host, _, port = rest.rpartition(":")
+    if scheme not in ("udpout", "udpin") or not host:
+        raise LinkError(f"{url!r}: expected udpout:HOST:PORT[-PORT] or udpin:HOST:PORT")
+    lo, dash, hi = port.partition("-")
+    if not lo.isdigit() or (dash and not hi.isdigit()):
+        raise LinkError(f"{url!r}: bad port {port!r}")
+    first, last = int(lo), int(hi) if dash else int(lo)
+    if not 1 <= first <= last <= 65535 or (dash and scheme == "udpin"):
+        raise LinkError(f"{url!r}: bad port range (ranges only for udpout)")
+    return [f"{scheme}:{host}:{p}" for p in range(first, last + 1)]
+
+
+@dataclass
+class Link:
+    """One UDP socket and the vehicles reached through it."""
+
+    name: str
+    """The connection string."""
+    sock: socket.socket
+    remote: tuple | None
+    """udpout: the vehicle's address; udpin: None (replies go where each sysid spoke from)."""
+    packer: object
+    addresses: dict = field(default_factory=dict)
+    """sysid -> the address it last spoke from."""
+    parsers: dict = field(default_factory=dict)
+    bad_datagrams: int = 0
+    sent: int = 0
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def receive(self) -> list[tuple[tuple, object]]:
+        """Every (source address, message) waiting on the socket, bounded per call."""
+        out = []
+        for _ in range(MAX_DATAGRAMS):
+            try:
+                data, addr = self.sock.recvfrom(65536)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:  # ICMP port unreachable from a vehicle that went away
+                break
+            parser = self.parsers.get(addr)
+            if parser is None:
+                parser = mav.MAVLink(None)
+                parser.robust_parsing = True
+                self.parsers[addr] = parser
+            try:
+                msgs = parser.parse_buffer(data) or []
+            except Exception:  # hostile input must not stop the ground station
+                msgs = []
+            parser.buf, parser.buf_index = bytearray(), 0
+            parser.expected_length = mav.HEADER_LEN_V1 + 2
+            good = [
+                m
+                for m in msgs
+                if m.get_type() != "BAD_DATA" and not m.get_type().startswith("UNKNOWN")
+            ]
+            if len(good) < len(msgs) or not msgs:
+                self.bad_datagrams += 1
+            for m in good:
+                self.addresses[m.get_srcSystem()] = addr
+                out.append((addr, m))
+        return out
+
+    def send(self, msg, sysid: int | None = None) -> None:
+        """Pack once and send: to the vehicle (udpout) or to where ``sysid`` spoke from (udpin).
+
+        With ``sysid`` None on a listening link, to every address heard (the 1 Hz HEARTBEAT).
+        """
+        buf = msg.pack(self.packer)
+        self.packer.seq = (self.packer.seq + 1) % 256
+        if self.remote is not None:
+            dests = [self.remote]
+        elif sysid is not None:
+            dests = [self.addresses[sysid]] if sysid in self.addresses else []
+        else:
+            dests = list(set(self.addresses.values()))
+        for dest in dests:
+            try:
+                self.sock.sendto(buf, dest)
+                self.sent += 1
+            except OSError:
+                pass  # a full buffer or a vehicle gone: the fleet registry notices the silence
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def open_link(url: str, *, sysid: int = 255, compid: int = mav.MAV_COMP_ID_MISSIONPLANNER) -> Link:
+    """Open one link from a connection string (no ranges: see :func:`expand`)."""
+    (url,) = expand(url)
+    scheme, _, rest = url.partition(":")
+    host, _, port = rest.rpartition(":")
+    try:
+        addr = socket.getaddrinfo(host, int(port), socket.AF_INET, socket.SOCK_DGRAM)[0][4]
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
+        if scheme == "udpin":
+            sock.bind(addr)
+            remote = None
+        else:
+            sock.bind(("127.0.0.1" if addr[0].startswith("127.") else "0.0.0.0", 0))
+            remote = addr
+        sock.setblocking(False)
+    except OSError as e:
+        raise LinkError(f"{url}: {e.strerror or e}") from e
+    packer = mav.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+    return Link(name=url, sock=sock, remote=remote, packer=packer)

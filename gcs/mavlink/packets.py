@@ -1,0 +1,82 @@
+"""Pure builders of the messages a ground station sends, and the frame conversions they need.
+
+No sockets: each function returns a pymavlink message object; links pack
+and send it. Tested byte for byte.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from swarm_core import frames
+
+VELOCITY_MASK = 3527
+"""type_mask: velocity only (position, acceleration, yaw and yaw rate ignored)."""
+VELOCITY_YAW_MASK = 2503
+"""type_mask: velocity and yaw."""
+GUIDED = 4
+"""ArduCopter's GUIDED custom mode."""
+
+
+def heartbeat():
+    """The ground station's 1 Hz HEARTBEAT (type GCS, no autopilot)."""
+    return mav.MAVLink_heartbeat_message(
+        mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE, 3
+    )
+
+
+def command_long(sysid: int, command: int, *params: float, confirmation: int = 0, compid: int = 1):
+    """COMMAND_LONG with up to seven parameters (the rest 0)."""
+    p = [float(x) for x in params] + [0.0] * (7 - len(params))
+    if len(p) != 7 or not all(math.isfinite(x) for x in p):
+        raise ValueError(f"command {command}: up to seven finite parameters, got {params}")
+    return mav.MAVLink_command_long_message(sysid, compid, command, confirmation, *p)
+
+
+def set_message_interval(sysid: int, msg_id: int, rate_hz: float):
+    """SET_MESSAGE_INTERVAL as a command: ``rate_hz`` <= 0 turns the stream off."""
+    interval_us = -1.0 if rate_hz <= 0 else 1e6 / rate_hz
+    return command_long(sysid, mav.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval_us)
+
+
+def request_data_stream(sysid: int, stream_id: int, rate_hz: int, compid: int = 1):
+    """The older REQUEST_DATA_STREAM, for autopilots that ignore SET_MESSAGE_INTERVAL."""
+    return mav.MAVLink_request_data_stream_message(sysid, compid, stream_id, int(rate_hz), 1)
+
+
+def velocity_target(sysid: int, time_boot_ms: int, vel_ned_mps, compid: int = 1, yaw_ned_rad=None):
+    """SET_POSITION_TARGET_LOCAL_NED carrying a velocity (and optionally a yaw), LOCAL_NED."""
+    v = np.asarray(vel_ned_mps, dtype=float)
+    if v.shape != (3,) or not np.all(np.isfinite(v)):
+        raise ValueError(f"velocity must be three finite numbers, got {vel_ned_mps!r}")
+    mask = VELOCITY_MASK if yaw_ned_rad is None else VELOCITY_YAW_MASK
+    yaw = 0.0 if yaw_ned_rad is None else float(yaw_ned_rad)
+    return mav.MAVLink_set_position_target_local_ned_message(
+        int(time_boot_ms) & 0xFFFFFFFF,
+        sysid,
+        compid,
+        mav.MAV_FRAME_LOCAL_NED,
+        mask,
+        0.0,
+        0.0,
+        0.0,
+        float(v[0]),
+        float(v[1]),
+        float(v[2]),
+        0.0,
+        0.0,
+        0.0,
+        yaw,
+        0.0,
+    )
+
+
+def velocity_enu_to_ned(vel_enu_mps) -> np.ndarray:
+    """A mission-frame (ENU) velocity as the NED velocity a vehicle is sent.
+
+    Velocities need no origin: the same vector in every vehicle's LOCAL_NED.
+    """
+    return frames.enu_to_ned(vel_enu_mps)

@@ -1,0 +1,237 @@
+"""The ground station's event loop: links, heartbeat, stream requests, fleet, commands.
+
+One selector (epoll) serves every link; :meth:`GroundStation.pump` waits for
+traffic or the next heartbeat, folds what arrived into the fleet registry,
+requests streams from vehicles heard for the first time, and notices lost
+ones. Commands are request-reply: :meth:`GroundStation.command` sends a
+COMMAND_LONG and pumps until its COMMAND_ACK (retrying with ``confirmation``
+incremented), and every result other than ACCEPTED becomes a
+:class:`~gcs.errors.CommandError` here, in one place.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import selectors
+import time
+from collections.abc import Callable
+
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from gcs.errors import CommandError, LinkError
+from gcs.mavlink import packets
+from gcs.mavlink.fleet import LOST_AFTER_S, FleetRegistry, VehicleRecord
+from gcs.mavlink.links import Link, expand, open_link
+
+log = logging.getLogger("gcs")
+
+STREAMS_HZ = {
+    mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 10.0,
+    mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 4.0,
+    mav.MAVLINK_MSG_ID_ATTITUDE: 4.0,
+    mav.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    mav.MAVLINK_MSG_ID_GPS_RAW_INT: 1.0,
+    mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT: 1.0,
+    mav.MAVLINK_MSG_ID_HOME_POSITION: 0.2,
+}
+"""What a swarm needs, requested on first contact (ArduPilot accepts SET_MESSAGE_INTERVAL)."""
+_RESULT_NAMES = {
+    mav.MAV_RESULT_TEMPORARILY_REJECTED: "temporarily rejected",
+    mav.MAV_RESULT_DENIED: "denied",
+    mav.MAV_RESULT_UNSUPPORTED: "unsupported",
+    mav.MAV_RESULT_FAILED: "failed",
+}
+
+
+class GroundStation:
+    """MAVLink links to a fleet; use ``with`` (opens and closes the links)."""
+
+    def __init__(
+        self,
+        urls: list[str],
+        *,
+        sysid: int = 255,
+        heartbeat_hz: float = 1.0,
+        lost_after_s: float = LOST_AFTER_S,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        if not urls:
+            raise LinkError("no vehicle links given")
+        self.urls = [u for url in urls for u in expand(url)]
+        self.sysid = sysid
+        self.fleet = FleetRegistry(lost_after_s)
+        self.links: dict[str, Link] = {}
+        self._clock = clock
+        self._heartbeat_period_s = 1.0 / heartbeat_hz
+        self._next_heartbeat = 0.0
+        self._selector: selectors.BaseSelector | None = None
+        self._acks: dict[tuple[str, int, int], int] = {}
+        self.on_message: list[Callable[[Link, VehicleRecord | None, object], None]] = []
+        """Callbacks for every message (the recorder's /mavlink/raw, tests)."""
+
+    def open(self) -> None:
+        self._selector = selectors.DefaultSelector()
+        try:
+            for url in self.urls:
+                link = open_link(url, sysid=self.sysid)
+                self.links[url] = link
+                self._selector.register(link, selectors.EVENT_READ, link)
+        except LinkError:
+            self.close()
+            raise
+        self._send_heartbeats(force=True)
+
+    def close(self) -> None:
+        for link in self.links.values():
+            link.close()
+        if self._selector is not None:
+            self._selector.close()
+
+    def __enter__(self) -> GroundStation:
+        self.open()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # ----------------------------------------------------------- the loop
+
+    def _send_heartbeats(self, force: bool = False) -> None:
+        now = self._clock()
+        if force or now >= self._next_heartbeat:
+            hb = packets.heartbeat()
+            for link in self.links.values():
+                link.send(hb)
+            self._next_heartbeat = now + self._heartbeat_period_s
+
+    def pump(self, timeout_s: float = 0.1) -> None:
+        """Serve the links for up to ``timeout_s`` (returns after the first batch of traffic)."""
+        self._send_heartbeats()
+        wait = max(0.0, min(timeout_s, self._next_heartbeat - self._clock()))
+        for key, _ in self._selector.select(wait):
+            link: Link = key.data
+            for _, msg in link.receive():
+                self._fold(link, msg)
+        for rec in self.fleet.check_lost(self._clock()):
+            log.warning("vehicle %s lost (silent %.1f s)", rec.key, self.fleet.lost_after_s)
+
+    def _fold(self, link: Link, msg) -> None:
+        known = (link.name, msg.get_srcSystem()) in self.fleet.vehicles
+        rec = self.fleet.on_message(link.name, msg, self._clock())
+        if rec is not None and not known:
+            log.info("vehicle %s found", rec.key)
+            self._request_streams(link, rec)
+        if msg.get_type() == "COMMAND_ACK" and rec is not None:
+            self._acks[(link.name, rec.sysid, msg.command)] = msg.result
+            if (
+                msg.command == mav.MAV_CMD_SET_MESSAGE_INTERVAL
+                and msg.result != mav.MAV_RESULT_ACCEPTED
+            ):
+                link.send(
+                    packets.request_data_stream(rec.sysid, mav.MAV_DATA_STREAM_ALL, 4), rec.sysid
+                )
+        for callback in self.on_message:
+            callback(link, rec, msg)
+
+    def _request_streams(self, link: Link, rec: VehicleRecord) -> None:
+        for msg_id, hz in STREAMS_HZ.items():
+            link.send(packets.set_message_interval(rec.sysid, msg_id, hz), rec.sysid)
+        link.send(
+            packets.command_long(
+                rec.sysid, mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_HOME_POSITION
+            ),
+            rec.sysid,
+        )
+
+    def wait_for(
+        self, predicate: Callable[[], bool], *, timeout_s: float, what: str = "condition"
+    ) -> None:
+        """Pump until ``predicate()`` holds; TimeoutError naming ``what`` after ``timeout_s``."""
+        deadline = self._clock() + timeout_s
+        while not predicate():
+            remaining = deadline - self._clock()
+            if remaining <= 0:
+                raise TimeoutError(f"timed out after {timeout_s:g} s waiting for {what}")
+            self.pump(min(0.05, remaining))
+
+    # ----------------------------------------------------------- commands
+
+    def command(
+        self,
+        vehicle: VehicleRecord,
+        command: int,
+        *params: float,
+        timeout_s: float = 1.0,
+        retries: int = 3,
+    ) -> None:
+        """Send a command and wait for its ACK; CommandError unless ACCEPTED."""
+        link = self.links[vehicle.link]
+        key = (vehicle.link, vehicle.sysid, command)
+        texts_before = vehicle.statustext_count
+        for attempt in range(retries + 1):
+            self._acks.pop(key, None)
+            link.send(
+                packets.command_long(vehicle.sysid, command, *params, confirmation=attempt),
+                vehicle.sysid,
+            )
+            try:
+                self.wait_for(
+                    lambda: key in self._acks, timeout_s=timeout_s, what=f"ACK of {command}"
+                )
+            except TimeoutError:
+                continue
+            result = self._acks.pop(key)
+            if result == mav.MAV_RESULT_ACCEPTED:
+                return
+            if result == mav.MAV_RESULT_IN_PROGRESS:
+                continue
+            # ArduPilot explains a refusal in a STATUSTEXT right behind the ACK.
+            deadline = self._clock() + 0.2
+            while vehicle.statustext_count <= texts_before and self._clock() < deadline:
+                self.pump(0.02)
+            fresh = min(vehicle.statustext_count - texts_before, len(vehicle.statustexts))
+            reason = "; ".join(vehicle.statustexts[-fresh:]) if fresh else ""
+            raise CommandError(
+                f"vehicle {vehicle.key}: command {command} {_RESULT_NAMES.get(result, result)}"
+                + (f" ({reason})" if reason else ""),
+                command=command,
+                result=result,
+            )
+        raise CommandError(
+            f"vehicle {vehicle.key}: no answer to command {command} after {retries + 1} tries",
+            command=command,
+            result=None,
+        )
+
+    def set_mode(self, vehicle: VehicleRecord, custom_mode: int, **kw) -> None:
+        self.command(
+            vehicle,
+            mav.MAV_CMD_DO_SET_MODE,
+            mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+            custom_mode,
+            **kw,
+        )
+
+    def arm(self, vehicle: VehicleRecord, **kw) -> None:
+        self.command(vehicle, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, **kw)
+
+    def takeoff(self, vehicle: VehicleRecord, alt_m: float, **kw) -> None:
+        if not (math.isfinite(alt_m) and alt_m > 0):
+            raise ValueError(f"take-off altitude must be > 0 m, got {alt_m}")
+        self.command(vehicle, mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt_m, **kw)
+
+    def land(self, vehicle: VehicleRecord, **kw) -> None:
+        self.command(vehicle, mav.MAV_CMD_NAV_LAND, **kw)
+
+    def send_velocity(self, vehicle: VehicleRecord, vel_enu_mps) -> None:
+        """Stream one velocity setpoint (mission frame ENU) to a vehicle in GUIDED."""
+        msg = packets.velocity_target(
+            vehicle.sysid, vehicle.time_boot_ms, packets.velocity_enu_to_ned(vel_enu_mps)
+        )
+        self.links[vehicle.link].send(msg, vehicle.sysid)
+
+    @property
+    def vehicles(self) -> list[VehicleRecord]:
+        """Every vehicle heard, in the order found."""
+        return list(self.fleet.vehicles.values())

@@ -1,0 +1,174 @@
+"""The ground station's MAVLink side against our SITL over loopback, and its pure parts."""
+
+import os
+
+import numpy as np
+import pytest
+from sitl_client import free_ports, start_host, stop
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from gcs.errors import CommandError, LinkError
+from gcs.geo import Home
+from gcs.mavlink import packets
+from gcs.mavlink.fleet import FleetRegistry
+from gcs.mavlink.links import expand
+from gcs.mavlink.station import GroundStation
+
+WAIT_S = 30.0
+
+
+def test_connection_strings_expand_and_reject_nonsense():
+    assert expand("udpout:127.0.0.1:14561-14563") == [
+        "udpout:127.0.0.1:14561",
+        "udpout:127.0.0.1:14562",
+        "udpout:127.0.0.1:14563",
+    ]
+    assert expand("udpin:0.0.0.0:14550") == ["udpin:0.0.0.0:14550"]
+    for bad in ("tcp:1.2.3.4:5", "udpout:127.0.0.1", "udpout:127.0.0.1:9-3", "udpin:0.0.0.0:1-2"):
+        with pytest.raises(LinkError):
+            expand(bad)
+
+
+def test_velocity_packet_byte_for_byte():
+    packer = mav.MAVLink(None, srcSystem=255, srcComponent=190)
+    msg = packets.velocity_target(7, 12345, packets.velocity_enu_to_ned([1.0, 2.0, 0.5]))
+    buf = msg.pack(packer)
+    parsed = mav.MAVLink(None).parse_buffer(buf)[0]
+    assert parsed.get_type() == "SET_POSITION_TARGET_LOCAL_NED"
+    assert (parsed.target_system, parsed.coordinate_frame, parsed.type_mask) == (7, 1, 3527)
+    assert (parsed.vx, parsed.vy, parsed.vz) == (2.0, 1.0, -0.5)  # north, east, down
+    assert buf[0] == 0xFD  # MAVLink 2
+    assert buf.hex() == msg.pack(mav.MAVLink(None, srcSystem=255, srcComponent=190)).hex()
+    with pytest.raises(ValueError, match="finite"):
+        packets.velocity_target(7, 0, [np.nan, 0.0, 0.0])
+
+
+def _hb(sysid, seq, armed=False, mode=4):
+    m = mav.MAVLink_heartbeat_message(2, 3, 1 | (128 if armed else 0), mode, 3, 3)
+    packer = mav.MAVLink(None, srcSystem=sysid, srcComponent=1)
+    packer.seq = seq
+    return mav.MAVLink(None).parse_buffer(m.pack(packer))[0]
+
+
+def test_registry_counts_loss_marks_lost_and_back():
+    fleet = FleetRegistry(lost_after_s=3.0)
+    assert fleet.on_message("a", _hb(5, 0), 0.0) is not None
+    fleet.on_message("a", _hb(5, 1, armed=True), 0.5)
+    fleet.on_message("a", _hb(5, 4), 1.0)  # 2 and 3 missing
+    rec = fleet.vehicles[("a", 5)]
+    assert (rec.received, rec.missed) == (3, 2)
+    assert rec.link_quality == pytest.approx(0.6)
+    assert fleet.check_lost(3.9) == []
+    assert fleet.check_lost(4.1) == [rec]
+    assert rec.lost
+    fleet.on_message("a", _hb(5, 5), 5.0)
+    assert not rec.lost
+    gcs_hb = mav.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3)
+    other = mav.MAVLink(None).parse_buffer(gcs_hb.pack(mav.MAVLink(None, srcSystem=200)))[0]
+    assert fleet.on_message("a", other, 5.0) is None  # another ground station is no vehicle
+
+
+@pytest.fixture(scope="module")
+def sitl_three():
+    base = free_ports(4)
+    listen = base + 3  # one block: separate calls could hand out the same free ports
+    proc = start_host(
+        "--count",
+        "3",
+        "--base-port",
+        str(base),
+        "--settle-s",
+        "1",
+        "--speedup",
+        "2",
+        "--out",
+        f"udp:127.0.0.1:{listen}",
+        "--duration",
+        "300",
+    )
+    try:
+        yield base, listen, proc
+    finally:
+        stop(proc)
+
+
+def test_finds_every_vehicle_on_separate_ports_and_puts_them_in_one_frame(sitl_three):
+    base, _, _ = sitl_three
+    with GroundStation([f"udpout:127.0.0.1:{base}-{base + 2}"]) as gs:
+        gs.wait_for(lambda: len(gs.vehicles) == 3, timeout_s=WAIT_S, what="three vehicles")
+        gs.wait_for(
+            lambda: all(v.home is not None and v.pos_ned_m is not None for v in gs.vehicles),
+            timeout_s=WAIT_S,
+            what="homes and positions",
+        )
+        assert sorted(v.sysid for v in gs.vehicles) == [1, 2, 3]
+        home = gs.vehicles[0].home
+        mission = Home(home.lat_deg, home.lon_deg, home.alt_m)
+        by_sysid = {v.sysid: v.pos_mission_enu_m(mission) for v in gs.vehicles}
+        # The SITL spawns a 10 m grid: vehicle 2 is 10 m east of vehicle 1, vehicle 3 10 m north.
+        np.testing.assert_allclose(by_sysid[2] - by_sysid[1], [10.0, 0.0, 0.0], atol=0.05)
+        np.testing.assert_allclose(by_sysid[3] - by_sysid[1], [0.0, 10.0, 0.0], atol=0.05)
+        gs.wait_for(lambda: all(v.ready for v in gs.vehicles), timeout_s=WAIT_S, what="readiness")
+
+
+def test_commands_fly_a_vehicle_and_refusals_raise(sitl_three):
+    base, _, _ = sitl_three
+    with GroundStation([f"udpout:127.0.0.1:{base + 1}"]) as gs:
+        gs.wait_for(
+            lambda: gs.vehicles and gs.vehicles[0].ready, timeout_s=WAIT_S, what="a ready vehicle"
+        )
+        v = gs.vehicles[0]
+        with pytest.raises(CommandError) as err:
+            gs.takeoff(v, 5.0)  # not in GUIDED yet: DENIED, with the vehicle's reason
+        assert err.value.result == mav.MAV_RESULT_DENIED
+        assert "GUIDED" in str(err.value)
+        with pytest.raises(CommandError) as err:
+            gs.command(v, 31337)
+        assert err.value.result == mav.MAV_RESULT_UNSUPPORTED
+        gs.set_mode(v, packets.GUIDED)
+        gs.arm(v)
+        gs.takeoff(v, 5.0)
+        gs.wait_for(lambda: v.pos_ned_m[2] < -4.7, timeout_s=WAIT_S, what="take-off")
+        start_n = v.pos_ned_m[0]
+
+        def flying_north():
+            gs.send_velocity(v, [0.0, 2.0, 0.0])  # mission ENU: north
+            return v.pos_ned_m[0] - start_n > 4.0
+
+        gs.wait_for(flying_north, timeout_s=WAIT_S, what="4 m north")
+        assert v.vel_ned_mps[0] == pytest.approx(2.0, abs=0.3)
+        assert v.armed
+        assert v.mode == packets.GUIDED
+        gs.land(v)
+        gs.wait_for(lambda: not v.armed, timeout_s=60, what="landing and disarm")
+
+
+def test_one_listening_port_routes_by_sysid(sitl_three):
+    _, listen, _ = sitl_three
+    with GroundStation([f"udpin:127.0.0.1:{listen}"]) as gs:
+        gs.wait_for(
+            lambda: len(gs.vehicles) == 3, timeout_s=WAIT_S, what="three vehicles on one port"
+        )
+        assert {v.link for v in gs.vehicles} == {f"udpin:127.0.0.1:{listen}"}
+        v3 = next(v for v in gs.vehicles if v.sysid == 3)
+        gs.command(v3, mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        with pytest.raises(CommandError):
+            gs.command(v3, 31337)  # the reply came back from vehicle 3, routed by its address
+
+
+def test_a_killed_host_is_lost_within_three_seconds():
+    base = free_ports(1)
+    proc = start_host("--count", "1", "--base-port", str(base), "--duration", "120")
+    try:
+        with GroundStation([f"udpout:127.0.0.1:{base}"], lost_after_s=3.0) as gs:
+            gs.wait_for(lambda: len(gs.vehicles) == 1, timeout_s=WAIT_S, what="the vehicle")
+            v = gs.vehicles[0]
+            proc.kill()
+            proc.wait(timeout=10)
+            killed = gs._clock()
+            gs.wait_for(lambda: v.lost, timeout_s=10, what="lost")
+            assert gs._clock() - killed < 3.0 + 1.5  # 3 s of silence, a heartbeat period of slack
+    finally:
+        stop(proc)
