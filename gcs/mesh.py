@@ -1,0 +1,232 @@
+"""The agents' Zenoh mesh: states, liveliness and the mission, with the sensing model on receipt.
+
+Key expressions (``<swarm>`` is the swarm id):
+
+- ``swarm/<swarm>/agents/<sysid>/state``: an agent's state at the control rate,
+  a fixed binary layout (:data:`STATE_LAYOUT`: sysid, time, position and
+  velocity in the mission frame ENU), 58 bytes rather than JSON;
+- ``swarm/<swarm>/agents/<sysid>``: the agent's liveliness token (PUT alive,
+  DELETE gone: within milliseconds for a killed process, after the lease for
+  a frozen one);
+- ``swarm/<swarm>/mission``: the central part's only message, JSON.
+
+Zenoh runs in peer mode with explicit endpoints and multicast scouting off
+(it does not work on this machine's loopback); one node listens, the others
+connect, or all connect to a router (``--zenoh-connect tcp/HOST:7447``).
+
+What an agent accepts is decided here, once: a payload that does not decode,
+whose sysid differs from the one in its key, or whose numbers are not finite
+is dropped and counted, never used.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import struct
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import zenoh
+
+from gcs.errors import GcsError
+
+STATE_LAYOUT = struct.Struct("<Hd3d3d")
+"""sysid (uint16), mission time (s), position ENU (m, x3), velocity ENU (m/s, x3), little-endian."""
+
+
+class MeshError(GcsError, ValueError):
+    """The mesh cannot be opened or configured; the message says why."""
+
+
+@dataclass(frozen=True, slots=True)
+class AgentState:
+    """What one agent tells the others."""
+
+    sysid: int
+    t_s: float
+    """Mission time of the state, s."""
+    pos_enu_m: tuple[float, float, float]
+    vel_enu_mps: tuple[float, float, float]
+
+
+def encode_state(state: AgentState) -> bytes:
+    """The 58-byte payload of a state."""
+    return STATE_LAYOUT.pack(state.sysid, state.t_s, *state.pos_enu_m, *state.vel_enu_mps)
+
+
+def decode_state(payload: bytes, key_sysid: int) -> AgentState | None:
+    """A state from a payload, or None if it must not be trusted (size, key, non-finite)."""
+    if len(payload) != STATE_LAYOUT.size:
+        return None
+    sysid, t, *rest = STATE_LAYOUT.unpack(payload)
+    if sysid != key_sysid or not all(math.isfinite(x) for x in (t, *rest)):
+        return None
+    return AgentState(sysid, t, tuple(rest[:3]), tuple(rest[3:]))
+
+
+def _sysid_from_key(key: str) -> int | None:
+    parts = key.split("/")
+    try:
+        return int(parts[3]) if len(parts) >= 4 and parts[2] == "agents" else None
+    except ValueError:
+        return None
+
+
+@dataclass
+class MeshCounters:
+    received: int = 0
+    dropped_malformed: int = 0
+    """Payloads that did not decode, had a key/sysid mismatch or non-finite numbers."""
+
+
+def zenoh_config(*, listen: list[str] = (), connect: list[str] = ()) -> zenoh.Config:
+    """Peer mode, multicast scouting off, explicit endpoints (``tcp/127.0.0.1:7447``)."""
+    if not listen and not connect:
+        raise MeshError("the mesh needs an endpoint to listen on or to connect to")
+    doc = {"mode": "peer", "scouting": {"multicast": {"enabled": False}}}
+    if listen:
+        doc["listen"] = {"endpoints": list(listen)}
+    if connect:
+        doc["connect"] = {"endpoints": list(connect)}
+    return zenoh.Config.from_json5(json.dumps(doc))
+
+
+@dataclass
+class Mesh:
+    """One Zenoh session for a swarm; callbacks run on Zenoh's threads, so keep them short."""
+
+    swarm_id: str
+    listen: list[str] = field(default_factory=list)
+    connect: list[str] = field(default_factory=list)
+    counters: MeshCounters = field(default_factory=MeshCounters)
+
+    def __post_init__(self) -> None:
+        if not self.swarm_id or "/" in self.swarm_id or "*" in self.swarm_id:
+            raise MeshError(f"swarm id must be one key chunk, got {self.swarm_id!r}")
+        self._session = None
+        self._declared: list = []
+        self._lock = threading.Lock()
+
+    def open(self) -> None:
+        try:
+            self._session = zenoh.open(zenoh_config(listen=self.listen, connect=self.connect))
+        except zenoh.ZError as e:
+            raise MeshError(f"cannot open the Zenoh session: {e}") from e
+
+    def close(self) -> None:
+        for d in reversed(self._declared):
+            with contextlib.suppress(zenoh.ZError):
+                d.undeclare()
+        self._declared.clear()
+        if self._session is not None:
+            self._session.close()
+            self._session = None
+
+    def __enter__(self) -> Mesh:
+        self.open()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _key(self, *chunks) -> str:
+        return "/".join(["swarm", self.swarm_id, *map(str, chunks)])
+
+    def agent(self, sysid: int) -> Callable[[AgentState], None]:
+        """Declare agent ``sysid`` (publisher and liveliness token); returns its publisher."""
+        pub = self._session.declare_publisher(self._key("agents", sysid, "state"))
+        token = self._session.liveliness().declare_token(self._key("agents", sysid))
+        self._declared += [pub, token]
+
+        def publish(state: AgentState) -> None:
+            if state.sysid != sysid:
+                raise MeshError(f"agent {sysid} cannot publish the state of {state.sysid}")
+            pub.put(encode_state(state))
+
+        return publish
+
+    def on_states(self, callback: Callable[[AgentState], None]) -> None:
+        """Call ``callback`` with every trusted state of every agent of the swarm."""
+
+        def receive(sample) -> None:
+            sysid = _sysid_from_key(str(sample.key_expr))
+            state = None if sysid is None else decode_state(sample.payload.to_bytes(), sysid)
+            with self._lock:
+                if state is None:
+                    self.counters.dropped_malformed += 1
+                    return
+                self.counters.received += 1
+            callback(state)
+
+        self._declared.append(
+            self._session.declare_subscriber(self._key("agents", "*", "state"), receive)
+        )
+
+    def on_liveliness(self, callback: Callable[[int, bool], None]) -> None:
+        """Call ``callback(sysid, alive)`` as agents appear and go (history included)."""
+
+        def receive(sample) -> None:
+            sysid = _sysid_from_key(str(sample.key_expr))
+            if sysid is not None:
+                callback(sysid, sample.kind == zenoh.SampleKind.PUT)
+
+        sub = self._session.liveliness().declare_subscriber(
+            self._key("agents", "*"), receive, history=True
+        )
+        self._declared.append(sub)
+
+    def publish_mission(self, mission: dict) -> None:
+        """The central part's one message: goal, parameters, obstacles (JSON)."""
+        self._session.put(self._key("mission"), json.dumps(mission))
+
+    def on_mission(self, callback: Callable[[dict], None]) -> None:
+        def receive(sample) -> None:
+            try:
+                mission = json.loads(sample.payload.to_bytes())
+            except ValueError:
+                with self._lock:
+                    self.counters.dropped_malformed += 1
+                return
+            callback(mission)
+
+        self._declared.append(self._session.declare_subscriber(self._key("mission"), receive))
+
+
+class NeighbourTable:
+    """What one agent heard, with the sensing model of section V applied on receipt.
+
+    A state from beyond the communication range (measured from the agent's own
+    position at receipt) is dropped, as the paper's range limit says; states
+    older than ``stale_s`` are forgotten; ``k_nearest`` is applied when asked.
+    Pure: the caller passes positions and times.
+    """
+
+    def __init__(self, own_sysid: int, *, comm_range_m: float | None, stale_s: float = 1.0) -> None:
+        self.own_sysid = own_sysid
+        self.comm_range_m = comm_range_m
+        self.stale_s = stale_s
+        self._states: dict[int, AgentState] = {}
+        self.dropped_out_of_range = 0
+
+    def receive(self, state: AgentState, own_pos_enu_m) -> None:
+        if state.sysid == self.own_sysid:
+            return
+        if self.comm_range_m is not None:
+            d = float(np.linalg.norm(np.asarray(state.pos_enu_m) - np.asarray(own_pos_enu_m)))
+            if d > self.comm_range_m:
+                self.dropped_out_of_range += 1
+                self._states.pop(state.sysid, None)
+                return
+        self._states[state.sysid] = state
+
+    def forget(self, sysid: int) -> None:
+        """An agent's liveliness went: it is gone, whatever its last state said."""
+        self._states.pop(sysid, None)
+
+    def neighbours(self, now_s: float) -> dict[int, AgentState]:
+        """The fresh states heard, by sysid."""
+        return {k: s for k, s in self._states.items() if now_s - s.t_s <= self.stale_s}

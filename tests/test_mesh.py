@@ -1,0 +1,126 @@
+"""The Zenoh mesh over loopback TCP: states, liveliness, what is dropped, and range on receipt."""
+
+import math
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from gcs.mesh import AgentState, Mesh, MeshError, NeighbourTable, decode_state, encode_state
+
+WAIT_S = 10.0
+
+
+def _free_tcp_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Inbox:
+    """Thread-safe collection that a test can wait on (Zenoh calls back on its threads)."""
+
+    def __init__(self) -> None:
+        self.items = []
+        self._cond = threading.Condition()
+
+    def add(self, *item) -> None:
+        with self._cond:
+            self.items.append(item if len(item) > 1 else item[0])
+            self._cond.notify_all()
+
+    def wait(self, predicate, what: str):
+        deadline = time.monotonic() + WAIT_S
+        with self._cond:
+            while not predicate(self.items):
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise AssertionError(f"timed out waiting for {what}: {self.items[-5:]}")
+                self._cond.wait(left)
+
+
+@pytest.fixture
+def meshes():
+    port = _free_tcp_port()
+    a = Mesh("s1", listen=[f"tcp/127.0.0.1:{port}"])
+    b = Mesh("s1", connect=[f"tcp/127.0.0.1:{port}"])
+    a.open()
+    b.open()
+    try:
+        yield a, b
+    finally:
+        b.close()
+        a.close()
+
+
+def test_state_layout_round_trips_and_refuses_what_it_must():
+    s = AgentState(7, 12.5, (1.0, 2.0, 3.0), (0.1, -0.2, 0.3))
+    payload = encode_state(s)
+    assert len(payload) == 58
+    assert decode_state(payload, 7) == s
+    assert decode_state(payload, 8) is None  # the key says another agent
+    assert decode_state(payload[:-1], 7) is None
+    assert decode_state(encode_state(AgentState(7, 1.0, (math.nan, 0, 0), (0, 0, 0))), 7) is None
+    with pytest.raises(MeshError):
+        Mesh("a/b")
+
+
+def test_states_and_liveliness_cross_the_mesh(meshes):
+    a, b = meshes
+    states, alive = Inbox(), Inbox()
+    b.on_states(states.add)
+    b.on_liveliness(alive.add)
+    publish = a.agent(3)
+    alive.wait(lambda xs: (3, True) in xs, "agent 3 alive")
+    deadline = time.monotonic() + WAIT_S
+    k = 0
+    while not states.items and time.monotonic() < deadline:  # the subscription may take a moment
+        publish(AgentState(3, 0.05 * k, (1.0, 2.0, 3.0), (0.0, 0.0, 0.0)))
+        k += 1
+        time.sleep(0.02)
+    states.wait(lambda xs: len(xs) > 0, "a state")
+    assert states.items[0].sysid == 3
+    assert states.items[0].pos_enu_m == (1.0, 2.0, 3.0)
+    with pytest.raises(MeshError):
+        publish(AgentState(4, 0.0, (0, 0, 0), (0, 0, 0)))  # an agent speaks only for itself
+    a.close()
+    alive.wait(lambda xs: (3, False) in xs, "agent 3 gone")
+
+
+def test_malformed_and_spoofed_states_are_dropped_and_counted(meshes):
+    a, b = meshes
+    states = Inbox()
+    b.on_states(states.add)
+    good = encode_state(AgentState(5, 1.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
+    session = a._session
+    deadline = time.monotonic() + WAIT_S
+    while b.counters.dropped_malformed < 3 and time.monotonic() < deadline:
+        session.put("swarm/s1/agents/5/state", b"garbage")
+        session.put("swarm/s1/agents/6/state", good)  # sysid 5 under agent 6's key
+        session.put("swarm/s1/agents/x/state", good)
+        time.sleep(0.02)
+    assert b.counters.dropped_malformed >= 3
+    session.put("swarm/s1/agents/5/state", good)
+    states.wait(lambda xs: len(xs) >= 1, "the one good state")
+    assert {s.sysid for s in states.items} == {5}
+
+
+def test_neighbour_table_keeps_exactly_the_agents_within_range():
+    rng = np.random.default_rng(2)
+    for _ in range(50):
+        own = rng.uniform(-30, 30, 3)
+        others = rng.uniform(-30, 30, (12, 3))
+        table = NeighbourTable(0, comm_range_m=20.0)
+        for i, p in enumerate(others, start=1):
+            table.receive(AgentState(i, 0.0, tuple(p), (0.0, 0.0, 0.0)), own)
+        truth = {i for i, p in enumerate(others, start=1) if np.linalg.norm(p - own) <= 20.0}
+        assert set(table.neighbours(0.0)) == truth
+    table = NeighbourTable(0, comm_range_m=None, stale_s=1.0)
+    table.receive(AgentState(1, 0.0, (100.0, 0, 0), (0, 0, 0)), (0, 0, 0))
+    assert set(table.neighbours(0.5)) == {1}
+    assert table.neighbours(1.5) == {}  # stale
+    table.receive(AgentState(1, 2.0, (1.0, 0, 0), (0, 0, 0)), (0, 0, 0))
+    table.forget(1)
+    assert table.neighbours(2.0) == {}
