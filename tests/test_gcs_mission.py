@@ -1,0 +1,102 @@
+"""End to end over loopback: swarm sitl vehicles flown A to B by agents talking over Zenoh."""
+
+import socket
+
+import numpy as np
+import pytest
+from sitl_client import free_ports, start_host, stop
+
+from gcs.mavlink.station import GroundStation
+from gcs.mesh import Mesh
+from gcs.mission import SwarmMission
+from scenarios import load_scenario
+
+
+def _free_tcp_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _fly(name: str):
+    s = load_scenario(name)
+    base = free_ports(3)
+    proc = start_host(
+        "--count",
+        "3",
+        "--base-port",
+        str(base),
+        "--settle-s",
+        "1",
+        "--speedup",
+        "2",
+        "--scenario",
+        name,
+        "--duration",
+        "240",
+    )
+    try:
+        with (
+            GroundStation([f"udpout:127.0.0.1:{base}-{base + 2}"]) as gs,
+            Mesh("test", listen=[f"tcp/127.0.0.1:{_free_tcp_port()}"]) as mesh,
+        ):
+            gs.wait_for(
+                lambda: len(gs.vehicles) == 3 and all(v.home for v in gs.vehicles),
+                timeout_s=30,
+                what="three vehicles with homes",
+            )
+            vehicles = sorted(gs.vehicles, key=lambda v: v.sysid)
+            mission = SwarmMission(
+                gs,
+                mesh,
+                vehicles,
+                goal=s.goal,
+                params=s.params,
+                obstacles=s.obstacles,
+                mission_home=s.home,
+                altitude_m=10.0,
+            )
+            return s, mission.run(timeout_s=180)
+    finally:
+        stop(proc)
+
+
+@pytest.fixture(scope="module")
+def case2():
+    return _fly("case2")
+
+
+def test_case2_a_to_b_through_the_ground_station(case2):
+    s, result = case2
+    assert result.state == "arrived", result.reason
+    delta = s.params.potential.delta_m
+    pos = np.array(result.positions)
+    iu = np.triu_indices(3, 1)
+    d = np.linalg.norm(pos[:, :, None] - pos[:, None], axis=3)[:, iu[0], iu[1]]
+    assert np.linalg.norm(pos[-1].mean(axis=0) - s.goal.position_enu_m) < 1.0
+    assert np.abs(d[-1] - delta).max() < 0.05 * delta
+    assert d.min() > 0.5 * delta  # never closer than half of delta
+
+
+def test_agents_hear_exactly_the_vehicles_within_range():
+    s, result = _fly("case2_comm20")
+    assert result.state == "arrived", result.reason
+    comm = s.params.sensing.comm_range_m
+
+    def truth(pos):
+        d = np.linalg.norm(pos[:, None] - pos[None], axis=2)
+        return [{j + 1 for j in range(3) if j != i and d[i, j] <= comm} for i in range(3)], d
+
+    checked = 0
+    previous = None
+    for pos, heard in zip(result.positions, result.heard, strict=True):
+        now, d = truth(pos)
+        # A state crosses the mesh within a tick: what an agent holds is the range
+        # decision on this tick's or the previous tick's states.
+        near_boundary = np.any(np.abs(d - comm) < 0.5)
+        if previous is not None and not near_boundary:
+            for i in range(3):
+                assert heard[i] in (now[i], previous[i]), (heard, now, previous)
+            checked += 1
+        previous = now
+    assert checked > 100
