@@ -6,6 +6,35 @@ import argparse
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    g = sub.add_parser(
+        "gcs",
+        help="fly a swarm mission A to B over MAVLink (agents talk over Zenoh)",
+        description="Connect to the vehicles, take them off and fly the scenario's mission "
+        "with one agent per vehicle; agents hear each other only over the Zenoh mesh.",
+    )
+    g.add_argument(
+        "--vehicle",
+        action="append",
+        default=[],
+        metavar="URL",
+        help="udpout:HOST:PORT (a PORT1-PORT2 range is one link per port); repeatable",
+    )
+    g.add_argument(
+        "--listen",
+        action="append",
+        default=[],
+        metavar="URL",
+        help="udpin:HOST:PORT, one port for several vehicles; repeatable",
+    )
+    g.add_argument("--count", type=int, required=True, help="vehicles to wait for")
+    g.add_argument("--scenario", required=True, help="goal, parameters, obstacles and home")
+    g.add_argument("--altitude", type=float, default=10.0, help="take-off altitude, m")
+    g.add_argument("--swarm-id", default="swarm", help="Zenoh key chunk of this swarm")
+    g.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT")
+    g.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT")
+    g.add_argument("--out", metavar="DIR", help="record run.mcap here (with /mavlink/raw)")
+    g.add_argument("--timeout", type=float, default=600.0, help="wall seconds before giving up")
+    g.set_defaults(handler=_gcs)
     p = sub.add_parser("log", help="review and recover MCAP logs of runs")
     verbs = p.add_subparsers(dest="verb", metavar="VERB", required=True)
     info = verbs.add_parser("info", help="duration, vehicles, topics, outcome, key figures")
@@ -29,6 +58,101 @@ def register(sub: argparse._SubParsersAction) -> None:
     recover.add_argument("src", metavar="IN")
     recover.add_argument("dst", metavar="OUT")
     recover.set_defaults(handler=_recover)
+
+
+def _gcs(args: argparse.Namespace) -> int:
+    import contextlib
+    import logging
+    import sys
+    import time
+    from pathlib import Path
+
+    from gcs import foxglove as fx
+    from gcs.mavlink.station import GroundStation
+    from gcs.mesh import Mesh
+    from gcs.mission import SwarmMission
+    from gcs.recorder import TOPIC_MAVLINK_RAW, Recorder
+    from gcs.telemetry import SwarmTelemetry
+    from scenarios import load_scenario
+
+    logging.basicConfig(
+        level=logging.INFO, stream=sys.stderr, format="%(asctime)s %(name)s %(message)s"
+    )
+    s = load_scenario(args.scenario)
+    zenoh_listen = args.zenoh_listen or ([] if args.zenoh_connect else ["tcp/127.0.0.1:7447"])
+    with contextlib.ExitStack() as stack:
+        gs = stack.enter_context(GroundStation(args.vehicle + args.listen))
+        mesh = stack.enter_context(
+            Mesh(args.swarm_id, listen=zenoh_listen, connect=args.zenoh_connect)
+        )
+        gs.wait_for(
+            lambda: len(gs.vehicles) >= args.count and all(v.home for v in gs.vehicles),
+            timeout_s=args.timeout,
+            what=f"{args.count} vehicles",
+        )
+        vehicles = sorted(gs.vehicles, key=lambda v: (v.link, v.sysid))[: args.count]
+        telemetry = None
+        if args.out:
+            rec = stack.enter_context(Recorder.create(Path(args.out) / "run.mcap"))
+            start_ns = time.time_ns()
+
+            def raw(direction, link, sysid, msg, packet: bytes) -> None:
+                now = time.time_ns()
+                rec.write(
+                    TOPIC_MAVLINK_RAW,
+                    "swarm.MavlinkPacket",
+                    now,
+                    {
+                        "timestamp": fx.stamp(now),
+                        "direction": direction,
+                        "link": link.name,
+                        "sysid": int(sysid or 0),
+                        "msgid": msg.get_msgId(),
+                        "type": msg.get_type(),
+                        "packet_hex": packet.hex(),
+                    },
+                )
+
+            gs.on_message.append(
+                lambda link, r, msg: raw(
+                    "in", link, msg.get_srcSystem(), msg, bytes(msg.get_msgbuf())
+                )
+            )
+            for link in gs.links.values():
+                link.on_send = lambda link, buf, msg, sysid: raw("out", link, sysid, msg, buf)
+            telemetry = SwarmTelemetry(
+                rec,
+                ids=[v.sysid for v in vehicles],
+                params=s.params,
+                goal=s.goal,
+                obstacles=s.obstacles,
+                home=s.home,
+                start_ns=start_ns,
+                name=s.name,
+                description=s.description,
+                source=str(s.source),
+                backend="mavlink",
+                control_rate_hz=10.0,
+            )
+        mission = SwarmMission(
+            gs,
+            mesh,
+            vehicles,
+            goal=s.goal,
+            params=s.params,
+            obstacles=s.obstacles,
+            mission_home=s.home,
+            altitude_m=args.altitude,
+            telemetry=telemetry,
+        )
+        result = mission.run(timeout_s=args.timeout)
+        if telemetry is not None:
+            telemetry.finish(
+                result.t_s[-1] if result.t_s else 0.0,
+                aborted=None if result.state == "arrived" else result.reason or result.state,
+            )
+    print(f"mission {s.name}: {result.state}" + (f" ({result.reason})" if result.reason else ""))
+    return 0 if result.state == "arrived" else 1
 
 
 def _fmt(value, unit: str = "", digits: int = 2) -> str:

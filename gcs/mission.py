@@ -26,7 +26,7 @@ from gcs.mavlink import packets
 from gcs.mavlink.fleet import VehicleRecord
 from gcs.mavlink.station import GroundStation
 from gcs.mesh import AgentState, Mesh, NeighbourTable
-from swarm_core import Goal, ObstacleSet, SwarmParams, agent_command
+from swarm_core import Goal, ObstacleSet, SwarmCommand, SwarmParams, agent_command
 
 log = logging.getLogger("gcs.mission")
 
@@ -62,6 +62,7 @@ class SwarmMission:
         rate_hz: float = 10.0,
         arrive_m: float = 1.0,
         hold_s: float = 3.0,
+        telemetry=None,
     ) -> None:
         self.gs, self.mesh, self.vehicles = gs, mesh, vehicles
         self.goal, self.params, self.obstacles = goal, params, obstacles
@@ -69,6 +70,8 @@ class SwarmMission:
         self.period_s = 1.0 / rate_hz
         self.arrive_m, self.hold_s = arrive_m, hold_s
         self.state = "pending"
+        self.telemetry = telemetry
+        """A SwarmTelemetry that records every tick (optional)."""
         self._inbox: queue.SimpleQueue[AgentState] = queue.SimpleQueue()
         self._gone: queue.SimpleQueue[tuple[int, bool]] = queue.SimpleQueue()
         comm = params.sensing.comm_range_m
@@ -134,6 +137,7 @@ class SwarmMission:
                 )
             self._drain(pos)
             heard = []
+            commands = []
             for v in self.vehicles:
                 if v.lost:
                     heard.append(set())
@@ -146,6 +150,11 @@ class SwarmMission:
                     pos[v.sysid], others_pos, self.goal, self.params, self.obstacles
                 )
                 self.gs.send_velocity(v, cmd.vel_cmd_enu_mps[0])
+                commands.append(cmd)
+            # Telemetry rows are fixed per mission; while a vehicle is lost the tick is not
+            # recorded (re-forming with who is present is still to be built, issue 6).
+            if self.telemetry is not None and len(commands) == len(self.vehicles):
+                self._record(t, [v for v in self.vehicles if not v.lost], pos, vel, commands)
             alive = np.array([pos[v.sysid] for v in self.vehicles if not v.lost])
             result.t_s.append(t)
             result.positions.append(
@@ -170,6 +179,24 @@ class SwarmMission:
                 self.gs.send_velocity(v, np.zeros(3))
         result.state = self.state
         return result
+
+    def _record(self, t: float, live: list, pos: dict, vel: dict, commands: list) -> None:
+        """One tick into the telemetry: the agents' commands stacked as one SwarmCommand."""
+        stacked = SwarmCommand(
+            **{
+                name: np.concatenate([getattr(c, name) for c in commands])
+                for name in SwarmCommand.__slots__
+            }
+        )
+        quat = np.zeros((len(live), 4))
+        quat[:, 0] = 1.0  # attitude is not in the registry: identity, nose east
+        self.telemetry.tick(
+            t,
+            np.array([pos[v.sysid] for v in live]),
+            np.array([vel[v.sysid] for v in live]),
+            quat,
+            stacked,
+        )
 
     def _drain(self, own_pos: dict) -> None:
         """States heard since the last tick, into every agent's table (range applied there)."""

@@ -1,6 +1,7 @@
 """End to end over loopback: swarm sitl vehicles flown A to B by agents talking over Zenoh."""
 
 import socket
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -100,3 +101,76 @@ def test_agents_hear_exactly_the_vehicles_within_range():
             checked += 1
         previous = now
     assert checked > 100
+
+
+def test_swarm_gcs_command_flies_and_records_everything(tmp_path):
+    import json
+    import os
+    import subprocess
+    import sys
+
+    import jsonschema
+    import orjson
+    from mcap.reader import make_reader
+
+    from gcs.schemas import schema_text
+
+    base = free_ports(3)
+    host = start_host(
+        "--count",
+        "3",
+        "--base-port",
+        str(base),
+        "--settle-s",
+        "1",
+        "--speedup",
+        "2",
+        "--scenario",
+        "case2",
+        "--duration",
+        "240",
+    )
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parent.parent))
+    gcs = None
+    try:
+        gcs = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "swarm_cli",
+                "gcs",
+                "--vehicle",
+                f"udpout:127.0.0.1:{base}-{base + 2}",
+                "--count",
+                "3",
+                "--scenario",
+                "case2",
+                "--zenoh-listen",
+                f"tcp/127.0.0.1:{_free_tcp_port()}",
+                "--out",
+                str(tmp_path),
+                "--timeout",
+                "180",
+            ],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+        )
+        out, _ = gcs.communicate(timeout=200)
+    finally:
+        if gcs is not None:
+            stop(gcs)
+        stop(host)
+    assert gcs.returncode == 0, out
+    assert "arrived" in out
+    validator = jsonschema.Draft202012Validator(json.loads(schema_text("swarm.MavlinkPacket")))
+    counts = {}
+    with open(tmp_path / "run.mcap", "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if channel.topic == "/mavlink/raw":
+                validator.validate(orjson.loads(message.data))
+    assert counts["/mavlink/raw"] > 1000
+    assert counts["/swarm/poses"] > 100
+    assert {"/vehicles/1/command", "/vehicles/2/command", "/vehicles/3/command"} <= set(counts)

@@ -85,7 +85,7 @@ def test_every_message_validates_against_its_schema(shapes_run):
         assert schema.data == schema_text(schema.name)  # the official text is in the file
         validators[schema.name].validate(orjson.loads(message.data))
         seen[schema.name] = seen.get(schema.name, 0) + 1
-    assert set(seen) == set(FOXGLOVE) | set(OURS)
+    assert set(seen) == set(FOXGLOVE) | set(OURS) - {"swarm.MavlinkPacket"}  # live runs only
 
 
 def test_foxglove_schemas_are_the_official_ones():

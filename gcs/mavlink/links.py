@@ -56,6 +56,8 @@ class Link:
     parsers: dict = field(default_factory=dict)
     bad_datagrams: int = 0
     sent: int = 0
+    on_send: object = None
+    """Called as on_send(link, packet_bytes, msg, sysid) for every message sent (the tlog)."""
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -100,6 +102,8 @@ class Link:
         """
         buf = msg.pack(self.packer)
         self.packer.seq = (self.packer.seq + 1) % 256
+        if self.on_send is not None:
+            self.on_send(self, buf, msg, sysid)
         if self.remote is not None:
             dests = [self.remote]
         elif sysid is not None:

@@ -18,7 +18,7 @@ FOXGLOVE = (
     "foxglove.SceneUpdate",
     "foxglove.Log",
 )
-OURS = ("swarm.Mission", "swarm.Metrics", "swarm.VelocityCommand")
+OURS = ("swarm.Mission", "swarm.Metrics", "swarm.VelocityCommand", "swarm.MavlinkPacket")
 
 
 @functools.cache
