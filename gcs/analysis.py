@@ -104,14 +104,19 @@ def min_obstacle_distance_m(tr: Trajectory, obstacles: ObstacleSet) -> float:
     return float(d.min())
 
 
-def path_turning_rad(tr: Trajectory) -> float:
-    """Mean over agents of the summed absolute horizontal heading change while moving, rad."""
+def path_turning_rad(tr: Trajectory, where: np.ndarray | None = None) -> float:
+    """Mean over agents of the summed absolute horizontal heading change while moving, rad.
+
+    ``where`` (T - 1, N), optional, restricts the sum to chosen steps (e.g. near obstacles).
+    """
     v = tr.vel_enu_mps[..., :2]
     heading = np.arctan2(v[..., 1], v[..., 0])
     moving = np.linalg.norm(v, axis=-1) > MOVING_MPS
     turn = np.abs(np.angle(np.exp(1j * np.diff(heading, axis=0))))
-    both = moving[1:] & moving[:-1]
-    return float(np.where(both, turn, 0.0).sum(axis=0).mean())
+    keep = moving[1:] & moving[:-1]
+    if where is not None:
+        keep &= where
+    return float(np.where(keep, turn, 0.0).sum(axis=0).mean())
 
 
 def max_line_deviation_m(tr: Trajectory, goal_enu_m: np.ndarray) -> float:

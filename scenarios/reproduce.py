@@ -71,11 +71,7 @@ def turning_near_obstacles_rad(tr: Trajectory, scenario: Scenario, within_m: flo
     """Path turning (see :func:`analysis.path_turning_rad`) within ``within_m`` of an obstacle."""
     d, _ = surface_geometry(tr.pos_enu_m.reshape(-1, 3), scenario.obstacles)
     near = d.min(axis=1).reshape(tr.pos_enu_m.shape[:2])[1:] < within_m
-    v = tr.vel_enu_mps[..., :2]
-    heading = np.arctan2(v[..., 1], v[..., 0])
-    moving = np.linalg.norm(v, axis=-1) > an.MOVING_MPS
-    turn = np.abs(np.angle(np.exp(1j * np.diff(heading, axis=0))))
-    return float(np.where(moving[1:] & moving[:-1] & near, turn, 0.0).sum(axis=0).mean())
+    return an.path_turning_rad(tr, where=near)
 
 
 def _f(x: float, digits: int = 1) -> str:

@@ -26,6 +26,35 @@ RCVBUF_BYTES = 4 << 20
 MAX_DATAGRAMS = 512
 
 
+def new_parser():
+    """A pymavlink parser that hands back bad data instead of raising."""
+    parser = mav.MAVLink(None)
+    parser.robust_parsing = True
+    return parser
+
+
+def parse_datagram(parser, data: bytes) -> tuple[list, bool]:
+    """The meaningful messages of one datagram, and whether any of it was bad.
+
+    A datagram holds whole frames: whatever the parser kept buffered (a cut
+    frame) is dropped, never joined to the next datagram. Bad data, unknown
+    message ids, leftovers and parser exceptions all count as bad.
+    """
+    try:
+        msgs = parser.parse_buffer(data) or []
+        failed = False
+    except Exception:  # pymavlink raises assorted errors on hostile input
+        msgs, failed = [], True
+    leftover = parser.buf_index < len(parser.buf)
+    parser.buf, parser.buf_index = bytearray(), 0
+    parser.expected_length = mav.HEADER_LEN_V1 + 2
+    parser.have_prefix_error = False
+    good = [
+        m for m in msgs if m.get_type() != "BAD_DATA" and not m.get_type().startswith("UNKNOWN")
+    ]
+    return good, failed or leftover or not msgs or len(good) < len(msgs)
+
+
 def expand(url: str) -> list[str]:
     """One connection string per link: ``udpout:H:P1-P2`` becomes P2 - P1 + 1 strings."""
     scheme, _, rest = url.partition(":")
@@ -74,21 +103,9 @@ class Link:
                 break
             parser = self.parsers.get(addr)
             if parser is None:
-                parser = mav.MAVLink(None)
-                parser.robust_parsing = True
-                self.parsers[addr] = parser
-            try:
-                msgs = parser.parse_buffer(data) or []
-            except Exception:  # hostile input must not stop the ground station
-                msgs = []
-            parser.buf, parser.buf_index = bytearray(), 0
-            parser.expected_length = mav.HEADER_LEN_V1 + 2
-            good = [
-                m
-                for m in msgs
-                if m.get_type() != "BAD_DATA" and not m.get_type().startswith("UNKNOWN")
-            ]
-            if len(good) < len(msgs) or not msgs:
+                parser = self.parsers[addr] = new_parser()
+            good, bad = parse_datagram(parser, data)
+            if bad:
                 self.bad_datagrams += 1
             for m in good:
                 self.addresses[m.get_srcSystem()] = addr

@@ -30,6 +30,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from gcs.geo import Home, enu_to_geodetic
+from gcs.mavlink.links import new_parser, parse_datagram
 from sitl_quad import _kernels as k
 from sitl_quad.errors import SitlError
 from sitl_quad.mavlink.vehicle import SimVehicle, VehicleView
@@ -52,20 +53,6 @@ def sysid_of(sysid_start: int, index: int) -> int:
     apart by (link, sysid), so a thousand vehicles in one host is fine.
     """
     return 1 + (sysid_start - 1 + index) % 254
-
-
-def _rejected(msg) -> bool:
-    """Frames pymavlink hands back without a meaning: bad data and unknown message ids."""
-    kind = msg.get_type()
-    return kind == "BAD_DATA" or kind.startswith("UNKNOWN")
-
-
-def _reset(parser) -> None:
-    """Drop whatever a pymavlink parser buffered (the state its constructor sets)."""
-    parser.buf = bytearray()
-    parser.buf_index = 0
-    parser.expected_length = mav.HEADER_LEN_V1 + 2
-    parser.have_prefix_error = False
 
 
 class _Sender:
@@ -185,9 +172,7 @@ class SitlHost:
                     sender, srcSystem=v.sysid, srcComponent=mav.MAV_COMP_ID_AUTOPILOT1
                 )
                 self._links.append(link)
-                parser = mav.MAVLink(None)
-                parser.robust_parsing = True
-                self._parsers.append(parser)
+                self._parsers.append(new_parser())
                 self._selector.register(sock, selectors.EVENT_READ, i)
         except OSError as e:
             self.close()
@@ -351,20 +336,8 @@ class SitlHost:
             except OSError:
                 return  # e.g. ICMP port unreachable reported on a UDP socket
             self.counters.datagrams += 1
-            parser = self._parsers[i]
-            try:
-                msgs = parser.parse_buffer(data) or []
-            except Exception:  # pymavlink raises assorted errors on hostile input
-                msgs = None
-            leftover = parser.buf_index < len(parser.buf)
-            _reset(parser)  # a datagram holds whole frames: never carry bytes to the next one
-            if msgs is None:
-                self._count_bad(i)
-                continue
-            if leftover:
-                self._count_bad(i)
-            good = [m for m in msgs if not _rejected(m)]
-            if len(good) < len(msgs) or not msgs:
+            good, bad = parse_datagram(self._parsers[i], data)
+            if bad:
                 self._count_bad(i)
             if not good:
                 continue
