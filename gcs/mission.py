@@ -72,6 +72,8 @@ class SwarmMission:
         self.state = "pending"
         self.telemetry = telemetry
         """A SwarmTelemetry that records every tick (optional)."""
+        self.tick_hooks: list = []
+        """Called with the mission time after every control tick (operators, tests)."""
         self._inbox: queue.SimpleQueue[AgentState] = queue.SimpleQueue()
         self._gone: queue.SimpleQueue[tuple[int, bool]] = queue.SimpleQueue()
         comm = params.sensing.comm_range_m
@@ -161,6 +163,8 @@ class SwarmMission:
                 np.array([pos.get(v.sysid, np.full(3, np.nan)) for v in self.vehicles])
             )
             result.heard.append(heard)
+            for hook in self.tick_hooks:
+                hook(t)
             centre = alive.mean(axis=0)
             d = np.linalg.norm(alive[:, None] - alive[None], axis=2)[np.triu_indices(len(alive), 1)]
             err = np.abs(d - self.params.potential.delta_m).max() if d.size else 0.0

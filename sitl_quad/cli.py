@@ -19,7 +19,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--home",
         default="-35.363261,149.165230,584",
-        help="LAT,LON,ALT of the frame origin (default ArduPilot's SITL field)",
+        help="LAT,LON,ALT of the frame origin (default ArduPilot's SITL field); "
+        "write --home=-35.3,149.1,584 for a negative latitude",
     )
     p.add_argument("--spacing-m", type=float, default=10.0, help="grid spacing (default 10)")
     p.add_argument("--scenario", help="spawn at a scenario's start positions (on the ground)")

@@ -174,3 +174,79 @@ def test_swarm_gcs_command_flies_and_records_everything(tmp_path):
     assert counts["/mavlink/raw"] > 1000
     assert counts["/swarm/poses"] > 100
     assert {"/vehicles/1/command", "/vehicles/2/command", "/vehicles/3/command"} <= set(counts)
+
+
+def test_a_vehicle_lost_mid_mission_the_others_still_arrive_in_formation():
+    s = load_scenario("case2")
+    base = free_ports(3)
+    pair = start_host(
+        "--count",
+        "2",
+        "--base-port",
+        str(base),
+        "--settle-s",
+        "1",
+        "--speedup",
+        "2",
+        "--duration",
+        "240",
+    )
+    # The third vehicle in a host of its own, spawned 25 m north (its home moved north).
+    north = s.home.lat_deg + 25.0 / 111_132.0
+    lone = start_host(
+        "--count",
+        "1",
+        "--base-port",
+        str(base + 2),
+        "--sysid-start",
+        "3",
+        "--settle-s",
+        "1",
+        "--speedup",
+        "2",
+        "--duration",
+        "240",
+        f"--home={north},{s.home.lon_deg},{s.home.alt_m}",
+    )
+    try:
+        with (
+            GroundStation([f"udpout:127.0.0.1:{base}-{base + 2}"]) as gs,
+            Mesh("lost", listen=[f"tcp/127.0.0.1:{_free_tcp_port()}"]) as mesh,
+        ):
+            gs.wait_for(
+                lambda: len(gs.vehicles) == 3 and all(v.home for v in gs.vehicles),
+                timeout_s=30,
+                what="three vehicles",
+            )
+            vehicles = sorted(gs.vehicles, key=lambda v: v.sysid)
+            mission = SwarmMission(
+                gs,
+                mesh,
+                vehicles,
+                goal=s.goal,
+                params=s.params,
+                obstacles=s.obstacles,
+                mission_home=s.home,
+                altitude_m=10.0,
+            )
+            killed = []
+
+            def kill_at_5_s(t):
+                if t > 5.0 and not killed:
+                    lone.kill()
+                    killed.append(gs._clock())
+
+            mission.tick_hooks.append(kill_at_5_s)
+            result = mission.run(timeout_s=180)
+            lost = vehicles[2]
+            assert killed
+            assert lost.lost
+    finally:
+        stop(pair)
+        stop(lone)
+    assert result.state == "arrived", result.reason
+    final = result.positions[-1]
+    assert np.all(np.isnan(final[2]))  # the lost one is not counted
+    d = np.linalg.norm(final[0] - final[1])
+    assert abs(d - s.params.potential.delta_m) < 0.05 * s.params.potential.delta_m
+    assert np.linalg.norm(final[:2].mean(axis=0) - s.goal.position_enu_m) < 1.0
