@@ -250,3 +250,54 @@ def test_a_vehicle_lost_mid_mission_the_others_still_arrive_in_formation():
     d = np.linalg.norm(final[0] - final[1])
     assert abs(d - s.params.potential.delta_m) < 0.05 * s.params.potential.delta_m
     assert np.linalg.norm(final[:2].mean(axis=0) - s.goal.position_enu_m) < 1.0
+
+
+def test_the_mission_over_one_shared_listening_port():
+    """Vehicles reach the ground station through one port, routed by sysid (as via a router)."""
+    s = load_scenario("case2")
+    block = free_ports(4)
+    listen = block + 3
+    host = start_host(
+        "--count",
+        "3",
+        "--base-port",
+        str(block),
+        "--settle-s",
+        "1",
+        "--speedup",
+        "2",
+        "--scenario",
+        "case2",
+        "--out",
+        f"udp:127.0.0.1:{listen}",
+        "--duration",
+        "240",
+    )
+    try:
+        with (
+            GroundStation([f"udpin:127.0.0.1:{listen}"]) as gs,
+            Mesh("shared", listen=[f"tcp/127.0.0.1:{_free_tcp_port()}"]) as mesh,
+        ):
+            gs.wait_for(
+                lambda: len(gs.vehicles) == 3 and all(v.home for v in gs.vehicles),
+                timeout_s=30,
+                what="three vehicles on one port",
+            )
+            assert len(gs.links) == 1
+            vehicles = sorted(gs.vehicles, key=lambda v: v.sysid)
+            mission = SwarmMission(
+                gs,
+                mesh,
+                vehicles,
+                goal=s.goal,
+                params=s.params,
+                obstacles=s.obstacles,
+                mission_home=s.home,
+                altitude_m=10.0,
+            )
+            result = mission.run(timeout_s=180)
+    finally:
+        stop(host)
+    assert result.state == "arrived", result.reason
+    final = result.positions[-1]
+    assert np.linalg.norm(final.mean(axis=0) - s.goal.position_enu_m) < 1.0
