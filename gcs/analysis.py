@@ -52,7 +52,7 @@ def in_range(tr: Trajectory, params: SwarmParams) -> np.ndarray:
     """Which pairs hear each other at each sample, (T, P)."""
     d = pair_distances(tr)
     r = params.sensing.comm_range_m
-    return np.ones(d.shape, dtype=bool) if r is None else d <= r
+    return np.isfinite(d) if r is None else d <= r  # a pair with an absent vehicle: not in range
 
 
 def pair_potential_series(tr: Trajectory, params: SwarmParams) -> np.ndarray:
@@ -100,8 +100,9 @@ def min_obstacle_distance_m(tr: Trajectory, obstacles: ObstacleSet) -> float:
     """Closest any agent came to any obstacle's surface over the run, m (negative: inside)."""
     if len(obstacles) == 0:
         return math.inf
-    d, _ = surface_geometry(tr.pos_enu_m.reshape(-1, 3), obstacles)
-    return float(d.min())
+    p = tr.pos_enu_m.reshape(-1, 3)
+    d, _ = surface_geometry(p[np.isfinite(p).all(axis=1)], obstacles)
+    return float(d.min()) if d.size else math.inf
 
 
 def path_turning_rad(tr: Trajectory, where: np.ndarray | None = None) -> float:
@@ -133,7 +134,8 @@ def max_line_deviation_m(tr: Trajectory, goal_enu_m: np.ndarray) -> float:
 
 def altitude_time(tr: Trajectory, goal_enu_m: np.ndarray) -> float:
     """Settled time of every agent within 1 m of the goal altitude, s."""
-    ok = np.all(np.abs(tr.pos_enu_m[..., 2] - goal_enu_m[2]) < GOAL_TOLERANCE_M, axis=1)
+    z = tr.pos_enu_m[..., 2]
+    ok = np.all(np.isnan(z) | (np.abs(z - goal_enu_m[2]) < GOAL_TOLERANCE_M), axis=1)
     return settled_time(tr.t_s, ok)
 
 
@@ -159,13 +161,13 @@ def summary(tr: Trajectory, params: SwarmParams, goal_enu_m, obstacles: Obstacle
         "time_to_formation_s": time_to_formation(tr, params),
         "time_to_goal_s": time_to_goal(tr, goal),
         "centre_drift_m": centre_drift_m(tr),
-        "min_separation_m": float(d.min()) if d.size else math.inf,
+        "min_separation_m": float(np.nanmin(d)) if np.isfinite(d).any() else math.inf,
         "final_pair_distances_m": [float(x) for x in d[-1]],
         "mean_pair_potential": float(j.mean()) if j.size else math.nan,
         "min_obstacle_distance_m": min_obstacle_distance_m(tr, obstacles),
         "path_turning_rad": path_turning_rad(tr),
         "max_line_deviation_m": max_line_deviation_m(tr, goal),
-        "max_speed_mps": float(np.linalg.norm(tr.vel_enu_mps, axis=2).max()),
+        "max_speed_mps": float(np.nanmax(np.linalg.norm(tr.vel_enu_mps, axis=2))),
     }
     return plain(figures)
 

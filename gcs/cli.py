@@ -34,6 +34,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT")
     g.add_argument("--out", metavar="DIR", help="record run.mcap here (with /mavlink/raw)")
     g.add_argument("--timeout", type=float, default=600.0, help="wall seconds before giving up")
+    g.add_argument(
+        "--on-arrival", choices=("hold", "land", "rtl"), default="hold", help="then what"
+    )
+    g.add_argument(
+        "--no-join",
+        action="store_true",
+        help="fly only the first COUNT vehicles (default: vehicles found later join)",
+    )
+    _mesh_options(g)
     g.set_defaults(handler=_gcs)
     p = sub.add_parser("log", help="review and recover MCAP logs of runs")
     verbs = p.add_subparsers(dest="verb", metavar="VERB", required=True)
@@ -60,6 +69,34 @@ def register(sub: argparse._SubParsersAction) -> None:
     recover.set_defaults(handler=_recover)
 
 
+def _mesh_options(p: argparse.ArgumentParser) -> None:
+    """The section V sensing options (beyond the scenario's range), shared with ``swarm agent``."""
+    m = p.add_argument_group("mesh model (the paper's section V future work)")
+    m.add_argument("--latency", type=float, default=0.0, metavar="S", help="added delay, s")
+    m.add_argument("--jitter", type=float, default=0.0, metavar="S", help="extra random delay")
+    m.add_argument("--loss", type=float, default=0.0, metavar="P", help="state loss probability")
+    m.add_argument(
+        "--k-nearest", type=int, default=None, metavar="K", help="hear only the K nearest"
+    )
+    m.add_argument("--seed", type=int, default=0, help="seed of the loss and jitter draws")
+
+
+def link_model_of(args: argparse.Namespace):
+    from gcs.sensing import LinkModel
+
+    return LinkModel(latency_s=args.latency, jitter_s=args.jitter, loss=args.loss, seed=args.seed)
+
+
+def params_of(args: argparse.Namespace, params):
+    """The scenario's parameters with ``--k-nearest`` applied."""
+    import dataclasses
+
+    if args.k_nearest is None:
+        return params
+    sensing = dataclasses.replace(params.sensing, k_nearest=args.k_nearest)
+    return dataclasses.replace(params, sensing=sensing)
+
+
 def _gcs(args: argparse.Namespace) -> int:
     import contextlib
     import logging
@@ -74,11 +111,14 @@ def _gcs(args: argparse.Namespace) -> int:
     from gcs.recorder import TOPIC_MAVLINK_RAW, Recorder
     from gcs.telemetry import SwarmTelemetry
     from scenarios import load_scenario
+    from swarm_cli.signals import Stop
 
     logging.basicConfig(
         level=logging.INFO, stream=sys.stderr, format="%(asctime)s %(name)s %(message)s"
     )
     s = load_scenario(args.scenario)
+    params = params_of(args, s.params)
+    link_model = link_model_of(args)
     zenoh_listen = args.zenoh_listen or ([] if args.zenoh_connect else ["tcp/127.0.0.1:7447"])
     with contextlib.ExitStack() as stack:
         gs = stack.enter_context(GroundStation(args.vehicle + args.listen))
@@ -96,8 +136,13 @@ def _gcs(args: argparse.Namespace) -> int:
             rec = stack.enter_context(Recorder.create(Path(args.out) / "run.mcap"))
             start_ns = time.time_ns()
 
+            clock = {"mission": None}
+
             def raw(direction, link, sysid, msg, packet: bytes) -> None:
-                now = time.time_ns()
+                # Mission time once the mission exists (it follows vehicle time, like the
+                # telemetry, so a sped-up run has one timeline); wall time before that.
+                m = clock["mission"]
+                now = time.time_ns() if m is None else start_ns + round(m.clock_s * 1e9)
                 rec.write(
                     TOPIC_MAVLINK_RAW,
                     "swarm.MavlinkPacket",
@@ -123,7 +168,7 @@ def _gcs(args: argparse.Namespace) -> int:
             telemetry = SwarmTelemetry(
                 rec,
                 ids=[v.sysid for v in vehicles],
-                params=s.params,
+                params=params,
                 goal=s.goal,
                 obstacles=s.obstacles,
                 home=s.home,
@@ -134,25 +179,41 @@ def _gcs(args: argparse.Namespace) -> int:
                 backend="mavlink",
                 control_rate_hz=10.0,
             )
+        chosen = {v.key for v in vehicles}
         mission = SwarmMission(
             gs,
             mesh,
             vehicles,
             goal=s.goal,
-            params=s.params,
+            params=params,
             obstacles=s.obstacles,
             mission_home=s.home,
             altitude_m=args.altitude,
+            on_arrival=args.on_arrival,
+            link_model=link_model,
+            may_join=None if args.no_join else (lambda v: v.key not in chosen),
             telemetry=telemetry,
+            mission_id=args.swarm_id,
+            name=s.name,
         )
-        result = mission.run(timeout_s=args.timeout)
+        if telemetry is not None:
+            clock["mission"] = mission
+        stop = Stop.install(mission.abort)
+        try:
+            result = mission.run(timeout_s=args.timeout)
+        finally:
+            stop.restore()
         if telemetry is not None:
             telemetry.finish(
-                result.t_s[-1] if result.t_s else 0.0,
-                aborted=None if result.state == "arrived" else result.reason or result.state,
+                mission.clock_s,
+                aborted=None if result.state == "done" else result.reason or result.state,
             )
-    print(f"mission {s.name}: {result.state}" + (f" ({result.reason})" if result.reason else ""))
-    return 0 if result.state == "arrived" else 1
+    print(
+        f"mission {s.name}: {result.state}"
+        + (" (arrived)" if result.arrived else "")
+        + (f" ({result.reason})" if result.reason else "")
+    )
+    return 0 if result.state == "done" else 1
 
 
 def _fmt(value, unit: str = "", digits: int = 2) -> str:

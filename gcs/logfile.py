@@ -153,8 +153,10 @@ def read_run(path: Path | str) -> RunLog:
         raise LogFileError(f"{path}: no {TOPIC_MISSION} record: not a swarm-gcs log")
     mission = orjson.loads(topics[TOPIC_MISSION][0].data)
     start_ns = topics[TOPIC_MISSION][0].log_time
-    ids = np.asarray(mission["ids"], dtype=int)
-    trajectory = _trajectory(topics, ids, start_ns, path)
+    rows_of = _rows(topics.get(TOPIC_METRICS, []))
+    roster = list(dict.fromkeys([*mission["ids"], *(i for r in rows_of.values() for i in r)]))
+    ids = np.asarray(roster, dtype=int)
+    trajectory = _trajectory(topics, ids, rows_of, start_ns, path)
     events = [
         ((m.log_time - start_ns) / 1e9, d["level"], d["message"])
         for m in topics.get(TOPIC_EVENTS, [])
@@ -184,7 +186,15 @@ def _fixes(messages: list, start_ns: int) -> np.ndarray:
     return np.array(rows, dtype=float).reshape(-1, 4)
 
 
-def _trajectory(topics: dict, ids: np.ndarray, start_ns: int, path: Path) -> Trajectory:
+def _rows(metrics: list) -> dict[int, list[int]]:
+    """Per log time, the sysids of that tick's rows (a live mission's roster changes)."""
+    return {m.log_time: orjson.loads(m.data)["ids"] for m in metrics}
+
+
+def _trajectory(
+    topics: dict, ids: np.ndarray, rows_of: dict, start_ns: int, path: Path
+) -> Trajectory:
+    """The run as (T, N) arrays over the whole roster ``ids``, NaN where a vehicle was absent."""
     poses = topics.get(TOPIC_POSES, [])
     if not poses:
         raise LogFileError(f"{path}: no {TOPIC_POSES} messages")
@@ -193,9 +203,18 @@ def _trajectory(topics: dict, ids: np.ndarray, start_ns: int, path: Path) -> Tra
     t_count, n = len(poses), len(ids)
     pos = np.full((t_count, n, 3), np.nan)
     quat = np.full((t_count, n, 4), np.nan)
+    column = {int(sysid): i for i, sysid in enumerate(ids)}
+    everyone = list(range(n))
     for k, m in enumerate(poses):
         d = orjson.loads(m.data)
-        for i, p in enumerate(d["poses"]):
+        tick_ids = rows_of.get(m.log_time)
+        cols = everyone if tick_ids is None else [column[int(x)] for x in tick_ids]
+        if len(cols) != len(d["poses"]):
+            raise LogFileError(
+                f"{path}: /swarm/poses at {m.log_time} has {len(d['poses'])} poses "
+                f"for {len(cols)} vehicles"
+            )
+        for i, p in zip(cols, d["poses"], strict=True):
             pos[k, i] = (p["position"]["x"], p["position"]["y"], p["position"]["z"])
             o = p["orientation"]
             quat[k, i] = (o["w"], o["x"], o["y"], o["z"])
@@ -252,7 +271,7 @@ def _metrics(messages: list) -> dict[str, np.ndarray]:
     ):
         out[key] = np.array([np.nan if r[key] is None else r[key] for r in rows], dtype=float)
     out["centre_enu_m"] = np.array([r["centre_enu_m"] for r in rows], dtype=float)
-    if all("pair_potential" in r for r in rows):
+    if all("pair_potential" in r for r in rows) and len({len(r["ids"]) for r in rows}) == 1:
         out["pair_potential"] = np.array([r["pair_potential"] for r in rows], dtype=float)
     return out
 

@@ -29,7 +29,6 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-import numpy as np
 import zenoh
 
 from gcs.errors import GcsError
@@ -136,18 +135,13 @@ class Mesh:
     def _key(self, *chunks) -> str:
         return "/".join(["swarm", self.swarm_id, *map(str, chunks)])
 
-    def agent(self, sysid: int) -> Callable[[AgentState], None]:
-        """Declare agent ``sysid`` (publisher and liveliness token); returns its publisher."""
+    def agent(self, sysid: int) -> AgentEndpoint:
+        """Declare agent ``sysid`` (publisher and liveliness token); call the result to publish."""
         pub = self._session.declare_publisher(self._key("agents", sysid, "state"))
-        token = self._session.liveliness().declare_token(self._key("agents", sysid))
-        self._declared += [pub, token]
-
-        def publish(state: AgentState) -> None:
-            if state.sysid != sysid:
-                raise MeshError(f"agent {sysid} cannot publish the state of {state.sysid}")
-            pub.put(encode_state(state))
-
-        return publish
+        self._declared.append(pub)
+        endpoint = AgentEndpoint(self, sysid, pub)
+        endpoint.join()
+        return endpoint
 
     def on_states(self, callback: Callable[[AgentState], None]) -> None:
         """Call ``callback`` with every trusted state of every agent of the swarm."""
@@ -196,37 +190,30 @@ class Mesh:
         self._declared.append(self._session.declare_subscriber(self._key("mission"), receive))
 
 
-class NeighbourTable:
-    """What one agent heard, with the sensing model of section V applied on receipt.
+class AgentEndpoint:
+    """One agent's place on the mesh: its state publisher and its liveliness token."""
 
-    A state from beyond the communication range (measured from the agent's own
-    position at receipt) is dropped, as the paper's range limit says; states
-    older than ``stale_s`` are forgotten; ``k_nearest`` is applied when asked.
-    Pure: the caller passes positions and times.
-    """
+    def __init__(self, mesh: Mesh, sysid: int, publisher) -> None:
+        self.mesh, self.sysid, self._pub = mesh, sysid, publisher
+        self._token = None
 
-    def __init__(self, own_sysid: int, *, comm_range_m: float | None, stale_s: float = 1.0) -> None:
-        self.own_sysid = own_sysid
-        self.comm_range_m = comm_range_m
-        self.stale_s = stale_s
-        self._states: dict[int, AgentState] = {}
-        self.dropped_out_of_range = 0
+    def __call__(self, state: AgentState) -> None:
+        if state.sysid != self.sysid:
+            raise MeshError(f"agent {self.sysid} cannot publish the state of {state.sysid}")
+        self._pub.put(encode_state(state))
 
-    def receive(self, state: AgentState, own_pos_enu_m) -> None:
-        if state.sysid == self.own_sysid:
-            return
-        if self.comm_range_m is not None:
-            d = float(np.linalg.norm(np.asarray(state.pos_enu_m) - np.asarray(own_pos_enu_m)))
-            if d > self.comm_range_m:
-                self.dropped_out_of_range += 1
-                self._states.pop(state.sysid, None)
-                return
-        self._states[state.sysid] = state
+    def join(self) -> None:
+        """Declare the liveliness token (the others see the agent appear)."""
+        if self._token is None:
+            self._token = self.mesh._session.liveliness().declare_token(
+                self.mesh._key("agents", self.sysid)
+            )
+            self.mesh._declared.append(self._token)
 
-    def forget(self, sysid: int) -> None:
-        """An agent's liveliness went: it is gone, whatever its last state said."""
-        self._states.pop(sysid, None)
-
-    def neighbours(self, now_s: float) -> dict[int, AgentState]:
-        """The fresh states heard, by sysid."""
-        return {k: s for k, s in self._states.items() if now_s - s.t_s <= self.stale_s}
+    def leave(self) -> None:
+        """Withdraw the token (the others forget the agent at once): its vehicle is lost."""
+        if self._token is not None:
+            with contextlib.suppress(zenoh.ZError):
+                self._token.undeclare()
+            self.mesh._declared.remove(self._token)
+            self._token = None

@@ -1,34 +1,70 @@
 """A swarm mission A to B, flown by one agent per vehicle (the paper's Figure 7 as a loop).
 
-The central part gives only the goal, the parameters and the obstacles (it
-publishes them on the mesh); each agent computes its own command with
-swarm_core's decentralised form from its own state (from its vehicle) and
-the states it heard on the mesh, range-filtered on receipt. An agent never
-reads another vehicle's state from the fleet registry.
+The central part gives only the goal, the parameters and the obstacles: it
+publishes them on the mesh (``swarm/<id>/mission``, once a second, so a
+standalone ``swarm agent`` that starts late still gets them). Each agent
+(:class:`gcs.agent.Agent`) computes its own command from its own vehicle's
+position and the states it heard on the mesh.
 
-States: ``preparing`` (readiness, GUIDED, arm, take-off to each vehicle's
-altitude), ``flying`` (velocity setpoints at ``rate_hz`` of vehicle time, so a
-sped-up SITL stays correct), ``arrived`` (centre within ``arrive_m`` of B and
-formation error within 5% of delta, held for ``hold_s``), then ``done``; or
-``aborted`` (brake and hold, then land) and ``failed`` (with the reason).
+Timing. An agent is stepped as soon as its vehicle's LOCAL_POSITION_NED is
+folded in (at most ``rate_hz`` of that vehicle's time), so the command
+follows the telemetry it answers within the loop's own latency rather than
+waiting for a shared tick. The mission clock follows vehicle time (each
+vehicle's clock aligned when first heard; the clock advances with the
+fastest live vehicle), so a sped-up SITL stays correct and a dead vehicle
+does not stop it. Supervision (arrival, joins and losses, the log) runs at
+``supervise_hz`` of mission time.
+
+Mission states: ``pending``, ``preparing`` (every vehicle: readiness,
+GUIDED, arm, take-off to the mission altitude, all at once, without
+blocking), ``flying``, ``arrived`` (the centre of the vehicles present
+within ``arrive_m`` of B and the formation error, over pairs within
+communication range, under 5% of delta, held for ``hold_s``), ``landing``
+(after arrival with ``on_arrival`` land or rtl, or after an abort), and the
+ends ``done``, ``aborted`` (:meth:`SwarmMission.abort`: brake and hold for
+``brake_s``, then land) and ``failed`` (the reason is given; flying vehicles
+are braked to a hold, not landed).
+
+Vehicles lost mid-mission are left out of the swarm and the judgement, as in
+the paper's case V; when one speaks again it is prepared again and rejoins.
+With ``may_join``, vehicles found mid-mission are prepared and join too.
 """
 
 from __future__ import annotations
 
+import collections
+import dataclasses
 import logging
+import math
 import queue
+import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from gcs.geo import Home
+from gcs.agent import Agent
+from gcs.errors import CommandError, GcsError
+from gcs.geo import Home, geodetic_to_enu
 from gcs.mavlink import packets
 from gcs.mavlink.fleet import VehicleRecord
-from gcs.mavlink.station import GroundStation
-from gcs.mesh import AgentState, Mesh, NeighbourTable
-from swarm_core import Goal, ObstacleSet, SwarmCommand, SwarmParams, agent_command
+from gcs.mavlink.station import GroundStation, PendingCommand
+from gcs.mesh import AgentEndpoint, AgentState, Mesh
+from gcs.sensing import Heard, LinkModel
+from gcs.telemetry import obstacle_records, params_record
+from swarm_core import Goal, ObstacleSet, SwarmCommand, SwarmParams, frames
 
 log = logging.getLogger("gcs.mission")
+
+ON_ARRIVAL = ("hold", "land", "rtl")
+"""What the vehicles do once the swarm has arrived."""
+TERMINAL = ("done", "aborted", "failed")
+LATENCY_SAMPLES = 200_000
+"""Control-loop latencies kept (the most recent), for the benchmark and /swarm/metrics."""
+
+
+class MissionError(GcsError, ValueError):
+    """A mission cannot be set up as asked; the message names the setting."""
 
 
 @dataclass
@@ -37,16 +73,58 @@ class MissionResult:
 
     state: str
     reason: str = ""
+    arrived: bool = False
+    """True when the swarm arrived (before any landing)."""
     t_s: list[float] = field(default_factory=list)
-    """Mission time of each control tick (vehicle time), s."""
-    positions: list[np.ndarray] = field(default_factory=list)
-    """Ground-truth positions (mission ENU) of the vehicles at each tick, (N, 3)."""
-    heard: list[list[set[int]]] = field(default_factory=list)
-    """At each tick, the sysids each agent had in its neighbour table."""
+    """Mission time of each supervision tick while flying, s."""
+    positions: list[dict[int, np.ndarray]] = field(default_factory=list)
+    """At each tick, the ground-truth position (mission ENU) of each vehicle flying."""
+    heard: list[dict[int, frozenset[int]]] = field(default_factory=list)
+    """At each tick, the sysids each agent's last command was computed from."""
+    latency_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """Control-loop latencies: telemetry readable to its command sent, s (the last ones)."""
+
+    def position_array(self, ids) -> np.ndarray:
+        """Positions as (T, len(ids), 3), NaN where a vehicle was not flying."""
+        out = np.full((len(self.positions), len(ids), 3), np.nan)
+        for k, row in enumerate(self.positions):
+            for i, sysid in enumerate(ids):
+                if sysid in row:
+                    out[k, i] = row[sysid]
+        return out
+
+
+@dataclass(eq=False)
+class Member:
+    """A vehicle of the mission and where it is in its own sequence."""
+
+    vehicle: VehicleRecord
+    agent: Agent
+    endpoint: AgentEndpoint
+    phase: str = "preparing"
+    """preparing, ready (at altitude, waiting for the swarm), flying, lost, landing, done."""
+    pending: PendingCommand | None = None
+    steps_done: set[str] = field(default_factory=set)
+    origin_enu_m: np.ndarray | None = None
+    origin_of: Home | None = None
+    last_step_vehicle_s: float = -math.inf
+    brake_until_s: float = -math.inf
+
+    def pos_enu_m(self, mission_home: Home) -> np.ndarray | None:
+        """Position in the mission frame; the home's offset is computed once per home."""
+        v = self.vehicle
+        if v.pos_ned_m is None or v.home is None:
+            return None
+        if self.origin_of is not v.home:
+            self.origin_enu_m = geodetic_to_enu(
+                v.home.lat_deg, v.home.lon_deg, v.home.alt_m, mission_home
+            )
+            self.origin_of = v.home
+        return self.origin_enu_m + frames.ned_to_enu(v.pos_ned_m)
 
 
 class SwarmMission:
-    """One mission over the vehicles of a GroundStation, agents talking over ``mesh``."""
+    """One mission over vehicles of a GroundStation, agents talking over ``mesh``."""
 
     def __init__(
         self,
@@ -60,132 +138,391 @@ class SwarmMission:
         mission_home: Home,
         altitude_m: float,
         rate_hz: float = 10.0,
+        supervise_hz: float = 10.0,
         arrive_m: float = 1.0,
         hold_s: float = 3.0,
+        brake_s: float = 2.0,
+        on_arrival: str = "hold",
+        link_model: LinkModel | None = None,
+        may_join: Callable[[VehicleRecord], bool] | None = None,
         telemetry=None,
+        mission_id: str = "mission",
+        name: str = "",
     ) -> None:
-        self.gs, self.mesh, self.vehicles = gs, mesh, vehicles
+        if on_arrival not in ON_ARRIVAL:
+            raise MissionError(
+                f"on_arrival must be one of {', '.join(ON_ARRIVAL)}, got {on_arrival!r}"
+            )
+        for label, value in (
+            ("altitude_m", altitude_m),
+            ("rate_hz", rate_hz),
+            ("supervise_hz", supervise_hz),
+            ("arrive_m", arrive_m),
+        ):
+            if not (math.isfinite(value) and value > 0):
+                raise MissionError(f"{label} must be a finite number > 0, got {value}")
+        for label, value in (("hold_s", hold_s), ("brake_s", brake_s)):
+            if not (math.isfinite(value) and value >= 0):
+                raise MissionError(f"{label} must be a finite number >= 0, got {value}")
+        self.gs, self.mesh = gs, mesh
         self.goal, self.params, self.obstacles = goal, params, obstacles
         self.home, self.altitude_m = mission_home, altitude_m
         self.period_s = 1.0 / rate_hz
-        self.arrive_m, self.hold_s = arrive_m, hold_s
-        self.state = "pending"
+        self.supervise_period_s = 1.0 / supervise_hz
+        self.arrive_m, self.hold_s, self.brake_s = arrive_m, hold_s, brake_s
+        self.on_arrival = on_arrival
+        self.may_join = may_join
         self.telemetry = telemetry
-        """A SwarmTelemetry that records every tick (optional)."""
-        self.tick_hooks: list = []
-        """Called with the mission time after every control tick (operators, tests)."""
+        """A SwarmTelemetry that records every supervision tick (optional)."""
+        self.mission_id, self.name = mission_id, name
+        self.tick_hooks: list[Callable[[float], None]] = []
+        """Called with the mission time after every supervision tick (operators, tests)."""
+        self.state = "pending"
+        self.reason = ""
+        self.heard = Heard(comm_range_m=params.sensing.comm_range_m, model=link_model)
+        self.members: dict[tuple[str, int], Member] = {}
+        self._initial = [v.key for v in vehicles]
         self._inbox: queue.SimpleQueue[AgentState] = queue.SimpleQueue()
         self._gone: queue.SimpleQueue[tuple[int, bool]] = queue.SimpleQueue()
-        comm = params.sensing.comm_range_m
-        self.tables = {v.sysid: NeighbourTable(v.sysid, comm_range_m=comm) for v in vehicles}
-        self._publish = {}
+        self._remote: dict[int, tuple[np.ndarray, float]] = {}
+        """Latest state of every agent heard, not range-limited: the mission's own judgement."""
+        self._abort: str | None = None
+        self._arrived_since: float | None = None
+        self.arrived = False
+        self._latency = collections.deque(maxlen=LATENCY_SAMPLES)
+        self._clock_s = 0.0
+        self._offsets: dict[tuple[str, int], float] = {}
+        self._last_vehicle_s: dict[tuple[str, int], float] = {}
+        self._next_publish_s = 0.0
+        for v in vehicles:
+            self._add(v)
 
-    def _vehicle_time_s(self) -> float:
-        return max(v.time_boot_ms for v in self.vehicles) / 1000.0
+    # ------------------------------------------------------------ public
 
-    def _prepare(self, timeout_s: float) -> None:
-        self.state = "preparing"
-        gs = self.gs
-        gs.wait_for(
-            lambda: all(v.ready for v in self.vehicles), timeout_s=timeout_s, what="readiness"
-        )
-        for v in self.vehicles:
-            gs.set_mode(v, packets.GUIDED)
-            gs.arm(v)
-            gs.takeoff(v, self.altitude_m)
-        gs.wait_for(
-            lambda: all(
-                v.pos_ned_m is not None and -v.pos_ned_m[2] > self.altitude_m - 0.5
-                for v in self.vehicles
+    def abort(self, reason: str = "abort requested") -> None:
+        """Brake and hold, then land (thread-safe: the loop acts on it at its next pass)."""
+        self._abort = reason or "abort requested"
+
+    @property
+    def clock_s(self) -> float:
+        """Mission time, s (vehicle time; 0 when the mission object was made)."""
+        return self._clock_s
+
+    def record(self) -> dict:
+        """The mission as the mesh carries it: everything a standalone agent needs."""
+        return {
+            "mission_id": self.mission_id,
+            "name": self.name,
+            "state": self.state,
+            "goal": {
+                "position_enu_m": self.goal.position_enu_m.tolist(),
+                "velocity_enu_mps": self.goal.velocity_enu_mps.tolist(),
+            },
+            "params": params_record(self.params),
+            "obstacles": obstacle_records(self.obstacles),
+            "home": dataclasses.asdict(self.home),
+            "altitude_m": self.altitude_m,
+            "rate_hz": 1.0 / self.period_s,
+            "arrive_m": self.arrive_m,
+            "hold_s": self.hold_s,
+            "on_arrival": self.on_arrival,
+        }
+
+    # ------------------------------------------------------------ members
+
+    def _add(self, v: VehicleRecord) -> Member:
+        endpoint = self.mesh.agent(v.sysid)
+        member = Member(
+            vehicle=v,
+            agent=Agent(
+                v.sysid,
+                goal=self.goal,
+                params=self.params,
+                obstacles=self.obstacles,
+                heard=self.heard,
+                publish=endpoint,
             ),
-            timeout_s=timeout_s,
-            what="take-off",
+            endpoint=endpoint,
         )
+        self.members[v.key] = member
+        return member
+
+    def _advance_clock(self, v: VehicleRecord) -> float:
+        """Fold a vehicle's time into the mission clock; returns that vehicle's time, s."""
+        t_v = v.time_boot_ms / 1000.0
+        key = v.key
+        if key not in self._offsets or t_v < self._last_vehicle_s.get(key, -math.inf):
+            self._offsets[key] = t_v - self._clock_s  # first heard, or rebooted
+        self._last_vehicle_s[key] = t_v
+        self._clock_s = max(self._clock_s, t_v - self._offsets[key])
+        return t_v
+
+    def _on_message(self, link, rec: VehicleRecord | None, msg) -> None:
+        """The ground station's per-message hook: clock, and the agent step of a flying vehicle."""
+        if rec is None or msg.get_type() != "LOCAL_POSITION_NED":
+            return
+        member = self.members.get(rec.key)
+        if member is None:
+            return
+        t_v = self._advance_clock(rec)
+        if member.phase != "flying" or self.state != "flying":
+            return
+        if t_v - member.last_step_vehicle_s < 0.999 * self.period_s:
+            return
+        member.last_step_vehicle_s = t_v
+        pos = member.pos_enu_m(self.home)
+        if pos is None:
+            return
+        self._drain()
+        command = member.agent.step(self._clock_s, pos, frames.ned_to_enu(rec.vel_ned_mps))
+        self.gs.send_velocity(rec, command)
+        self._latency.append(time.perf_counter() - self.gs.rx_perf_s)
+
+    def _drain(self) -> None:
+        """States and liveliness changes heard since the last drain, into the tables."""
+        now = self._clock_s
+        while True:
+            try:
+                sysid, alive = self._gone.get_nowait()
+            except queue.Empty:
+                break
+            if not alive:
+                self.heard.forget(sysid)
+                self._remote.pop(sysid, None)
+        while True:
+            try:
+                state = self._inbox.get_nowait()
+            except queue.Empty:
+                break
+            self.heard.receive(state, now)
+            self._remote[state.sysid] = (np.asarray(state.pos_enu_m), now)
+        self.heard.advance(now)
+
+    # ------------------------------------------------------------ preparation
+
+    def _prepare(self, m: Member) -> None:
+        """One non-blocking step of a member's sequence: GUIDED, arm, take off, climb."""
+        v = m.vehicle
+        if m.pending is not None:
+            try:
+                if not m.pending.poll():
+                    return
+            except CommandError as e:
+                m.pending = None
+                self._member_failed(m, str(e))
+                return
+            m.pending = None
+        if not v.ready or v.home is None or v.pos_ned_m is None:
+            return
+        altitude = -v.pos_ned_m[2]
+        airborne = v.armed and altitude > 1.0
+        if "mode" not in m.steps_done and v.mode != packets.GUIDED:
+            m.steps_done.add("mode")
+            m.pending = self.gs.set_mode(v, packets.GUIDED, wait=False)
+        elif "arm" not in m.steps_done and not v.armed:
+            m.steps_done.add("arm")
+            m.pending = self.gs.arm(v, wait=False)
+        elif "takeoff" not in m.steps_done and not airborne:
+            m.steps_done.add("takeoff")
+            m.pending = self.gs.takeoff(v, self.altitude_m, wait=False)
+        elif altitude > self.altitude_m - 0.5 or (airborne and "takeoff" not in m.steps_done):
+            m.phase = "ready"
+            log.info("vehicle %s at %.1f m, ready", v.key, altitude)
+
+    def _member_failed(self, m: Member, reason: str) -> None:
+        if self.state == "preparing" and m.vehicle.key in self._initial:
+            self._fail(f"preparing vehicle {m.vehicle.key}: {reason}")
+        else:  # a joiner that could not join: the swarm flies on without it
+            log.warning("vehicle %s left out: %s", m.vehicle.key, reason)
+            m.phase = "done"
+
+    # ------------------------------------------------------------ the loop
 
     def run(self, *, timeout_s: float = 300.0) -> MissionResult:
         """Fly the mission to its end (or ``timeout_s`` of wall time); returns the result."""
-        result = MissionResult(state="pending")
+        self.result = result = MissionResult(state="pending")
         self.mesh.on_states(self._inbox.put)
         self.mesh.on_liveliness(lambda sysid, alive: self._gone.put((sysid, alive)))
-        for v in self.vehicles:
-            self._publish[v.sysid] = self.mesh.agent(v.sysid)
-        self.mesh.publish_mission({"goal": self.goal.position_enu_m.tolist()})
+        self.gs.on_message.append(self._on_message)
         try:
-            self._prepare(timeout_s)
-        except Exception as e:  # a refused command or a time-out ends the mission, named
-            result.state, result.reason = "failed", str(e)
-            self.state = "failed"
-            return result
-        self.state = "flying"
-        t0 = self._vehicle_time_s()
-        next_tick = t0
-        arrived_since = None
-        deadline = self.gs._clock() + timeout_s
-        while self.state == "flying":
-            if self.gs._clock() > deadline:
-                result.state, result.reason = "failed", f"not arrived after {timeout_s:g} s"
-                return result
-            self.gs.pump(0.01)
-            now = self._vehicle_time_s()
-            if now < next_tick:
-                continue
-            next_tick = max(next_tick + self.period_s, now)
-            t = now - t0
-            pos = {v.sysid: v.pos_mission_enu_m(self.home) for v in self.vehicles if not v.lost}
-            vel = {v.sysid: v.vel_mission_enu_mps() for v in self.vehicles if not v.lost}
-            for sysid, p in pos.items():
-                self._publish[sysid](
-                    AgentState(sysid, t, tuple(map(float, p)), tuple(map(float, vel[sysid])))
-                )
-            self._drain(pos)
-            heard = []
-            commands = []
-            for v in self.vehicles:
-                if v.lost:
-                    heard.append(set())
-                    continue
-                table = self.tables[v.sysid]
-                others = table.neighbours(t)
-                heard.append(set(others))
-                others_pos = np.array([s.pos_enu_m for s in others.values()]).reshape(-1, 3)
-                cmd = agent_command(
-                    pos[v.sysid], others_pos, self.goal, self.params, self.obstacles
-                )
-                self.gs.send_velocity(v, cmd.vel_cmd_enu_mps[0])
-                commands.append(cmd)
-            # Telemetry rows are fixed per mission; while a vehicle is lost the tick is not
-            # recorded (re-forming with who is present is still to be built, issue 6).
-            if self.telemetry is not None and len(commands) == len(self.vehicles):
-                self._record(t, [v for v in self.vehicles if not v.lost], pos, vel, commands)
-            alive = np.array([pos[v.sysid] for v in self.vehicles if not v.lost])
-            result.t_s.append(t)
-            result.positions.append(
-                np.array([pos.get(v.sysid, np.full(3, np.nan)) for v in self.vehicles])
-            )
-            result.heard.append(heard)
-            for hook in self.tick_hooks:
-                hook(t)
-            centre = alive.mean(axis=0)
-            d = np.linalg.norm(alive[:, None] - alive[None], axis=2)[np.triu_indices(len(alive), 1)]
-            err = np.abs(d - self.params.potential.delta_m).max() if d.size else 0.0
-            ok = (
-                np.linalg.norm(centre - self.goal.position_enu_m) < self.arrive_m
-                and err < 0.05 * self.params.potential.delta_m
-            )
-            if ok:
-                arrived_since = t if arrived_since is None else arrived_since
-                if t - arrived_since >= self.hold_s:
-                    self.state = "arrived"
-            else:
-                arrived_since = None
-        for v in self.vehicles:  # hold where they are: brake
-            if not v.lost:
-                self.gs.send_velocity(v, np.zeros(3))
-        result.state = self.state
+            self._set_state("preparing")
+            deadline = self.gs._clock() + timeout_s
+            next_tick = self._clock_s
+            while self.state not in TERMINAL:
+                if self.gs._clock() > deadline:
+                    self._fail(f"not finished after {timeout_s:g} s")
+                    break
+                self.gs.pump(0.01)
+                if self._abort is not None and self.state not in ("landing",):
+                    self._begin_abort()
+                for m in list(self.members.values()):
+                    if m.phase == "preparing":
+                        self._prepare(m)
+                    elif m.pending is not None and m.phase == "landing":
+                        self._poll_quietly(m)
+                if self.state == "preparing" and all(
+                    self.members[k].phase == "ready" for k in self._initial
+                ):
+                    self._set_state("flying")
+                if self._clock_s >= next_tick:
+                    next_tick = max(next_tick + self.supervise_period_s, self._clock_s)
+                    self._supervise()
+        finally:
+            self.gs.on_message.remove(self._on_message)
+        result.state, result.reason, result.arrived = self.state, self.reason, self.arrived
+        result.latency_s = np.array(self._latency)
         return result
 
-    def _record(self, t: float, live: list, pos: dict, vel: dict, commands: list) -> None:
-        """One tick into the telemetry: the agents' commands stacked as one SwarmCommand."""
+    def _set_state(self, state: str) -> None:
+        if state != self.state:
+            log.info("mission %s: %s", self.mission_id, state)
+            self.state = state
+            self._publish_mission()
+
+    def _publish_mission(self) -> None:
+        self.mesh.publish_mission(self.record())
+        self._next_publish_s = self._clock_s + 1.0
+
+    def _fail(self, reason: str) -> None:
+        self.reason = reason
+        log.error("mission %s failed: %s", self.mission_id, reason)
+        for m in self.members.values():
+            if m.phase == "flying" and not m.vehicle.lost:
+                self.gs.send_velocity(m.vehicle, np.zeros(3))  # brake to a hold
+        self._set_state("failed")
+
+    def _poll_quietly(self, m: Member) -> None:
+        try:
+            if m.pending.poll():
+                m.pending = None
+        except CommandError as e:
+            log.warning("vehicle %s: %s", m.vehicle.key, e)
+            m.pending = None
+
+    def _supervise(self) -> None:
+        t = self._clock_s
+        self._drain()
+        if t >= self._next_publish_s:
+            self._publish_mission()
+        for m in self.members.values():
+            v = m.vehicle
+            if v.lost and m.phase in ("preparing", "ready", "flying"):
+                log.warning("vehicle %s lost: the swarm goes on without it", v.key)
+                m.phase, m.pending = "lost", None
+                m.endpoint.leave()
+                self.heard.forget(v.sysid)
+            elif m.phase == "lost" and not v.lost and self.state in ("preparing", "flying"):
+                log.info("vehicle %s is back: preparing it to rejoin", v.key)
+                m.phase, m.steps_done = "preparing", set()
+                m.endpoint.join()
+            elif m.phase == "ready" and self.state == "flying":
+                m.phase = "flying"
+        if self.may_join is not None and self.state == "flying":
+            for v in self.gs.vehicles:
+                if v.key not in self.members and not v.lost and self.may_join(v):
+                    log.info("vehicle %s joins the mission", v.key)
+                    self._add(v)
+        if self.state == "flying":
+            self._judge(t)
+        elif self.state == "aborting" and t >= self._brake_until_s:
+            self._land_all("landing")
+        elif self.state == "aborting":
+            for m in self._flying():
+                self.gs.send_velocity(m.vehicle, np.zeros(3))
+        elif self.state == "landing":
+            if all(not m.vehicle.armed or m.vehicle.lost for m in self.members.values()):
+                self._set_state("aborted" if self._abort is not None else "done")
+
+    def _flying(self) -> list[Member]:
+        return [m for m in self.members.values() if m.phase == "flying" and not m.vehicle.lost]
+
+    def _judge(self, t: float) -> None:
+        """Record the tick and decide arrival from the vehicles present."""
+        flying = self._flying()
+        pos = {m.vehicle.sysid: m.pos_enu_m(self.home) for m in flying}
+        pos = {k: p for k, p in pos.items() if p is not None}
+        result = self.result
+        result.t_s.append(t)
+        result.positions.append(pos)
+        result.heard.append(
+            {m.vehicle.sysid: m.agent.neighbours for m in flying if m.agent.command is not None}
+        )
+        if self.telemetry is not None:
+            self._record(t, [m for m in flying if m.agent.command is not None])
+        for hook in self.tick_hooks:
+            hook(t)
+        # The swarm as judged here: own vehicles' truth, plus agents elsewhere heard lately.
+        swarm = dict(pos)
+        stale = self.heard.model.stale_s
+        for sysid, (p, when) in self._remote.items():
+            if sysid not in swarm and t - when <= stale:
+                swarm[sysid] = p
+        if not swarm:
+            self._arrived_since = None
+            return
+        alive = np.array(list(swarm.values()))
+        centre = alive.mean(axis=0)
+        iu = np.triu_indices(len(alive), 1)
+        d = np.linalg.norm(alive[:, None] - alive[None], axis=2)[iu]
+        comm = self.params.sensing.comm_range_m
+        if comm is not None:
+            d = d[d <= comm]
+        delta = self.params.potential.delta_m
+        err = float(np.abs(d - delta).max()) if d.size else 0.0
+        ok = (
+            np.linalg.norm(centre - self.goal.position_enu_m) < self.arrive_m and err < 0.05 * delta
+        )
+        if not ok:
+            self._arrived_since = None
+            return
+        self._arrived_since = t if self._arrived_since is None else self._arrived_since
+        if t - self._arrived_since >= self.hold_s:
+            self.arrived = True
+            self._set_state("arrived")
+            self._on_arrived()
+
+    def _on_arrived(self) -> None:
+        for m in self._flying():
+            self.gs.send_velocity(m.vehicle, np.zeros(3))
+        if self.on_arrival == "hold":
+            for m in self._flying():
+                m.phase = "done"
+            self._set_state("done")
+        else:
+            self._land_all("landing", rtl=self.on_arrival == "rtl")
+
+    def _begin_abort(self) -> None:
+        if self.state in TERMINAL or self.state == "aborting":
+            return
+        log.warning("mission %s aborted: %s", self.mission_id, self._abort)
+        self.reason = self._abort
+        self._brake_until_s = self._clock_s + self.brake_s
+        for m in self.members.values():
+            m.pending = None
+            if m.phase in ("preparing", "ready"):
+                m.phase = "flying" if m.vehicle.armed else "done"
+        for m in self._flying():
+            self.gs.send_velocity(m.vehicle, np.zeros(3))
+        self._set_state("aborting")
+
+    def _land_all(self, state: str, *, rtl: bool = False) -> None:
+        for m in self.members.values():
+            if m.vehicle.lost or not m.vehicle.armed:
+                m.phase = "done"
+                continue
+            m.phase = "landing"
+            m.pending = (
+                self.gs.set_mode(m.vehicle, packets.RTL, wait=False)
+                if rtl
+                else self.gs.land(m.vehicle, wait=False)
+            )
+        self._set_state(state)
+
+    def _record(self, t: float, live: list[Member]) -> None:
+        """One tick into the telemetry: the agents' last commands stacked as one SwarmCommand."""
+        if not live:
+            return
+        commands = [m.agent.command for m in live]
         stacked = SwarmCommand(
             **{
                 name: np.concatenate([getattr(c, name) for c in commands])
@@ -196,27 +533,9 @@ class SwarmMission:
         quat[:, 0] = 1.0  # attitude is not in the registry: identity, nose east
         self.telemetry.tick(
             t,
-            np.array([pos[v.sysid] for v in live]),
-            np.array([vel[v.sysid] for v in live]),
+            np.array([m.pos_enu_m(self.home) for m in live]),
+            np.array([frames.ned_to_enu(m.vehicle.vel_ned_mps) for m in live]),
             quat,
             stacked,
+            ids=[m.vehicle.sysid for m in live],
         )
-
-    def _drain(self, own_pos: dict) -> None:
-        """States heard since the last tick, into every agent's table (range applied there)."""
-        while True:
-            try:
-                sysid, alive = self._gone.get_nowait()
-            except queue.Empty:
-                break
-            if not alive:
-                for table in self.tables.values():
-                    table.forget(sysid)
-        while True:
-            try:
-                state = self._inbox.get_nowait()
-            except queue.Empty:
-                break
-            for sysid, table in self.tables.items():
-                if sysid in own_pos:
-                    table.receive(state, own_pos[sysid])

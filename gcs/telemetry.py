@@ -93,11 +93,9 @@ class SwarmTelemetry:
         self.start_ns = int(start_ns)
         self._view_period_s = 1.0 / view_rate_hz
         self._next_view_s = 0.0
-        self._heard_before: np.ndarray | None = None
+        self._heard_before: dict[int, bool] | None = None
+        self._present = set(self.ids.tolist())
         self._arrived = False
-        self._pairs = np.array(
-            [(i, j) for i in range(len(self.ids)) for j in range(i + 1, len(self.ids))], dtype=int
-        ).reshape(-1, 2)
         mission = {
             "timestamp": fx.stamp(self.start_ns),
             "name": name,
@@ -135,11 +133,20 @@ class SwarmTelemetry:
         vel_enu_mps: np.ndarray,
         quat_wxyz: np.ndarray,
         command: SwarmCommand,
+        *,
+        ids=None,
     ) -> None:
-        """Record one control tick: state, commands and metrics (row i is ``ids[i]``)."""
+        """Record one control tick: state, commands and metrics.
+
+        Row i is ``ids[i]``; ``ids`` defaults to the mission's vehicles. A live
+        mission passes the vehicles present: one missing from the roster gets a
+        "left" event, a new one is added to the roster with a "joined" event,
+        and readers place rows by the ``ids`` of the tick's /swarm/metrics.
+        """
         t_ns = self._t_ns(t_s)
         rec = self._rec
-        ids = self.ids
+        ids = self.ids if ids is None else np.asarray(ids).astype(int)
+        self._roster(t_s, ids)
         rec.write(
             TOPIC_POSES,
             "foxglove.PosesInFrame",
@@ -175,7 +182,7 @@ class SwarmTelemetry:
                     "n_neighbours": int(command.n_neighbours[i]),
                 },
             )
-        links = self._metrics(t_s, t_ns, pos_enu_m, command)
+        links = self._metrics(t_s, t_ns, ids, pos_enu_m, command)
         if t_s + 1e-9 >= self._next_view_s:
             self._next_view_s = t_s + self._view_period_s
             rec.write(
@@ -194,14 +201,35 @@ class SwarmTelemetry:
                     t_ns,
                     fx.location_fix(t_ns, sysid, lat[i], lon[i], alt[i]),
                 )
-        self._events(t_s, command)
+        self._events(t_s, ids, command)
 
-    def _metrics(self, t_s: float, t_ns: int, pos: np.ndarray, command: SwarmCommand) -> np.ndarray:
+    def _roster(self, t_s: float, ids: np.ndarray) -> None:
+        """Events for vehicles that left or (re)joined the mission since the last tick."""
+        now = set(ids.tolist())
+        for sysid in ids.tolist():
+            if sysid not in self._present:
+                known = sysid in set(self.ids.tolist())
+                if not known:
+                    self.ids = np.append(self.ids, sysid)
+                self.event(
+                    t_s,
+                    fx.LOG_INFO,
+                    f"vehicle {sysid} {'is back in' if known else 'joined'} the mission",
+                )
+        for sysid in sorted(self._present - now):
+            self.event(t_s, fx.LOG_WARNING, f"vehicle {sysid} left the mission (lost)")
+        self._present = now
+
+    def _metrics(
+        self, t_s: float, t_ns: int, ids: np.ndarray, pos: np.ndarray, command: SwarmCommand
+    ) -> np.ndarray:
         """Write /swarm/metrics; return the row pairs within communication range."""
         pot = self.params.potential
         n = pos.shape[0]
         comm = self.params.sensing.comm_range_m
-        links = self._pairs if comm is None else range_pairs(pos, comm)
+        iu = np.triu_indices(n, 1)
+        pairs = np.stack(iu, axis=1)
+        links = pairs if comm is None else range_pairs(pos, comm)
         d_links = np.linalg.norm(pos[links[:, 0]] - pos[links[:, 1]], axis=1)
         n_pairs = n * (n - 1) // 2
         total = (
@@ -213,7 +241,7 @@ class SwarmTelemetry:
         message = {
             "timestamp": fx.stamp(t_ns),
             "t_s": t_s,
-            "ids": self.ids,
+            "ids": ids,
             "centre_enu_m": centre,
             "total_potential": total,
             "formation_error_m": float(np.abs(d_links - pot.delta_m).max()) if len(links) else None,
@@ -224,7 +252,7 @@ class SwarmTelemetry:
             "pairs_in_range": len(links),
         }
         if n <= PAIR_LIMIT:
-            d_all = np.linalg.norm(pos[self._pairs[:, 0]] - pos[self._pairs[:, 1]], axis=1)
+            d_all = np.linalg.norm(pos[pairs[:, 0]] - pos[pairs[:, 1]], axis=1)
             j = pair_potential(d_all, pot)
             if comm is not None:
                 j = np.where(d_all <= comm, j, pot.out_of_range_potential)
@@ -239,25 +267,24 @@ class SwarmTelemetry:
             )
         return links
 
-    def _events(self, t_s: float, command: SwarmCommand) -> None:
-        heard = command.n_neighbours > 0
-        if self._heard_before is not None:
-            for i in np.flatnonzero(heard & ~self._heard_before):
-                self.event(
-                    t_s,
-                    fx.LOG_INFO,
-                    f"vehicle {self.ids[i]} joined the swarm (hears {command.n_neighbours[i]})",
-                )
-            for i in np.flatnonzero(~heard & self._heard_before):
-                self.event(
-                    t_s, fx.LOG_WARNING, f"vehicle {self.ids[i]} lost contact with the swarm"
-                )
+    def _events(self, t_s: float, ids: np.ndarray, command: SwarmCommand) -> None:
+        heard = {int(k): int(c) for k, c in zip(ids, command.n_neighbours, strict=True)}
+        before = self._heard_before
+        if before is not None:
+            for sysid, count in heard.items():
+                if count and not before.get(sysid, False):
+                    self.event(
+                        t_s, fx.LOG_INFO, f"vehicle {sysid} joined the swarm (hears {count})"
+                    )
+                elif not count and before.get(sysid, False):
+                    self.event(t_s, fx.LOG_WARNING, f"vehicle {sysid} lost contact with the swarm")
         else:
-            for i in np.flatnonzero(~heard):
-                self.event(
-                    t_s, fx.LOG_INFO, f"vehicle {self.ids[i]} starts out of range of the others"
-                )
-        self._heard_before = heard
+            for sysid, count in heard.items():
+                if not count:
+                    self.event(
+                        t_s, fx.LOG_INFO, f"vehicle {sysid} starts out of range of the others"
+                    )
+        self._heard_before = {k: bool(c) for k, c in heard.items()}
 
     def finish(self, t_s: float, *, aborted: str | None = None) -> None:
         """The last line: how the mission ended."""

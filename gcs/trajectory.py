@@ -51,8 +51,15 @@ class Trajectory:
 
     @property
     def centre_enu_m(self) -> np.ndarray:
-        """True swarm centre (mean position), (T, 3), m."""
-        return self.pos_enu_m.mean(axis=1)
+        """True swarm centre (mean position of the agents present), (T, 3), m.
+
+        A live run's absent vehicles are NaN rows; they are left out of the mean.
+        """
+        present = np.isfinite(self.pos_enu_m).all(axis=2, keepdims=True)
+        count = present.sum(axis=1)
+        total = np.where(present, self.pos_enu_m, 0.0).sum(axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(count > 0, total / np.maximum(count, 1), np.nan)
 
     def save_npz(self, path: Path, extra: dict[str, np.ndarray] | None = None) -> Path:
         """Write every array (and ``extra`` derived ones) to ``path`` (.npz), atomically.

@@ -69,9 +69,10 @@ def case2():
 
 def test_case2_a_to_b_through_the_ground_station(case2):
     s, result = case2
-    assert result.state == "arrived", result.reason
+    assert result.state == "done", result.reason
+    assert result.arrived
     delta = s.params.potential.delta_m
-    pos = np.array(result.positions)
+    pos = result.position_array([1, 2, 3])
     iu = np.triu_indices(3, 1)
     d = np.linalg.norm(pos[:, :, None] - pos[:, None], axis=3)[:, iu[0], iu[1]]
     assert np.linalg.norm(pos[-1].mean(axis=0) - s.goal.position_enu_m) < 1.0
@@ -81,7 +82,8 @@ def test_case2_a_to_b_through_the_ground_station(case2):
 
 def test_agents_hear_exactly_the_vehicles_within_range():
     s, result = _fly("case2_comm20")
-    assert result.state == "arrived", result.reason
+    assert result.state == "done", result.reason
+    assert result.arrived
     comm = s.params.sensing.comm_range_m
 
     def truth(pos):
@@ -90,7 +92,11 @@ def test_agents_hear_exactly_the_vehicles_within_range():
 
     checked = 0
     previous = None
-    for pos, heard in zip(result.positions, result.heard, strict=True):
+    rows = zip(result.position_array([1, 2, 3]), result.heard, strict=True)
+    for k, (pos, heard_by) in enumerate(rows):
+        if k < 3 or len(heard_by) < 3:  # until every agent has stepped and been heard
+            continue
+        heard = [heard_by[i] for i in (1, 2, 3)]
         now, d = truth(pos)
         # A state crosses the mesh within a tick: what an agent holds is the range
         # decision on this tick's or the previous tick's states.
@@ -163,7 +169,7 @@ def test_swarm_gcs_command_flies_and_records_everything(tmp_path):
             stop(gcs)
         stop(host)
     assert gcs.returncode == 0, out
-    assert "arrived" in out
+    assert "done (arrived)" in out
     validator = jsonschema.Draft202012Validator(json.loads(schema_text("swarm.MavlinkPacket")))
     counts = {}
     with open(tmp_path / "run.mcap", "rb") as f:
@@ -244,8 +250,9 @@ def test_a_vehicle_lost_mid_mission_the_others_still_arrive_in_formation():
     finally:
         stop(pair)
         stop(lone)
-    assert result.state == "arrived", result.reason
-    final = result.positions[-1]
+    assert result.state == "done", result.reason
+    assert result.arrived
+    final = result.position_array([1, 2, 3])[-1]
     assert np.all(np.isnan(final[2]))  # the lost one is not counted
     d = np.linalg.norm(final[0] - final[1])
     assert abs(d - s.params.potential.delta_m) < 0.05 * s.params.potential.delta_m
@@ -298,6 +305,7 @@ def test_the_mission_over_one_shared_listening_port():
             result = mission.run(timeout_s=180)
     finally:
         stop(host)
-    assert result.state == "arrived", result.reason
-    final = result.positions[-1]
+    assert result.state == "done", result.reason
+    assert result.arrived
+    final = result.position_array([1, 2, 3])[-1]
     assert np.linalg.norm(final.mean(axis=0) - s.goal.position_enu_m) < 1.0

@@ -5,10 +5,9 @@ import socket
 import threading
 import time
 
-import numpy as np
 import pytest
 
-from gcs.mesh import AgentState, Mesh, MeshError, NeighbourTable, decode_state, encode_state
+from gcs.mesh import AgentState, Mesh, MeshError, decode_state, encode_state
 
 WAIT_S = 10.0
 
@@ -85,8 +84,12 @@ def test_states_and_liveliness_cross_the_mesh(meshes):
     assert states.items[0].pos_enu_m == (1.0, 2.0, 3.0)
     with pytest.raises(MeshError):
         publish(AgentState(4, 0.0, (0, 0, 0), (0, 0, 0)))  # an agent speaks only for itself
+    publish.leave()  # its vehicle was lost: the others are told at once
+    alive.wait(lambda xs: (3, False) in xs, "agent 3 withdrawn")
+    publish.join()
+    alive.wait(lambda xs: xs.count((3, True)) == 2, "agent 3 back")
     a.close()
-    alive.wait(lambda xs: (3, False) in xs, "agent 3 gone")
+    alive.wait(lambda xs: xs.count((3, False)) == 2, "agent 3 gone with its session")
 
 
 def test_malformed_and_spoofed_states_are_dropped_and_counted(meshes):
@@ -105,22 +108,3 @@ def test_malformed_and_spoofed_states_are_dropped_and_counted(meshes):
     session.put("swarm/s1/agents/5/state", good)
     states.wait(lambda xs: len(xs) >= 1, "the one good state")
     assert {s.sysid for s in states.items} == {5}
-
-
-def test_neighbour_table_keeps_exactly_the_agents_within_range():
-    rng = np.random.default_rng(2)
-    for _ in range(50):
-        own = rng.uniform(-30, 30, 3)
-        others = rng.uniform(-30, 30, (12, 3))
-        table = NeighbourTable(0, comm_range_m=20.0)
-        for i, p in enumerate(others, start=1):
-            table.receive(AgentState(i, 0.0, tuple(p), (0.0, 0.0, 0.0)), own)
-        truth = {i for i, p in enumerate(others, start=1) if np.linalg.norm(p - own) <= 20.0}
-        assert set(table.neighbours(0.0)) == truth
-    table = NeighbourTable(0, comm_range_m=None, stale_s=1.0)
-    table.receive(AgentState(1, 0.0, (100.0, 0, 0), (0, 0, 0)), (0, 0, 0))
-    assert set(table.neighbours(0.5)) == {1}
-    assert table.neighbours(1.5) == {}  # stale
-    table.receive(AgentState(1, 2.0, (1.0, 0, 0), (0, 0, 0)), (0, 0, 0))
-    table.forget(1)
-    assert table.neighbours(2.0) == {}

@@ -19,6 +19,8 @@ VELOCITY_YAW_MASK = 2503
 """type_mask: velocity and yaw."""
 GUIDED = 4
 """ArduCopter's GUIDED custom mode."""
+RTL = 6
+"""ArduCopter's RTL custom mode."""
 
 
 def heartbeat():

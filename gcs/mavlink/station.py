@@ -67,6 +67,8 @@ class GroundStation:
         self._next_heartbeat = 0.0
         self._selector: selectors.BaseSelector | None = None
         self._acks: dict[tuple[str, int, int], int] = {}
+        self.rx_perf_s = 0.0
+        """perf_counter() when the link being folded was found readable (control-loop latency)."""
         self.on_message: list[Callable[[Link, VehicleRecord | None, object], None]] = []
         """Callbacks for every message (the recorder's /mavlink/raw, tests)."""
 
@@ -111,6 +113,7 @@ class GroundStation:
         wait = max(0.0, min(timeout_s, self._next_heartbeat - self._clock()))
         for key, _ in self._selector.select(wait):
             link: Link = key.data
+            self.rx_perf_s = time.perf_counter()  # the datagrams are ready: received now
             for _, msg in link.receive():
                 self._fold(link, msg)
         for rec in self.fleet.check_lost(self._clock()):
@@ -157,6 +160,21 @@ class GroundStation:
 
     # ----------------------------------------------------------- commands
 
+    def command_start(
+        self,
+        vehicle: VehicleRecord,
+        command: int,
+        *params: float,
+        timeout_s: float = 1.0,
+        retries: int = 3,
+    ) -> PendingCommand:
+        """Send a command without waiting: poll the returned :class:`PendingCommand` as you pump.
+
+        This is how one loop prepares many vehicles at once, and keeps flying the
+        others while a vehicle that joins mid-mission is armed and taken off.
+        """
+        return PendingCommand(self, vehicle, command, params, timeout_s=timeout_s, retries=retries)
+
     def command(
         self,
         vehicle: VehicleRecord,
@@ -164,48 +182,22 @@ class GroundStation:
         *params: float,
         timeout_s: float = 1.0,
         retries: int = 3,
-    ) -> None:
-        """Send a command and wait for its ACK; CommandError unless ACCEPTED."""
-        link = self.links[vehicle.link]
-        key = (vehicle.link, vehicle.sysid, command)
-        texts_before = vehicle.statustext_count
-        for attempt in range(retries + 1):
-            self._acks.pop(key, None)
-            link.send(
-                packets.command_long(vehicle.sysid, command, *params, confirmation=attempt),
-                vehicle.sysid,
-            )
-            try:
-                self.wait_for(
-                    lambda: key in self._acks, timeout_s=timeout_s, what=f"ACK of {command}"
-                )
-            except TimeoutError:
-                continue
-            result = self._acks.pop(key)
-            if result == mav.MAV_RESULT_ACCEPTED:
-                return
-            if result == mav.MAV_RESULT_IN_PROGRESS:
-                continue
-            # ArduPilot explains a refusal in a STATUSTEXT right behind the ACK.
-            deadline = self._clock() + 0.2
-            while vehicle.statustext_count <= texts_before and self._clock() < deadline:
-                self.pump(0.02)
-            fresh = min(vehicle.statustext_count - texts_before, len(vehicle.statustexts))
-            reason = "; ".join(vehicle.statustexts[-fresh:]) if fresh else ""
-            raise CommandError(
-                f"vehicle {vehicle.key}: command {command} {_RESULT_NAMES.get(result, result)}"
-                + (f" ({reason})" if reason else ""),
-                command=command,
-                result=result,
-            )
-        raise CommandError(
-            f"vehicle {vehicle.key}: no answer to command {command} after {retries + 1} tries",
-            command=command,
-            result=None,
-        )
+        wait: bool = True,
+    ) -> PendingCommand:
+        """Send a command and (unless ``wait`` is False) wait for its ACK.
 
-    def set_mode(self, vehicle: VehicleRecord, custom_mode: int, **kw) -> None:
-        self.command(
+        CommandError unless ACCEPTED; the pending command is returned either way.
+        """
+        pending = self.command_start(
+            vehicle, command, *params, timeout_s=timeout_s, retries=retries
+        )
+        if wait:
+            limit = (timeout_s + 0.1) * (retries + 1) + 1.0  # the pending command ends first
+            self.wait_for(pending.poll, timeout_s=limit, what=f"ACK of {command}")
+        return pending
+
+    def set_mode(self, vehicle: VehicleRecord, custom_mode: int, **kw) -> PendingCommand:
+        return self.command(
             vehicle,
             mav.MAV_CMD_DO_SET_MODE,
             mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
@@ -213,16 +205,16 @@ class GroundStation:
             **kw,
         )
 
-    def arm(self, vehicle: VehicleRecord, **kw) -> None:
-        self.command(vehicle, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, **kw)
+    def arm(self, vehicle: VehicleRecord, **kw) -> PendingCommand:
+        return self.command(vehicle, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, **kw)
 
-    def takeoff(self, vehicle: VehicleRecord, alt_m: float, **kw) -> None:
+    def takeoff(self, vehicle: VehicleRecord, alt_m: float, **kw) -> PendingCommand:
         if not (math.isfinite(alt_m) and alt_m > 0):
             raise ValueError(f"take-off altitude must be > 0 m, got {alt_m}")
-        self.command(vehicle, mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt_m, **kw)
+        return self.command(vehicle, mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt_m, **kw)
 
-    def land(self, vehicle: VehicleRecord, **kw) -> None:
-        self.command(vehicle, mav.MAV_CMD_NAV_LAND, **kw)
+    def land(self, vehicle: VehicleRecord, **kw) -> PendingCommand:
+        return self.command(vehicle, mav.MAV_CMD_NAV_LAND, **kw)
 
     def send_velocity(self, vehicle: VehicleRecord, vel_enu_mps) -> None:
         """Stream one velocity setpoint (mission frame ENU) to a vehicle in GUIDED."""
@@ -235,3 +227,84 @@ class GroundStation:
     def vehicles(self) -> list[VehicleRecord]:
         """Every vehicle heard, in the order found."""
         return list(self.fleet.vehicles.values())
+
+
+class PendingCommand:
+    """One COMMAND_LONG in flight: resent with ``confirmation`` + 1 until answered.
+
+    :meth:`poll` returns False while waiting, True once ACCEPTED, and raises
+    :class:`~gcs.errors.CommandError` for a refusal (with the vehicle's
+    STATUSTEXT reason when it sends one within 0.2 s, as ArduPilot does) or
+    when every try went unanswered. IN_PROGRESS extends the wait for the final ACK.
+    """
+
+    REASON_WAIT_S = 0.2
+
+    def __init__(
+        self,
+        gs: GroundStation,
+        vehicle: VehicleRecord,
+        command: int,
+        params: tuple,
+        *,
+        timeout_s: float,
+        retries: int,
+    ) -> None:
+        self.gs, self.vehicle, self.command, self.params = gs, vehicle, command, params
+        self.timeout_s, self.retries = timeout_s, retries
+        self.key = (vehicle.link, vehicle.sysid, command)
+        self._texts_before = vehicle.statustext_count
+        self._attempt = 0
+        self._refused: tuple[int, float] | None = None
+        self.done = False
+        self._send()
+
+    def _send(self) -> None:
+        self.gs._acks.pop(self.key, None)
+        self.gs.links[self.vehicle.link].send(
+            packets.command_long(
+                self.vehicle.sysid, self.command, *self.params, confirmation=self._attempt
+            ),
+            self.vehicle.sysid,
+        )
+        self._deadline = self.gs._clock() + self.timeout_s
+
+    def poll(self) -> bool:
+        if self.done:
+            return True
+        now = self.gs._clock()
+        v = self.vehicle
+        if self._refused is not None:
+            result, until = self._refused
+            if v.statustext_count > self._texts_before or now > until:
+                fresh = min(v.statustext_count - self._texts_before, len(v.statustexts))
+                reason = "; ".join(v.statustexts[-fresh:]) if fresh else ""
+                raise CommandError(
+                    f"vehicle {v.key}: command {self.command} "
+                    f"{_RESULT_NAMES.get(result, result)}" + (f" ({reason})" if reason else ""),
+                    command=self.command,
+                    result=result,
+                )
+            return False
+        result = self.gs._acks.pop(self.key, None)
+        if result is None:
+            if now <= self._deadline:
+                return False
+            if self._attempt < self.retries:
+                self._attempt += 1
+                self._send()
+                return False
+            raise CommandError(
+                f"vehicle {v.key}: no answer to command {self.command} "
+                f"after {self.retries + 1} tries",
+                command=self.command,
+                result=None,
+            )
+        if result == mav.MAV_RESULT_ACCEPTED:
+            self.done = True
+            return True
+        if result == mav.MAV_RESULT_IN_PROGRESS:
+            self._deadline = now + self.timeout_s
+            return False
+        self._refused = (result, now + self.REASON_WAIT_S)
+        return False

@@ -1,0 +1,187 @@
+"""What the agents of one process heard over the mesh: the paper's section V sensing model.
+
+:class:`Heard` holds, for every local (receiving) agent, the last state it
+accepted from every other agent, as arrays (rows are receivers, columns are
+senders), so one received state updates every local agent in one vectorised
+step instead of one Python call per agent: at 100 agents and 20 Hz that is
+2,000 states a second, not 200,000 range checks.
+
+The model, applied on receipt in the receiver's clock:
+
+- range: a state from farther than ``comm_range_m`` from the receiver's own
+  position is dropped, and the receiver forgets that sender (out of range is
+  out of contact);
+- loss: each state reaches each receiver with probability ``1 - loss``
+  (independent draws, seeded, so a run can be repeated);
+- latency: a state is delivered ``latency_s`` (plus a uniform jitter up to
+  ``jitter_s``) after it was received;
+- order: a state older (by its sender's stamp) than the one held is dropped;
+- staleness: a sender not heard for ``stale_s`` is no longer a neighbour, and
+  a sender whose liveliness token went is forgotten at once.
+
+The k-nearest filter belongs to the swarm law (``SensingParams.k_nearest``,
+applied by :func:`swarm_core.agent_command`). Times are the caller's clock in
+seconds (the mission clock, which follows vehicle time); nothing here reads a
+clock or a socket.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from gcs.errors import GcsError
+from gcs.mesh import AgentState
+
+
+class SensingError(GcsError, ValueError):
+    """A sensing-model setting is out of its range; the message names it."""
+
+
+@dataclass(frozen=True, slots=True)
+class LinkModel:
+    """How the mesh delivers states, beyond the communication range."""
+
+    latency_s: float = 0.0
+    """Delay added to every state, s (>= 0)."""
+    jitter_s: float = 0.0
+    """Extra delay, uniform in [0, jitter_s], s (>= 0); reorders states when large."""
+    loss: float = 0.0
+    """Probability that a state does not reach a receiver, in [0, 1)."""
+    stale_s: float = 1.0
+    """A sender not heard for this long is no longer a neighbour, s (> 0)."""
+    seed: int = 0
+    """Seed of the loss and jitter draws."""
+
+    def __post_init__(self) -> None:
+        for name in ("latency_s", "jitter_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise SensingError(f"LinkModel.{name} must be a finite number >= 0, got {value}")
+        if not (math.isfinite(self.loss) and 0.0 <= self.loss < 1.0):
+            raise SensingError(f"LinkModel.loss must be in [0, 1), got {self.loss}")
+        if not (math.isfinite(self.stale_s) and self.stale_s > 0):
+            raise SensingError(f"LinkModel.stale_s must be > 0, got {self.stale_s}")
+
+
+@dataclass
+class SensingCounters:
+    delivered: int = 0
+    """(state, receiver) pairs accepted."""
+    dropped_out_of_range: int = 0
+    dropped_lost: int = 0
+    """(state, receiver) pairs lost by the loss model."""
+    dropped_reordered: int = 0
+    """(state, receiver) pairs older than the state already held (overtaken in transit)."""
+
+
+class Heard:
+    """The neighbour tables of every local agent, as arrays."""
+
+    def __init__(self, *, comm_range_m: float | None, model: LinkModel | None = None) -> None:
+        if comm_range_m is not None and not (math.isfinite(comm_range_m) and comm_range_m > 0):
+            raise SensingError(f"comm_range_m must be > 0 or None, got {comm_range_m}")
+        self.comm_range_m = comm_range_m
+        self.model = model or LinkModel()
+        self.counters = SensingCounters()
+        self._rng = np.random.default_rng(self.model.seed)
+        self._row: dict[int, int] = {}
+        self._col: dict[int, int] = {}
+        self._senders = np.zeros(0, dtype=np.int64)
+        self._receivers = np.zeros(0, dtype=np.int64)
+        self._own = np.zeros((0, 3))
+        self._pos = np.zeros((0, 0, 3))
+        self._when = np.zeros((0, 0))
+        self._stamp = np.zeros((0, 0))
+        self._pending: list[tuple[float, int, AgentState]] = []
+        self._seq = 0
+
+    # ------------------------------------------------------------ membership
+
+    def add_receiver(self, sysid: int) -> None:
+        """A local agent starts listening (idempotent)."""
+        if sysid in self._row:
+            return
+        self._row[sysid] = len(self._receivers)
+        self._receivers = np.append(self._receivers, sysid)
+        self._own = np.vstack([self._own, np.full((1, 3), np.nan)])
+        cols = self._pos.shape[1]
+        self._pos = np.concatenate([self._pos, np.full((1, cols, 3), np.nan)])
+        self._when = np.concatenate([self._when, np.full((1, cols), -np.inf)])
+        self._stamp = np.concatenate([self._stamp, np.full((1, cols), -np.inf)])
+
+    def _col_of(self, sysid: int) -> int:
+        col = self._col.get(sysid)
+        if col is None:
+            col = self._col[sysid] = len(self._senders)
+            self._senders = np.append(self._senders, sysid)
+            rows = self._pos.shape[0]
+            self._pos = np.concatenate([self._pos, np.full((rows, 1, 3), np.nan)], axis=1)
+            self._when = np.concatenate([self._when, np.full((rows, 1), -np.inf)], axis=1)
+            self._stamp = np.concatenate([self._stamp, np.full((rows, 1), -np.inf)], axis=1)
+        return col
+
+    def set_own(self, sysid: int, pos_enu_m) -> None:
+        """A local agent's own position (from its vehicle), where range is measured from."""
+        self._own[self._row[sysid]] = pos_enu_m
+
+    def forget(self, sysid: int) -> None:
+        """Sender ``sysid`` is gone (its liveliness token went): every receiver drops it."""
+        col = self._col.get(sysid)
+        if col is not None:
+            self._when[:, col] = -np.inf
+
+    # ------------------------------------------------------------ receipt
+
+    def receive(self, state: AgentState, now_s: float) -> None:
+        """A state arrived from the mesh at ``now_s``; delivered now or after the latency."""
+        m = self.model
+        delay = m.latency_s + (m.jitter_s * float(self._rng.random()) if m.jitter_s else 0.0)
+        if delay == 0.0:
+            self._deliver(state, now_s)
+            return
+        heapq.heappush(self._pending, (now_s + delay, self._seq, state))
+        self._seq += 1
+
+    def advance(self, now_s: float) -> None:
+        """Deliver every delayed state that is due by ``now_s``."""
+        while self._pending and self._pending[0][0] <= now_s:
+            due, _, state = heapq.heappop(self._pending)
+            self._deliver(state, due)
+
+    def _deliver(self, state: AgentState, now_s: float) -> None:
+        col = self._col_of(state.sysid)
+        if not len(self._receivers):
+            return
+        others = self._receivers != state.sysid
+        p = np.asarray(state.pos_enu_m, dtype=float)
+        if self.comm_range_m is None:
+            near = others
+        else:
+            d = np.linalg.norm(self._own - p, axis=1)
+            near = others & (d <= self.comm_range_m)  # NaN (own unknown yet) is not near
+            far = others & ~near
+            self._when[far, col] = -np.inf
+            self.counters.dropped_out_of_range += int(far.sum())
+        if self.model.loss:
+            kept = self._rng.random(len(near)) >= self.model.loss
+            self.counters.dropped_lost += int((near & ~kept).sum())
+            near &= kept
+        older = near & (self._stamp[:, col] > state.t_s) & np.isfinite(self._when[:, col])
+        self.counters.dropped_reordered += int(older.sum())
+        near &= ~older  # overtaken by a newer state of the same sender: keep the newer
+        self._pos[near, col] = p
+        self._when[near, col] = now_s
+        self._stamp[near, col] = state.t_s
+        self.counters.delivered += int(near.sum())
+
+    # ------------------------------------------------------------ reading
+
+    def neighbours(self, sysid: int, now_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """The senders ``sysid`` holds fresh states of: (sysids (K,), positions (K, 3))."""
+        row = self._row[sysid]
+        fresh = now_s - self._when[row] <= self.model.stale_s
+        return self._senders[fresh], self._pos[row, fresh]

@@ -1,0 +1,137 @@
+"""The sensing model on receipt: range, loss, latency, staleness, and the agent built on it."""
+
+import numpy as np
+import pytest
+
+from gcs.agent import Agent
+from gcs.mesh import AgentState
+from gcs.sensing import Heard, LinkModel, SensingError
+from swarm_core import Goal, ObstacleSet, SwarmParams, agent_command
+from swarm_core.params import SensingParams
+
+
+def _state(sysid, pos, t=0.0):
+    return AgentState(sysid, t, tuple(map(float, pos)), (0.0, 0.0, 0.0))
+
+
+def test_every_receiver_keeps_exactly_the_senders_within_range():
+    rng = np.random.default_rng(2)
+    for _ in range(30):
+        pos = rng.uniform(-30, 30, (12, 3))
+        heard = Heard(comm_range_m=20.0)
+        for i in range(1, 13):
+            heard.add_receiver(i)
+            heard.set_own(i, pos[i - 1])
+        for i in range(1, 13):
+            heard.receive(_state(i, pos[i - 1]), 0.0)
+        d = np.linalg.norm(pos[:, None] - pos[None], axis=2)
+        for i in range(1, 13):
+            ids, others = heard.neighbours(i, 0.0)
+            truth = {j + 1 for j in range(12) if j + 1 != i and d[i - 1, j] <= 20.0}
+            assert set(ids.tolist()) == truth
+            for sysid, p in zip(ids, others, strict=True):
+                assert np.array_equal(p, pos[sysid - 1])
+
+
+def test_out_of_range_forgets_stale_expires_liveliness_forgets():
+    heard = Heard(comm_range_m=10.0, model=LinkModel(stale_s=1.0))
+    heard.add_receiver(1)
+    heard.set_own(1, (0, 0, 0))
+    heard.receive(_state(2, (5, 0, 0)), 0.0)
+    assert heard.neighbours(1, 0.5)[0].tolist() == [2]
+    assert heard.neighbours(1, 1.5)[0].tolist() == []  # stale
+    heard.receive(_state(2, (5, 0, 0)), 2.0)
+    heard.receive(_state(2, (15, 0, 0)), 2.1)  # moved out of range: out of contact
+    assert heard.neighbours(1, 2.1)[0].tolist() == []
+    assert heard.counters.dropped_out_of_range == 1
+    heard.receive(_state(2, (5, 0, 0)), 3.0)
+    heard.forget(2)
+    assert heard.neighbours(1, 3.0)[0].tolist() == []
+    heard.receive(_state(1, (0, 0, 0)), 3.0)  # its own echo is not a neighbour
+    assert heard.neighbours(1, 3.0)[0].tolist() == []
+
+
+def test_a_receiver_with_no_position_yet_hears_nobody_in_range_mode():
+    heard = Heard(comm_range_m=10.0)
+    heard.add_receiver(1)
+    heard.receive(_state(2, (1, 0, 0)), 0.0)
+    assert heard.neighbours(1, 0.0)[0].tolist() == []
+
+
+def test_latency_delays_delivery_by_the_receivers_clock():
+    heard = Heard(comm_range_m=None, model=LinkModel(latency_s=0.3))
+    heard.add_receiver(1)
+    heard.receive(_state(2, (1, 0, 0)), 1.0)
+    heard.advance(1.29)
+    assert heard.neighbours(1, 1.29)[0].tolist() == []
+    heard.advance(1.30)
+    assert heard.neighbours(1, 1.30)[0].tolist() == [2]
+
+
+def test_jitter_can_reorder_but_the_newest_delivered_state_is_kept():
+    heard = Heard(comm_range_m=None, model=LinkModel(latency_s=0.1, jitter_s=0.5, seed=4))
+    heard.add_receiver(1)
+    for k in range(20):
+        heard.receive(_state(2, (k, 0, 0), t=k * 0.05), k * 0.05)
+    heard.advance(10.0)
+    ids, others = heard.neighbours(1, 1.6)  # the last one is due by 0.95 + 0.6
+    assert ids.tolist() == [2]
+    assert others[0, 0] == 19  # the newest by its sender's stamp, whatever the arrival order
+    assert heard.counters.dropped_reordered > 0
+    assert heard.counters.dropped_reordered + heard.counters.delivered == 20
+
+
+def test_loss_drops_about_the_asked_fraction_and_is_repeatable():
+    def run(seed):
+        heard = Heard(comm_range_m=None, model=LinkModel(loss=0.2, seed=seed))
+        for i in range(1, 11):
+            heard.add_receiver(i)
+        for k in range(500):
+            heard.receive(_state(k % 10 + 1, (0, 0, 0)), float(k))
+        return heard.counters
+
+    c = run(1)
+    total = c.delivered + c.dropped_lost
+    assert total == 500 * 9
+    assert 0.17 < c.dropped_lost / total < 0.23
+    assert run(1) == c
+    assert run(2) != c
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"latency_s": -1.0},
+        {"jitter_s": float("nan")},
+        {"loss": 1.0},
+        {"loss": -0.1},
+        {"stale_s": 0.0},
+    ],
+)
+def test_bad_link_model_settings_are_named(kwargs):
+    with pytest.raises(SensingError, match=next(iter(kwargs))):
+        LinkModel(**kwargs)
+    with pytest.raises(SensingError, match="comm_range_m"):
+        Heard(comm_range_m=-5.0)
+
+
+def test_the_agent_commands_from_what_it_heard_only():
+    params = SwarmParams(sensing=SensingParams(comm_range_m=20.0, k_nearest=1))
+    goal = Goal(position_enu_m=np.array([50.0, 0.0, 10.0]))
+    heard = Heard(comm_range_m=20.0)
+    sent = []
+    agent = Agent(
+        1, goal=goal, params=params, obstacles=ObstacleSet(), heard=heard, publish=sent.append
+    )
+    others = {2: (5.0, 0.0, 10.0), 3: (0.0, 8.0, 10.0), 4: (40.0, 0.0, 10.0)}
+    own = np.array([0.0, 0.0, 10.0])
+    heard.set_own(1, own)
+    for sysid, p in others.items():
+        heard.receive(_state(sysid, p), 0.0)
+    cmd = agent.step(0.0, own, np.zeros(3))
+    assert sent[0].sysid == 1
+    assert sent[0].pos_enu_m == (0.0, 0.0, 10.0)
+    assert agent.neighbours == {2, 3}  # 4 is beyond 20 m and was dropped on receipt
+    truth = agent_command(own, np.array([others[2], others[3]]), goal, params)
+    np.testing.assert_array_equal(cmd, truth.vel_cmd_enu_mps[0])
+    assert agent.command.n_neighbours[0] == 1  # k_nearest = 1, applied by the law
