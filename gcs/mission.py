@@ -42,6 +42,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+import orjson
 
 from gcs.agent import Agent
 from gcs.errors import CommandError, GcsError
@@ -148,6 +149,7 @@ class SwarmMission:
         telemetry=None,
         mission_id: str = "mission",
         name: str = "",
+        central: bool = True,
     ) -> None:
         if on_arrival not in ON_ARRIVAL:
             raise MissionError(
@@ -175,6 +177,10 @@ class SwarmMission:
         self.telemetry = telemetry
         """A SwarmTelemetry that records every supervision tick (optional)."""
         self.mission_id, self.name = mission_id, name
+        self.central = central
+        """The central part publishes the mission; a standalone agent (False) follows it."""
+        self.central_state: str | None = None
+        """The central part's state, as last heard (followers only)."""
         self.tick_hooks: list[Callable[[float], None]] = []
         """Called with the mission time after every supervision tick (operators, tests)."""
         self.state = "pending"
@@ -184,6 +190,8 @@ class SwarmMission:
         self._initial = [v.key for v in vehicles]
         self._inbox: queue.SimpleQueue[AgentState] = queue.SimpleQueue()
         self._gone: queue.SimpleQueue[tuple[int, bool]] = queue.SimpleQueue()
+        self._elsewhere: set[int] = set()
+        """Sysids with a live agent token that is not ours: flown by a ``swarm agent``."""
         self._remote: dict[int, tuple[np.ndarray, float]] = {}
         """Latest state of every agent heard, not range-limited: the mission's own judgement."""
         self._abort: str | None = None
@@ -209,8 +217,8 @@ class SwarmMission:
         return self._clock_s
 
     def record(self) -> dict:
-        """The mission as the mesh carries it: everything a standalone agent needs."""
-        return {
+        """The mission as the mesh carries it (plain JSON types): all a standalone agent needs."""
+        record = {
             "mission_id": self.mission_id,
             "name": self.name,
             "state": self.state,
@@ -227,6 +235,56 @@ class SwarmMission:
             "hold_s": self.hold_s,
             "on_arrival": self.on_arrival,
         }
+        return orjson.loads(orjson.dumps(record, option=orjson.OPT_SERIALIZE_NUMPY))
+
+    @classmethod
+    def from_record(
+        cls,
+        gs: GroundStation,
+        mesh: Mesh,
+        vehicles: list[VehicleRecord],
+        record: dict,
+        *,
+        adjust_params: Callable[[SwarmParams], SwarmParams] | None = None,
+        **kw,
+    ) -> SwarmMission:
+        """A follower of the mission a central part published (see :meth:`record`).
+
+        ``adjust_params`` may change the published parameters for this agent
+        (its own k-nearest, say). MissionError naming the field when the record
+        is not a usable mission.
+        """
+        from gcs.logfile import obstacles_from_records, params_from_record
+
+        try:
+            goal = Goal(**record["goal"])
+            params = params_from_record(record["params"])
+            obstacles = obstacles_from_records(record["obstacles"])
+            home = Home(**record["home"])
+            settings = {
+                k: record[k] for k in ("altitude_m", "rate_hz", "arrive_m", "hold_s", "on_arrival")
+            }
+            mission_id, name = str(record["mission_id"]), str(record.get("name", ""))
+            if adjust_params is not None:
+                params = adjust_params(params)
+        except KeyError as e:
+            raise MissionError(f"mission record has no {e.args[0]!r}") from e
+        except (TypeError, ValueError) as e:
+            raise MissionError(f"mission record is not usable: {e}") from e
+        return cls(
+            gs,
+            mesh,
+            vehicles,
+            goal=goal,
+            params=params,
+            obstacles=obstacles,
+            mission_home=home,
+            mission_id=mission_id,
+            name=name,
+            central=False,
+            **settings,
+            **kw,
+        )
 
     # ------------------------------------------------------------ members
 
@@ -286,7 +344,11 @@ class SwarmMission:
                 sysid, alive = self._gone.get_nowait()
             except queue.Empty:
                 break
+            ours = any(k[1] == sysid for k in self.members)
+            if alive and not ours:
+                self._elsewhere.add(sysid)
             if not alive:
+                self._elsewhere.discard(sysid)
                 self.heard.forget(sysid)
                 self._remote.pop(sysid, None)
         while True:
@@ -343,6 +405,8 @@ class SwarmMission:
         self.result = result = MissionResult(state="pending")
         self.mesh.on_states(self._inbox.put)
         self.mesh.on_liveliness(lambda sysid, alive: self._gone.put((sysid, alive)))
+        if not self.central:
+            self.mesh.on_mission(self._on_central)
         self.gs.on_message.append(self._on_message)
         try:
             self._set_state("preparing")
@@ -380,8 +444,17 @@ class SwarmMission:
             self._publish_mission()
 
     def _publish_mission(self) -> None:
-        self.mesh.publish_mission(self.record())
+        if self.central:
+            self.mesh.publish_mission(self.record())
         self._next_publish_s = self._clock_s + 1.0
+
+    def _on_central(self, record: dict) -> None:
+        """A follower hears the central part: an abort there is an abort here."""
+        if record.get("mission_id") != self.mission_id:
+            return
+        self.central_state = record.get("state")
+        if self.central_state in ("aborting", "aborted", "failed") and self._abort is None:
+            self.abort(f"the central part's mission is {self.central_state}")
 
     def _fail(self, reason: str) -> None:
         self.reason = reason
@@ -419,7 +492,12 @@ class SwarmMission:
                 m.phase = "flying"
         if self.may_join is not None and self.state == "flying":
             for v in self.gs.vehicles:
-                if v.key not in self.members and not v.lost and self.may_join(v):
+                if (
+                    v.key not in self.members
+                    and not v.lost
+                    and v.sysid not in self._elsewhere
+                    and self.may_join(v)
+                ):
                     log.info("vehicle %s joins the mission", v.key)
                     self._add(v)
         if self.state == "flying":
@@ -454,8 +532,9 @@ class SwarmMission:
         # The swarm as judged here: own vehicles' truth, plus agents elsewhere heard lately.
         swarm = dict(pos)
         stale = self.heard.model.stale_s
+        ours = {k[1] for k in self.members}
         for sysid, (p, when) in self._remote.items():
-            if sysid not in swarm and t - when <= stale:
+            if sysid not in ours and t - when <= stale:
                 swarm[sysid] = p
         if not swarm:
             self._arrived_since = None

@@ -13,7 +13,13 @@ import importlib
 import sys
 
 # Modules exposing register(subparsers); later packages append theirs.
-COMMAND_MODULES = ("swarm_cli.demo", "scenarios.cli", "gcs.cli", "sitl_quad.cli")
+COMMAND_MODULES = (
+    "swarm_cli.demo",
+    "scenarios.cli",
+    "gcs.cli",
+    "gcs.agent_cli",
+    "sitl_quad.cli",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,111 @@
+"""``swarm agent``: one vehicle's agent as a process of its own, anywhere on the Zenoh mesh.
+
+The central part (``swarm gcs``) publishes the mission on
+``swarm/<id>/mission`` once a second; this process waits for it, then flies
+its vehicle exactly as an in-process agent would: it prepares the vehicle,
+publishes its state, and commands it from what it heard. It follows the
+central part's abort, judges arrival from its own vehicle and the agents it
+hears, and then does what the mission says (hold, land, rtl).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from gcs.cli import _mesh_options
+
+    a = sub.add_parser(
+        "agent",
+        help="fly one vehicle as a standalone agent of a swarm (joins over Zenoh)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    a.add_argument("--sysid", type=int, required=True, help="the vehicle this agent flies")
+    a.add_argument("--vehicle", action="append", default=[], metavar="URL", help="udpout:HOST:PORT")
+    a.add_argument("--listen", action="append", default=[], metavar="URL", help="udpin:HOST:PORT")
+    a.add_argument("--gcs-sysid", type=int, default=255, help="MAVLink sysid of this agent")
+    a.add_argument("--swarm-id", default="swarm", help="Zenoh key chunk of the swarm")
+    a.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT")
+    a.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT")
+    a.add_argument(
+        "--timeout", type=float, default=600.0, help="wall seconds for the whole mission"
+    )
+    _mesh_options(a)
+    a.set_defaults(handler=_agent)
+
+
+def _agent(args: argparse.Namespace) -> int:
+    import contextlib
+    import logging
+    import queue
+    import sys
+
+    from gcs.cli import link_model_of, params_of
+    from gcs.errors import LinkError
+    from gcs.mavlink.station import GroundStation
+    from gcs.mesh import Mesh
+    from gcs.mission import MissionError, SwarmMission
+    from swarm_cli.signals import Stop
+
+    logging.basicConfig(
+        level=logging.INFO, stream=sys.stderr, format="%(asctime)s %(name)s %(message)s"
+    )
+    log = logging.getLogger("gcs.agent")
+    if not 1 <= args.sysid <= 255:
+        raise LinkError(f"--sysid must be 1-255, got {args.sysid}")
+    if not args.zenoh_listen and not args.zenoh_connect:
+        raise LinkError("a standalone agent needs --zenoh-connect (or --zenoh-listen)")
+    link_model = link_model_of(args)
+    records: queue.SimpleQueue[dict] = queue.SimpleQueue()
+    with contextlib.ExitStack() as stack:
+        gs = stack.enter_context(GroundStation(args.vehicle + args.listen, sysid=args.gcs_sysid))
+        mesh = stack.enter_context(
+            Mesh(args.swarm_id, listen=args.zenoh_listen, connect=args.zenoh_connect)
+        )
+        mesh.on_mission(records.put)
+        gs.wait_for(
+            lambda: any(v.sysid == args.sysid and v.home for v in gs.vehicles),
+            timeout_s=args.timeout,
+            what=f"vehicle {args.sysid}",
+        )
+        vehicle = next(v for v in gs.vehicles if v.sysid == args.sysid)
+        mission = None
+
+        def next_mission() -> bool:
+            nonlocal mission
+            while mission is None:
+                try:
+                    record = records.get_nowait()
+                except queue.Empty:
+                    return False
+                if record.get("state") not in ("preparing", "flying"):
+                    continue  # a finished mission, or one between states
+                try:
+                    mission = SwarmMission.from_record(
+                        gs,
+                        mesh,
+                        [vehicle],
+                        record,
+                        link_model=link_model,
+                        adjust_params=lambda p: params_of(args, p),
+                    )
+                except MissionError as e:
+                    log.warning("ignoring a mission record: %s", e)
+                    continue
+            return True
+
+        gs.wait_for(next_mission, timeout_s=args.timeout, what="a mission on the mesh")
+        log.info("agent %d: mission %s (%s)", args.sysid, mission.mission_id, mission.name)
+        stop = Stop.install(mission.abort)
+        try:
+            result = mission.run(timeout_s=args.timeout)
+        finally:
+            stop.restore()
+    print(
+        f"agent {args.sysid}: {result.state}"
+        + (" (arrived)" if result.arrived else "")
+        + (f" ({result.reason})" if result.reason else "")
+    )
+    return 0 if result.state == "done" else 1
