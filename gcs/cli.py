@@ -35,6 +35,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--out", metavar="DIR", help="record run.mcap here (with /mavlink/raw)")
     g.add_argument("--timeout", type=float, default=600.0, help="wall seconds before giving up")
     g.add_argument(
+        "--rate", type=float, default=10.0, help="control rate, Hz of vehicle time (default 10)"
+    )
+    g.add_argument(
         "--on-arrival", choices=("hold", "land", "rtl"), default="hold", help="then what"
     )
     g.add_argument(
@@ -121,7 +124,7 @@ def _gcs(args: argparse.Namespace) -> int:
     link_model = link_model_of(args)
     zenoh_listen = args.zenoh_listen or ([] if args.zenoh_connect else ["tcp/127.0.0.1:7447"])
     with contextlib.ExitStack() as stack:
-        gs = stack.enter_context(GroundStation(args.vehicle + args.listen))
+        gs = stack.enter_context(GroundStation(args.vehicle + args.listen, position_hz=args.rate))
         mesh = stack.enter_context(
             Mesh(args.swarm_id, listen=zenoh_listen, connect=args.zenoh_connect)
         )
@@ -177,7 +180,7 @@ def _gcs(args: argparse.Namespace) -> int:
                 description=s.description,
                 source=str(s.source),
                 backend="mavlink",
-                control_rate_hz=10.0,
+                control_rate_hz=args.rate,
             )
         chosen = {v.key for v in vehicles}
         mission = SwarmMission(
@@ -189,6 +192,7 @@ def _gcs(args: argparse.Namespace) -> int:
             obstacles=s.obstacles,
             mission_home=s.home,
             altitude_m=args.altitude,
+            rate_hz=args.rate,
             on_arrival=args.on_arrival,
             link_model=link_model,
             may_join=None if args.no_join else (lambda v: v.key not in chosen),

@@ -44,7 +44,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import orjson
 
-from gcs.agent import Agent
+from gcs.agent import Agent, Agents
 from gcs.errors import CommandError, GcsError
 from gcs.geo import Home, geodetic_to_enu
 from gcs.mavlink import packets
@@ -60,6 +60,9 @@ log = logging.getLogger("gcs.mission")
 ON_ARRIVAL = ("hold", "land", "rtl")
 """What the vehicles do once the swarm has arrived."""
 TERMINAL = ("done", "aborted", "failed")
+BATCH_WAIT_S = 0.001
+"""Agents due are stepped together once the oldest position waited this long (or the pump ends):
+batching cuts the per-agent cost several times, this bounds what it adds to the latency."""
 LATENCY_SAMPLES = 200_000
 """Control-loop latencies kept (the most recent), for the benchmark and /swarm/metrics."""
 
@@ -109,6 +112,8 @@ class Member:
     origin_enu_m: np.ndarray | None = None
     origin_of: Home | None = None
     last_step_vehicle_s: float = -math.inf
+    rx_perf_s: float = 0.0
+    """When the position its next step answers was found readable (perf_counter)."""
     brake_until_s: float = -math.inf
 
     def pos_enu_m(self, mission_home: Home) -> np.ndarray | None:
@@ -186,6 +191,8 @@ class SwarmMission:
         self.state = "pending"
         self.reason = ""
         self.heard = Heard(comm_range_m=params.sensing.comm_range_m, model=link_model)
+        self.agents = Agents(goal=goal, params=params, obstacles=obstacles, heard=self.heard)
+        self._due: list[Member] = []
         self.members: dict[tuple[str, int], Member] = {}
         self._initial = [v.key for v in vehicles]
         self._inbox: queue.SimpleQueue[AgentState] = queue.SimpleQueue()
@@ -290,18 +297,7 @@ class SwarmMission:
 
     def _add(self, v: VehicleRecord) -> Member:
         endpoint = self.mesh.agent(v.sysid)
-        member = Member(
-            vehicle=v,
-            agent=Agent(
-                v.sysid,
-                goal=self.goal,
-                params=self.params,
-                obstacles=self.obstacles,
-                heard=self.heard,
-                publish=endpoint,
-            ),
-            endpoint=endpoint,
-        )
+        member = Member(vehicle=v, agent=self.agents.add(v.sysid, endpoint), endpoint=endpoint)
         self.members[v.key] = member
         return member
 
@@ -328,13 +324,30 @@ class SwarmMission:
         if t_v - member.last_step_vehicle_s < 0.999 * self.period_s:
             return
         member.last_step_vehicle_s = t_v
-        pos = member.pos_enu_m(self.home)
-        if pos is None:
+        member.rx_perf_s = self.gs.rx_perf_s
+        self._due.append(member)
+
+    def _step_if_waiting(self) -> None:
+        """Cut the batch when its oldest position has waited ``BATCH_WAIT_S`` (after a link)."""
+        if self._due and time.perf_counter() - self._due[0].rx_perf_s > BATCH_WAIT_S:
+            self._step_due()
+
+    def _step_due(self) -> None:
+        """Step every agent whose vehicle reported during this pump, in one batched call."""
+        due, self._due = self._due, []
+        pos = [m.pos_enu_m(self.home) for m in due]
+        due = [m for m, p in zip(due, pos, strict=True) if p is not None]
+        if not due:
             return
         self._drain()
-        command = member.agent.step(self._clock_s, pos, frames.ned_to_enu(rec.vel_ned_mps))
-        self.gs.send_velocity(rec, command)
-        self._latency.append(time.perf_counter() - self.gs.rx_perf_s)
+        sysids = [m.vehicle.sysid for m in due]
+        pos = [p for p in pos if p is not None]
+        commands = self.agents.step(sysids, self._clock_s, pos)
+        for m, command in zip(due, commands, strict=True):
+            self.gs.send_velocity(m.vehicle, command)
+            self._latency.append(time.perf_counter() - m.rx_perf_s)
+        vel = frames.ned_to_enu(np.array([m.vehicle.vel_ned_mps for m in due]))
+        self.agents.publish(sysids, self._clock_s, pos, vel)
 
     def _drain(self) -> None:
         """States and liveliness changes heard since the last drain, into the tables."""
@@ -408,6 +421,7 @@ class SwarmMission:
         if not self.central:
             self.mesh.on_mission(self._on_central)
         self.gs.on_message.append(self._on_message)
+        self.gs.after_link.append(self._step_if_waiting)
         try:
             self._set_state("preparing")
             deadline = self.gs._clock() + timeout_s
@@ -417,6 +431,8 @@ class SwarmMission:
                     self._fail(f"not finished after {timeout_s:g} s")
                     break
                 self.gs.pump(0.01)
+                if self._due:
+                    self._step_due()
                 if self._abort is not None and self.state not in ("landing",):
                     self._begin_abort()
                 for m in list(self.members.values()):
@@ -433,6 +449,7 @@ class SwarmMission:
                     self._supervise()
         finally:
             self.gs.on_message.remove(self._on_message)
+            self.gs.after_link.remove(self._step_if_waiting)
         result.state, result.reason, result.arrived = self.state, self.reason, self.arrived
         result.latency_s = np.array(self._latency)
         return result

@@ -185,3 +185,12 @@ class Heard:
         row = self._row[sysid]
         fresh = now_s - self._when[row] <= self.model.stale_s
         return self._senders[fresh], self._pos[row, fresh]
+
+    def received(self, sysids, now_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """For receivers ``sysids`` (R), what each holds fresh, as arrays for the batched law.
+
+        Returns (sender sysids (C,), positions (R, C, 3), received mask (R, C)).
+        """
+        rows = [self._row[s] for s in sysids]
+        fresh = now_s - self._when[rows] <= self.model.stale_s
+        return self._senders, self._pos[rows], fresh

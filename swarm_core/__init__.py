@@ -7,7 +7,7 @@ velocity command per agent. numpy and scipy.spatial only: no I/O, clocks or
 global state. Frame: ENU mission frame, metres and seconds.
 """
 
-from swarm_core.controller import SwarmCommand, agent_command, swarm_command
+from swarm_core.controller import SwarmCommand, agent_command, agents_command, swarm_command
 from swarm_core.errors import ParameterError, SwarmCoreError
 from swarm_core.metrics import SwarmMetrics, swarm_metrics
 from swarm_core.obstacles import Box, Cylinder, ObstacleSet, Sphere
@@ -40,6 +40,7 @@ __all__ = [
     "SwarmParams",
     "SwarmState",
     "agent_command",
+    "agents_command",
     "swarm_command",
     "swarm_metrics",
 ]

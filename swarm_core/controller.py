@@ -15,6 +15,9 @@ Two forms give the same numbers:
 - :func:`agent_command`, the decentralised form: one agent, from its own
   position and the positions it received (this is what each agent runs on
   the mesh; the range filters are applied here, by the agent);
+- :func:`agents_command`, the decentralised form batched: R agents, each
+  from its own received set (rows of a masked array), in one call; this is
+  how one process runs many agents without one Python call per agent;
 - :func:`swarm_command`, the batched form for all N agents at once.
 """
 
@@ -230,3 +233,57 @@ def agent_command(
         obstacles,
         params,
     )
+
+
+def agents_command(
+    own_pos_enu_m,
+    others_pos_enu_m,
+    received,
+    goal: Goal,
+    params: SwarmParams,
+    obstacles: ObstacleSet = _NO_OBSTACLES,
+) -> SwarmCommand:
+    """Many agents' decentralised commands at once, each from what it received only.
+
+    Row r is agent r: its own position ``own_pos_enu_m[r]`` (R, 3) and the
+    positions ``others_pos_enu_m[r]`` (R, K, 3) where ``received[r]`` (R, K)
+    is True; the other entries are ignored (they may be NaN). Row r equals
+    :func:`agent_command` of agent r with ``others_pos_enu_m[r][received[r]]``
+    (to rounding: the sums run over K terms with zeros for the unreceived),
+    including the range and k-nearest filters and their tie-breaking by column.
+    """
+    _check_inputs(goal, params, obstacles)
+    own = v.points("agents_command.own_pos_enu_m", own_pos_enu_m)
+    others = np.asarray(others_pos_enu_m, dtype=float)
+    mask = np.asarray(received, dtype=bool)
+    r = own.shape[0]
+    if others.size == 0:
+        others = others.reshape(r, 0, 3)
+        mask = mask.reshape(r, 0)
+    if others.ndim != 3 or others.shape[0] != r or others.shape[2] != 3:
+        raise ParameterError(
+            f"agents_command: others_pos_enu_m must be (R, K, 3) with R = {r}, got {others.shape}"
+        )
+    if mask.shape != others.shape[:2]:
+        raise ParameterError(
+            f"agents_command: received must be {others.shape[:2]}, got {mask.shape}"
+        )
+    if not np.isfinite(others[mask]).all():
+        raise ParameterError("agents_command: received positions must be finite")
+    s = params.sensing
+    rel = np.where(mask[..., None], others - own[:, None, :], 0.0)
+    d2 = np.einsum("rkj,rkj->rk", rel, rel)
+    d = np.sqrt(d2)
+    heard = mask if s.comm_range_m is None else mask & (d <= s.comm_range_m)
+    if s.k_nearest is not None and heard.shape[1] > s.k_nearest:
+        order = np.argsort(np.where(heard, d, np.inf), axis=1, kind="stable")
+        keep = np.zeros_like(heard)
+        np.put_along_axis(keep, order[:, : s.k_nearest], True, axis=1)
+        heard &= keep
+    w = np.where(heard, pair_weight(d2, params.potential), 0.0)
+    r_pot = np.einsum("rk,rkj->rj", w, rel)
+    count = heard.sum(axis=1)
+    d_sum = np.where(heard, d, 0.0).sum(axis=1)
+    delta_av = np.where(count > 0, d_sum / np.maximum(count, 1), params.potential.delta_m)
+    centre = (own + np.where(heard[..., None], others, 0.0).sum(axis=1)) / (1 + count)[:, None]
+    return _finish(own, r_pot, count, delta_av, centre, goal, obstacles, params)

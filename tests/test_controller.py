@@ -20,6 +20,7 @@ from swarm_core import (
     SwarmParams,
     SwarmState,
     agent_command,
+    agents_command,
     swarm_command,
 )
 from swarm_core.gains import swarm_gain
@@ -63,6 +64,41 @@ def test_decentralised_equals_batched(pos, sens, gain, sat, normal):
             )
         assert one.n_neighbours[0] == batched.n_neighbours[i]
         assert one.k_pot[0] == pytest.approx(batched.k_pot[i], rel=1e-12)
+
+
+@given(positions(1, 10), sensing, gains, saturation, st.booleans(), st.integers(0, 2**32 - 1))
+def test_many_agents_batched_equal_each_agent_alone(pos, sens, gain, sat, normal, seed):
+    """agents_command over random received sets (NaN where not received) = agent_command."""
+    params = SwarmParams(
+        sensing=sens, gains=gain, saturation=sat, obstacle=ObstacleParams(normal_enabled=normal)
+    )
+    goal = Goal([150.0, -30.0, 50.0])
+    rng = np.random.default_rng(seed)
+    n = pos.shape[0]
+    received = rng.random((n, n)) < 0.7
+    np.fill_diagonal(received, False)
+    others = np.where(received[..., None], np.broadcast_to(pos, (n, n, 3)), np.nan)
+    batched = agents_command(pos, others, received, goal, params, OBSTACLES)
+    for i in range(n):
+        one = agent_command(pos[i], pos[received[i]], goal, params, OBSTACLES)
+        for name in ("vel_cmd_enu_mps", "r_pot_enu_mps", "centre_enu_m", "normal_enu_mps"):
+            np.testing.assert_allclose(
+                getattr(one, name)[0], getattr(batched, name)[i], rtol=1e-9, atol=1e-9
+            )
+        assert one.n_neighbours[0] == batched.n_neighbours[i]
+        assert one.k_pot[0] == pytest.approx(batched.k_pot[i], rel=1e-12)
+
+
+def test_agents_command_checks_its_inputs():
+    own = np.zeros((2, 3))
+    with pytest.raises(ParameterError, match="others_pos_enu_m"):
+        agents_command(own, np.zeros((3, 1, 3)), np.ones((3, 1)), Goal(), SwarmParams())
+    with pytest.raises(ParameterError, match="received"):
+        agents_command(own, np.zeros((2, 1, 3)), np.ones((2, 2)), Goal(), SwarmParams())
+    with pytest.raises(ParameterError, match="finite"):
+        agents_command(own, np.full((2, 1, 3), np.nan), np.ones((2, 1)), Goal(), SwarmParams())
+    none = agents_command(own, np.zeros((2, 0, 3)), np.zeros((2, 0)), Goal(), SwarmParams())
+    assert none.n_neighbours.tolist() == [0, 0]
 
 
 def test_command_is_the_sum_of_its_parts():

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from gcs.agent import Agent
+from gcs.agent import Agents
 from gcs.mesh import AgentState
 from gcs.sensing import Heard, LinkModel, SensingError
 from swarm_core import Goal, ObstacleSet, SwarmParams, agent_command
@@ -115,23 +115,29 @@ def test_bad_link_model_settings_are_named(kwargs):
         Heard(comm_range_m=-5.0)
 
 
-def test_the_agent_commands_from_what_it_heard_only():
+def test_the_agents_command_from_what_each_heard_only():
     params = SwarmParams(sensing=SensingParams(comm_range_m=20.0, k_nearest=1))
     goal = Goal(position_enu_m=np.array([50.0, 0.0, 10.0]))
     heard = Heard(comm_range_m=20.0)
+    group = Agents(goal=goal, params=params, obstacles=ObstacleSet(), heard=heard)
     sent = []
-    agent = Agent(
-        1, goal=goal, params=params, obstacles=ObstacleSet(), heard=heard, publish=sent.append
-    )
+    a1, a5 = group.add(1, sent.append), group.add(5, sent.append)
+    assert a1.command is None
     others = {2: (5.0, 0.0, 10.0), 3: (0.0, 8.0, 10.0), 4: (40.0, 0.0, 10.0)}
-    own = np.array([0.0, 0.0, 10.0])
-    heard.set_own(1, own)
+    own = np.array([[0.0, 0.0, 10.0], [38.0, 0.0, 10.0]])
+    heard.set_own(1, own[0])
+    heard.set_own(5, own[1])
     for sysid, p in others.items():
         heard.receive(_state(sysid, p), 0.0)
-    cmd = agent.step(0.0, own, np.zeros(3))
-    assert sent[0].sysid == 1
+    cmd = group.step([1, 5], 0.0, own)
+    group.publish([1, 5], 0.0, own, np.zeros((2, 3)))
+    assert [s.sysid for s in sent] == [1, 5]
     assert sent[0].pos_enu_m == (0.0, 0.0, 10.0)
-    assert agent.neighbours == {2, 3}  # 4 is beyond 20 m and was dropped on receipt
-    truth = agent_command(own, np.array([others[2], others[3]]), goal, params)
-    np.testing.assert_array_equal(cmd, truth.vel_cmd_enu_mps[0])
-    assert agent.command.n_neighbours[0] == 1  # k_nearest = 1, applied by the law
+    assert a1.neighbours == {2, 3}  # 4 is beyond 20 m of agent 1 and was dropped on receipt
+    assert a5.neighbours == {4}  # the only sender within 20 m of agent 5
+    truth1 = agent_command(own[0], np.array([others[2], others[3]]), goal, params)
+    truth5 = agent_command(own[1], np.array([others[4]]), goal, params)
+    np.testing.assert_allclose(cmd[0], truth1.vel_cmd_enu_mps[0], rtol=1e-12)
+    np.testing.assert_allclose(cmd[1], truth5.vel_cmd_enu_mps[0], rtol=1e-12)
+    assert a1.command.n_neighbours[0] == 1  # k_nearest = 1, applied by the law
+    np.testing.assert_array_equal(a5.command.vel_cmd_enu_mps[0], cmd[1])

@@ -54,10 +54,15 @@ class GroundStation:
         sysid: int = 255,
         heartbeat_hz: float = 1.0,
         lost_after_s: float = LOST_AFTER_S,
+        position_hz: float = 10.0,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         if not urls:
             raise LinkError("no vehicle links given")
+        if not (math.isfinite(position_hz) and 0 < position_hz <= 50):
+            raise LinkError(f"position_hz must be in (0, 50], got {position_hz}")
+        self.streams_hz = {**STREAMS_HZ, mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: position_hz}
+        """Rates asked of each vehicle: positions at the control rate, as agents step on them."""
         self.urls = [u for url in urls for u in expand(url)]
         self.sysid = sysid
         self.fleet = FleetRegistry(lost_after_s)
@@ -69,6 +74,8 @@ class GroundStation:
         self._acks: dict[tuple[str, int, int], int] = {}
         self.rx_perf_s = 0.0
         """perf_counter() when the link being folded was found readable (control-loop latency)."""
+        self.after_link: list[Callable[[], None]] = []
+        """Called after each readable link's messages are folded (a batch may be cut there)."""
         self.on_message: list[Callable[[Link, VehicleRecord | None, object], None]] = []
         """Callbacks for every message (the recorder's /mavlink/raw, tests)."""
 
@@ -116,6 +123,8 @@ class GroundStation:
             self.rx_perf_s = time.perf_counter()  # the datagrams are ready: received now
             for _, msg in link.receive():
                 self._fold(link, msg)
+            for callback in self.after_link:
+                callback()
         for rec in self.fleet.check_lost(self._clock()):
             log.warning("vehicle %s lost (silent %.1f s)", rec.key, self.fleet.lost_after_s)
 
@@ -138,7 +147,7 @@ class GroundStation:
             callback(link, rec, msg)
 
     def _request_streams(self, link: Link, rec: VehicleRecord) -> None:
-        for msg_id, hz in STREAMS_HZ.items():
+        for msg_id, hz in self.streams_hz.items():
             link.send(packets.set_message_interval(rec.sysid, msg_id, hz), rec.sysid)
         link.send(
             packets.command_long(
