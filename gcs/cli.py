@@ -266,8 +266,10 @@ def _plot(args: argparse.Namespace) -> int:
 
     from gcs.logfile import read_run
     from gcs.plots import plot_run
+    from gcs.review import require_flight
 
     log = read_run(args.file)
+    require_flight(log)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     with tqdm(total=5, desc="figures", unit="fig", leave=False) as bar:

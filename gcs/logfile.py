@@ -195,9 +195,7 @@ def _trajectory(
     topics: dict, ids: np.ndarray, rows_of: dict, start_ns: int, path: Path
 ) -> Trajectory:
     """The run as (T, N) arrays over the whole roster ``ids``, NaN where a vehicle was absent."""
-    poses = topics.get(TOPIC_POSES, [])
-    if not poses:
-        raise LogFileError(f"{path}: no {TOPIC_POSES} messages")
+    poses = topics.get(TOPIC_POSES, [])  # none: the mission ended before it flew
     times = np.array([m.log_time for m in poses], dtype=np.int64)
     row_of = {t: k for k, t in enumerate(times.tolist())}
     t_count, n = len(poses), len(ids)

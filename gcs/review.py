@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from gcs import analysis as an
+from gcs.errors import LogFileError
 from gcs.foxglove import LOG_ERROR
 from gcs.logfile import RunLog
 
@@ -31,12 +32,22 @@ def outcome(log: RunLog) -> str:
     return "finished without arriving" if finished else "unknown (no end event)"
 
 
+def require_flight(log: RunLog) -> None:
+    """LogFileError for a log with no flight (a mission that ended while preparing)."""
+    if log.trajectory.t_s.size == 0:
+        raise LogFileError(
+            f"{log.path}: no flight recorded (the mission ended before flying: "
+            f"'{outcome(log)}'); 'swarm log info' shows its events"
+        )
+
+
 def info(log: RunLog) -> dict:
     """The headline facts of a run, JSON-ready (NaN and inf as None)."""
     tr = log.trajectory
     goal = log.goal.position_enu_m
+    flew = tr.t_s.size > 0
     d = an.pair_distances(tr)
-    if d.size:
+    if np.isfinite(d).any():
         k, p = np.unravel_index(np.nanargmin(d), d.shape)
         pair = an.pairs(tr.n)[p]
         min_sep = {
@@ -50,13 +61,13 @@ def info(log: RunLog) -> dict:
         "file": str(log.path),
         "mission": log.mission.get("name", ""),
         "backend": log.mission.get("backend", ""),
-        "duration_s": float(tr.t_s[-1] - tr.t_s[0]),
+        "duration_s": float(tr.t_s[-1] - tr.t_s[0]) if flew else 0.0,
         "vehicles": [int(i) for i in tr.ids],
         "outcome": outcome(log),
-        "distance_to_goal_m": float(np.linalg.norm(tr.centre_enu_m[-1] - goal)),
+        "distance_to_goal_m": (float(np.linalg.norm(tr.centre_enu_m[-1] - goal)) if flew else None),
         "min_separation": min_sep,
-        "time_to_formation_s": an.time_to_formation(tr, log.params),
-        "time_to_goal_s": an.time_to_goal(tr, goal),
+        "time_to_formation_s": an.time_to_formation(tr, log.params) if flew else None,
+        "time_to_goal_s": an.time_to_goal(tr, goal) if flew else None,
         "topics": {
             name: {"schema": s.schema, "count": s.count, "rate_hz": round(s.rate_hz, 3)}
             for name, s in log.topics.items()
@@ -68,6 +79,7 @@ def info(log: RunLog) -> dict:
 
 def summary_metrics(log: RunLog) -> dict:
     """The figures of merit of :func:`gcs.analysis.summary` for a logged run."""
+    require_flight(log)
     return an.summary(log.trajectory, log.params, log.goal.position_enu_m, log.obstacles)
 
 

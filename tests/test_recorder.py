@@ -342,3 +342,41 @@ def test_a_quiet_recorder_still_flushes_on_time(tmp_path):
         now[0] = 1.2
         rec.maybe_flush()
         assert (tmp_path / "q.mcap").stat().st_size > size_before  # the chunk is on disk
+
+
+def test_a_mission_that_never_flew_reads_back_and_says_so(tmp_path):
+    from gcs.review import info, summary_metrics
+    from gcs.telemetry import SwarmTelemetry
+
+    s = load_scenario("case2")
+    path = tmp_path / "run.mcap"
+    with Recorder.create(path) as rec:
+        tel = SwarmTelemetry(
+            rec,
+            ids=[1, 2, 3],
+            params=s.params,
+            goal=s.goal,
+            obstacles=s.obstacles,
+            home=s.home,
+            start_ns=time.time_ns(),
+            name="never flew",
+        )
+        tel.finish(4.0, aborted="stopped by SIGTERM")
+    log = read_run(path)
+    assert log.trajectory.t_s.size == 0
+    assert log.trajectory.pos_enu_m.shape == (0, 3, 3)
+    facts = info(log)
+    assert facts["outcome"].startswith("aborted")
+    assert facts["duration_s"] == 0.0
+    assert facts["distance_to_goal_m"] is None
+    with pytest.raises(LogFileError, match="no flight recorded"):
+        summary_metrics(log)
+    out = subprocess.run(
+        [sys.executable, "-m", "swarm_cli", "log", "plot", str(path), "-o", str(tmp_path / "p")],
+        capture_output=True,
+        text=True,
+        env=dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parent.parent)),
+        timeout=60,
+    )
+    assert out.returncode == 2
+    assert "no flight recorded" in out.stderr
