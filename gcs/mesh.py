@@ -143,7 +143,7 @@ class Mesh:
         endpoint.join()
         return endpoint
 
-    def on_states(self, callback: Callable[[AgentState], None]) -> None:
+    def on_states(self, callback: Callable[[AgentState], None]):
         """Call ``callback`` with every trusted state of every agent of the swarm."""
 
         def receive(sample) -> None:
@@ -156,11 +156,11 @@ class Mesh:
                 self.counters.received += 1
             callback(state)
 
-        self._declared.append(
-            self._session.declare_subscriber(self._key("agents", "*", "state"), receive)
-        )
+        sub = self._session.declare_subscriber(self._key("agents", "*", "state"), receive)
+        self._declared.append(sub)
+        return sub
 
-    def on_liveliness(self, callback: Callable[[int, bool], None]) -> None:
+    def on_liveliness(self, callback: Callable[[int, bool], None]):
         """Call ``callback(sysid, alive)`` as agents appear and go (history included)."""
 
         def receive(sample) -> None:
@@ -172,12 +172,13 @@ class Mesh:
             self._key("agents", "*"), receive, history=True
         )
         self._declared.append(sub)
+        return sub
 
     def publish_mission(self, mission: dict) -> None:
         """The central part's one message: goal, parameters, obstacles (JSON)."""
         self._session.put(self._key("mission"), json.dumps(mission))
 
-    def on_mission(self, callback: Callable[[dict], None]) -> None:
+    def on_mission(self, callback: Callable[[dict], None]):
         def receive(sample) -> None:
             try:
                 mission = json.loads(sample.payload.to_bytes())
@@ -187,7 +188,16 @@ class Mesh:
                 return
             callback(mission)
 
-        self._declared.append(self._session.declare_subscriber(self._key("mission"), receive))
+        sub = self._session.declare_subscriber(self._key("mission"), receive)
+        self._declared.append(sub)
+        return sub
+
+    def release(self, declared) -> None:
+        """Undeclare what an ``on_*`` call or an agent declared (a finished mission's)."""
+        if declared in self._declared:
+            self._declared.remove(declared)
+            with contextlib.suppress(zenoh.ZError):
+                declared.undeclare()
 
 
 class AgentEndpoint:
@@ -213,7 +223,10 @@ class AgentEndpoint:
     def leave(self) -> None:
         """Withdraw the token (the others forget the agent at once): its vehicle is lost."""
         if self._token is not None:
-            with contextlib.suppress(zenoh.ZError):
-                self._token.undeclare()
-            self.mesh._declared.remove(self._token)
+            self.mesh.release(self._token)
             self._token = None
+
+    def close(self) -> None:
+        """The agent's mission is over: withdraw the token and the publisher."""
+        self.leave()
+        self.mesh.release(self._pub)

@@ -202,6 +202,9 @@ class SwarmMission:
         self._remote: dict[int, tuple[np.ndarray, float]] = {}
         """Latest state of every agent heard, not range-limited: the mission's own judgement."""
         self._abort: str | None = None
+        self._abort_land = True
+        self.progress: dict = {}
+        """Distance to goal, formation error and minimum separation at the last tick (m)."""
         self._arrived_since: float | None = None
         self.arrived = False
         self._latency = collections.deque(maxlen=LATENCY_SAMPLES)
@@ -214,9 +217,13 @@ class SwarmMission:
 
     # ------------------------------------------------------------ public
 
-    def abort(self, reason: str = "abort requested") -> None:
-        """Brake and hold, then land (thread-safe: the loop acts on it at its next pass)."""
+    def abort(self, reason: str = "abort requested", *, land: bool = True) -> None:
+        """Brake and hold, then land unless ``land`` is False (the vehicles keep holding).
+
+        Thread-safe: the loop acts on it at its next pass.
+        """
         self._abort = reason or "abort requested"
+        self._abort_land = land
 
     @property
     def clock_s(self) -> float:
@@ -415,41 +422,71 @@ class SwarmMission:
 
     def run(self, *, timeout_s: float = 300.0) -> MissionResult:
         """Fly the mission to its end (or ``timeout_s`` of wall time); returns the result."""
-        self.result = result = MissionResult(state="pending")
-        self.mesh.on_states(self._inbox.put)
-        self.mesh.on_liveliness(lambda sysid, alive: self._gone.put((sysid, alive)))
+        self.start(timeout_s=timeout_s)
+        try:
+            while self.poll():
+                self.gs.pump(0.01)
+        finally:
+            result = self.finish()
+        return result
+
+    def start(self, *, timeout_s: float = 300.0) -> None:
+        """Subscribe and begin preparing; then call :meth:`poll` after every pump.
+
+        This split lets one ground-station loop fly several missions (the REST
+        service); :meth:`run` is start, pump and poll until done, finish.
+        """
+        self.result = MissionResult(state="pending")
+        self._subscriptions = [
+            self.mesh.on_states(self._inbox.put),
+            self.mesh.on_liveliness(lambda sysid, alive: self._gone.put((sysid, alive))),
+        ]
         if not self.central:
-            self.mesh.on_mission(self._on_central)
+            self._subscriptions.append(self.mesh.on_mission(self._on_central))
         self.gs.on_message.append(self._on_message)
         self.gs.after_link.append(self._step_if_waiting)
-        try:
-            self._set_state("preparing")
-            deadline = self.gs._clock() + timeout_s
-            next_tick = self._clock_s
-            while self.state not in TERMINAL:
-                if self.gs._clock() > deadline:
-                    self._fail(f"not finished after {timeout_s:g} s")
-                    break
-                self.gs.pump(0.01)
-                if self._due:
-                    self._step_due()
-                if self._abort is not None and self.state not in ("landing",):
-                    self._begin_abort()
-                for m in list(self.members.values()):
-                    if m.phase == "preparing":
-                        self._prepare(m)
-                    elif m.pending is not None and m.phase == "landing":
-                        self._poll_quietly(m)
-                if self.state == "preparing" and all(
-                    self.members[k].phase == "ready" for k in self._initial
-                ):
-                    self._set_state("flying")
-                if self._clock_s >= next_tick:
-                    next_tick = max(next_tick + self.supervise_period_s, self._clock_s)
-                    self._supervise()
-        finally:
+        self._set_state("preparing")
+        self._deadline = self.gs._clock() + timeout_s
+        self._timeout_s = timeout_s
+        self._next_tick = self._clock_s
+
+    def poll(self) -> bool:
+        """One pass of the mission after a pump; False once it has ended."""
+        if self.state in TERMINAL:
+            return False
+        if self.gs._clock() > self._deadline:
+            self._fail(f"not finished after {self._timeout_s:g} s")
+            return False
+        if self._due:
+            self._step_due()
+        if self._abort is not None and self.state != "landing":
+            self._begin_abort()
+        for m in list(self.members.values()):
+            if m.phase == "preparing":
+                self._prepare(m)
+            elif m.pending is not None and m.phase == "landing":
+                self._poll_quietly(m)
+        if self.state == "preparing" and all(
+            self.members[k].phase == "ready" for k in self._initial
+        ):
+            self._set_state("flying")
+        if self._clock_s >= self._next_tick:
+            self._next_tick = max(self._next_tick + self.supervise_period_s, self._clock_s)
+            self._supervise()
+        return self.state not in TERMINAL
+
+    def finish(self) -> MissionResult:
+        """Unhook from the ground station and the mesh; the result of the mission."""
+        if self._on_message in self.gs.on_message:
             self.gs.on_message.remove(self._on_message)
+        if self._step_if_waiting in self.gs.after_link:
             self.gs.after_link.remove(self._step_if_waiting)
+        for sub in self._subscriptions:
+            self.mesh.release(sub)
+        self._subscriptions = []
+        for m in self.members.values():
+            m.endpoint.close()
+        result = self.result
         result.state, result.reason, result.arrived = self.state, self.reason, self.arrived
         result.latency_s = np.array(self._latency)
         return result
@@ -520,7 +557,12 @@ class SwarmMission:
         if self.state == "flying":
             self._judge(t)
         elif self.state == "aborting" and t >= self._brake_until_s:
-            self._land_all("landing")
+            if self._abort_land:
+                self._land_all("landing")
+            else:
+                for m in self.members.values():
+                    m.phase = "done"
+                self._set_state("aborted")  # braked: the vehicles hold where they are
         elif self.state == "aborting":
             for m in self._flying():
                 self.gs.send_velocity(m.vehicle, np.zeros(3))
@@ -565,9 +607,16 @@ class SwarmMission:
             d = d[d <= comm]
         delta = self.params.potential.delta_m
         err = float(np.abs(d - delta).max()) if d.size else 0.0
-        ok = (
-            np.linalg.norm(centre - self.goal.position_enu_m) < self.arrive_m and err < 0.05 * delta
-        )
+        distance = float(np.linalg.norm(centre - self.goal.position_enu_m))
+        d_all = np.linalg.norm(alive[:, None] - alive[None], axis=2)[iu]
+        self.progress = {
+            "t_s": t,
+            "distance_to_goal_m": distance,
+            "formation_error_m": err if d.size else None,
+            "min_separation_m": float(d_all.min()) if d_all.size else None,
+            "vehicles": len(alive),
+        }
+        ok = distance < self.arrive_m and err < 0.05 * delta
         if not ok:
             self._arrived_since = None
             return

@@ -42,6 +42,11 @@ class VehicleRecord:
     pos_ned_m: np.ndarray | None = None
     vel_ned_mps: np.ndarray | None = None
     home: Home | None = None
+    lat_deg: float | None = None
+    """Latitude from the last GLOBAL_POSITION_INT, deg."""
+    lon_deg: float | None = None
+    alt_m: float | None = None
+    """Altitude (MSL) from the last GLOBAL_POSITION_INT, m."""
     battery_pct: int | None = None
     gps_fix: int = 0
     ekf_flags: int = 0
@@ -152,6 +157,7 @@ def _home(rec: VehicleRecord, m) -> None:
 
 
 def _global_position(rec: VehicleRecord, m) -> None:
+    rec.lat_deg, rec.lon_deg, rec.alt_m = m.lat / 1e7, m.lon / 1e7, m.alt / 1000.0
     if rec.home is None and rec.pos_ned_m is not None and abs(rec.pos_ned_m).max() < 0.5:
         # No HOME_POSITION yet and still at its origin: this position is its home.
         rec.home = Home(m.lat / 1e7, m.lon / 1e7, (m.alt - m.relative_alt) / 1000.0)

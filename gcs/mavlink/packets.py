@@ -21,6 +21,18 @@ GUIDED = 4
 """ArduCopter's GUIDED custom mode."""
 RTL = 6
 """ArduCopter's RTL custom mode."""
+MODE_NAMES = {
+    0: "STABILIZE",
+    2: "ALT_HOLD",
+    3: "AUTO",
+    4: "GUIDED",
+    5: "LOITER",
+    6: "RTL",
+    9: "LAND",
+    16: "POSHOLD",
+    17: "BRAKE",
+}
+"""ArduCopter custom modes by number (the ones a swarm operator meets)."""
 
 
 def heartbeat():

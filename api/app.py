@@ -1,0 +1,237 @@
+"""The REST API's routes: thin over the SwarmService given to :func:`create_app`.
+
+Every route but ``/healthz`` needs ``Authorization: Bearer <token>`` when the
+settings have a token. Errors are JSON ``{"detail": ...}`` whose message
+names what was wrong: 422 for a request that cannot be flown (pydantic's
+field errors, or the laws' own parameter checks, or the geofence), 409 when
+it collides with the fleet (vehicles held by another mission, none free),
+404 for an unknown mission or vehicle, 401 without the token.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import secrets
+import time
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+from fastapi import Depends, FastAPI, HTTPException, Query, Request, Response, status
+from fastapi.responses import FileResponse, JSONResponse
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from fastapi.sse import EventSourceResponse
+
+from api.models import GoalGeo, Health, MissionIn, MissionOut, VehicleOut
+from api.settings import Settings
+from gcs.geo import geodetic_to_enu
+from gcs.geofence import GeofenceError
+from gcs.history import LIVE, MissionRow
+from gcs.mission import MissionError
+from gcs.service import ConflictError, MissionRequest, NotFoundError, RequestError, SwarmService
+from swarm_core import (
+    Box,
+    Cylinder,
+    GainParams,
+    ObstacleParams,
+    ObstacleSet,
+    PotentialParams,
+    SaturationParams,
+    SensingParams,
+    Sphere,
+    SwarmCoreError,
+    SwarmParams,
+)
+
+_bearer = HTTPBearer(auto_error=False)
+_GROUPS = {
+    "potential": PotentialParams,
+    "obstacle": ObstacleParams,
+    "sensing": SensingParams,
+    "gains": GainParams,
+    "saturation": SaturationParams,
+}
+
+
+def create_app(service: SwarmService, settings: Settings, *, manage_service: bool = True):
+    """The FastAPI app; with ``manage_service`` its lifespan starts and stops the service."""
+
+    @asynccontextmanager
+    async def lifespan(_app: FastAPI):
+        if manage_service:
+            await asyncio.to_thread(service.start)
+        try:
+            yield
+        finally:
+            if manage_service:
+                await asyncio.to_thread(service.stop)
+
+    app = FastAPI(
+        title="swarm-gcs",
+        description="Fly quadrotor swarms A to B with the paper's potential laws.",
+        version="0.1.0",
+        lifespan=lifespan,
+    )
+
+    def authorized(
+        creds: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
+    ) -> None:
+        if settings.token is None:
+            return
+        if creds is None or not secrets.compare_digest(
+            creds.credentials.encode(), settings.token.encode()
+        ):
+            raise HTTPException(
+                status.HTTP_401_UNAUTHORIZED,
+                "a valid bearer token is required",
+                headers={"WWW-Authenticate": "Bearer"},
+            )
+
+    auth = [Depends(authorized)]
+
+    @app.exception_handler(ConflictError)
+    async def _conflict(_r: Request, e: ConflictError):
+        return JSONResponse({"detail": str(e)}, status_code=409)
+
+    @app.exception_handler(NotFoundError)
+    async def _not_found(_r: Request, e: NotFoundError):
+        return JSONResponse({"detail": str(e)}, status_code=404)
+
+    for error in (RequestError, GeofenceError, SwarmCoreError, MissionError):
+
+        @app.exception_handler(error)
+        async def _unprocessable(_r: Request, e: Exception):
+            return JSONResponse({"detail": str(e)}, status_code=422)
+
+    @app.get("/healthz", response_model=Health)
+    def healthz():
+        home = service.home
+        return {
+            "status": "ok",
+            "vehicles": len(service.vehicles()),
+            "home": None if home is None else dataclasses.asdict(home),
+        }
+
+    @app.get("/vehicles", response_model=list[VehicleOut], dependencies=auth)
+    def vehicles():
+        return service.vehicles()
+
+    @app.get("/vehicles/{sysid}", response_model=VehicleOut, dependencies=auth)
+    def vehicle(sysid: int):
+        return service.vehicle(sysid)
+
+    @app.post(
+        "/missions",
+        status_code=202,
+        response_model=MissionOut,
+        dependencies=auth,
+        responses={409: {"description": "vehicles held or none free"}},
+    )
+    def start_mission(body: MissionIn, response: Response):
+        row = service.submit(_request(service, body))
+        response.headers["Location"] = f"/missions/{row.id}"
+        return _out(row)
+
+    @app.get("/missions", response_model=list[MissionOut], dependencies=auth)
+    def missions(limit: Annotated[int, Query(ge=1, le=1000)] = 100):
+        return [_out(r) for r in service.missions(limit=limit)]
+
+    @app.get("/missions/{mission_id}", response_model=MissionOut, dependencies=auth)
+    def mission(mission_id: str):
+        return _out(service.mission(mission_id))
+
+    @app.post("/missions/{mission_id}/abort", response_model=MissionOut, dependencies=auth)
+    def abort(mission_id: str):
+        return _out(service.abort(mission_id))
+
+    @app.get(
+        "/missions/{mission_id}/log",
+        dependencies=auth,
+        response_class=FileResponse,
+        responses={200: {"content": {"application/octet-stream": {}}}, 409: {}},
+    )
+    def mission_log(mission_id: str):
+        row = service.mission(mission_id)
+        if row.state in LIVE:
+            raise ConflictError(f"mission {mission_id} is still {row.state}: its log is open")
+        path = Path(row.log_path)
+        if not path.is_file():
+            raise NotFoundError(f"mission {mission_id} has no log file")
+        return FileResponse(path, media_type="application/octet-stream", filename="run.mcap")
+
+    @app.get("/telemetry", response_class=EventSourceResponse, dependencies=auth)
+    async def telemetry(
+        rate_hz: Annotated[float, Query(gt=0, le=settings.max_sse_hz)] = 2.0,
+        count: Annotated[int | None, Query(ge=1, le=1_000_000)] = None,
+    ) -> AsyncIterator[dict]:
+        """Fleet snapshots at ``rate_hz`` (server-sent events; ``count`` ends the stream)."""
+        period = 1.0 / rate_hz
+        sent = 0
+        next_t = time.monotonic()
+        while count is None or sent < count:
+            yield {"t": time.time(), "vehicles": service.vehicles()}
+            sent += 1
+            next_t += period
+            await asyncio.sleep(max(0.0, next_t - time.monotonic()))
+
+    return app
+
+
+def _out(row: MissionRow) -> dict:
+    return {
+        "id": row.id,
+        "state": row.state,
+        "reason": row.reason,
+        "arrived": row.arrived,
+        "vehicles": row.vehicles,
+        "progress": row.progress,
+        "created_s": row.created_s,
+        "started_s": row.started_s,
+        "ended_s": row.ended_s,
+        "updated_s": row.updated_s,
+        "log": f"/missions/{row.id}/log",
+        "request": row.request,
+    }
+
+
+def _request(service: SwarmService, body: MissionIn) -> MissionRequest:
+    """The body as a MissionRequest in the mission frame; the laws' own checks run here."""
+    home = service.home
+    if home is None:
+        raise ConflictError("no vehicle has reported its home yet: the swarm has no frame")
+    g = body.goal
+    if isinstance(g, GoalGeo):
+        goal = geodetic_to_enu(g.lat, g.lon, home.alt_m + g.alt_m, home)
+    else:
+        goal = np.array([g.east_m, g.north_m, g.alt_m])
+    groups = {}
+    for name, cls in _GROUPS.items():
+        given = getattr(body.params, name)
+        try:
+            groups[name] = cls(**given.model_dump()) if given is not None else cls()
+        except (SwarmCoreError, ValueError, TypeError) as e:
+            raise RequestError(f"params.{name}: {e}") from e
+    shapes = []
+    for k, o in enumerate(body.obstacles):
+        try:
+            if o.shape == "sphere":
+                shapes.append(Sphere(np.array(o.centre_enu_m), o.radius_m))
+            elif o.shape == "cylinder":
+                shapes.append(Cylinder(tuple(o.centre_en_m), o.radius_m, o.z_min_m, o.z_max_m))
+            else:
+                shapes.append(Box(np.array(o.min_enu_m), np.array(o.max_enu_m)))
+        except (SwarmCoreError, ValueError) as e:
+            raise RequestError(f"obstacles[{k}]: {e}") from e
+    return MissionRequest(
+        goal_enu_m=goal,
+        params=SwarmParams(**groups),
+        obstacles=ObstacleSet(tuple(shapes)),
+        vehicles=None if body.vehicles is None else tuple(body.vehicles),
+        on_arrival=body.on_arrival,
+        altitude_m=body.altitude_m,
+        name=body.name,
+        record=body.model_dump(mode="json"),
+    )

@@ -1,0 +1,183 @@
+"""The API's request and response bodies (pydantic lives here, at the edge, and nowhere else).
+
+The swarm-parameter bodies are generated from swarm_core's own dataclasses,
+field for field, so the API can never drift from the laws: unknown fields
+are refused, NaN and infinities are refused, and the dataclasses' own
+checks (b > a, ranges > 0, ...) run when the request is turned into a
+mission, their messages naming the field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import typing
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, create_model
+
+from swarm_core import (
+    GainParams,
+    ObstacleParams,
+    PotentialParams,
+    SaturationParams,
+    SensingParams,
+)
+
+STRICT = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+def _model_of(cls: type, name: str) -> type[BaseModel]:
+    """A pydantic model with the dataclass's fields, types and defaults."""
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: (hints[f.name], f.default) for f in dataclasses.fields(cls)}
+    return create_model(name, __config__=STRICT, __doc__=cls.__doc__, **fields)
+
+
+PotentialIn = _model_of(PotentialParams, "PotentialIn")
+ObstacleParamsIn = _model_of(ObstacleParams, "ObstacleParamsIn")
+SensingIn = _model_of(SensingParams, "SensingIn")
+GainsIn = _model_of(GainParams, "GainsIn")
+SaturationIn = _model_of(SaturationParams, "SaturationIn")
+
+
+class ParamsIn(BaseModel):
+    """Swarm parameters by group, as in swarm_core.SwarmParams; an omitted group: defaults."""
+
+    model_config = STRICT
+    potential: PotentialIn | None = None
+    obstacle: ObstacleParamsIn | None = None
+    sensing: SensingIn | None = None
+    gains: GainsIn | None = None
+    saturation: SaturationIn | None = None
+
+
+class GoalLocal(BaseModel):
+    """Goal B relative to the swarm's home: metres north and east, altitude above home."""
+
+    model_config = STRICT
+    north_m: float
+    east_m: float
+    alt_m: float = Field(gt=0)
+
+
+class GoalGeo(BaseModel):
+    """Goal B as WGS84 latitude and longitude, altitude above the swarm's home."""
+
+    model_config = STRICT
+    lat: float = Field(ge=-90, le=90)
+    lon: float = Field(ge=-180, le=180)
+    alt_m: float = Field(gt=0)
+
+
+Vector3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+Vector2 = Annotated[list[float], Field(min_length=2, max_length=2)]
+
+
+class SphereIn(BaseModel):
+    """A sphere; ``radius_m`` 0 is the paper's point threat. Mission frame ENU from home, m."""
+
+    model_config = STRICT
+    shape: Literal["sphere"]
+    centre_enu_m: Vector3
+    radius_m: float = Field(default=0.0, ge=0)
+
+
+class CylinderIn(BaseModel):
+    """A vertical cylinder (a mast, a tree). Mission frame ENU from home, m."""
+
+    model_config = STRICT
+    shape: Literal["cylinder"]
+    centre_en_m: Vector2
+    radius_m: float = Field(gt=0)
+    z_min_m: float = 0.0
+    z_max_m: float = 100.0
+
+
+class BoxIn(BaseModel):
+    """An axis-aligned box by two opposite corners. Mission frame ENU from home, m."""
+
+    model_config = STRICT
+    shape: Literal["box"]
+    min_enu_m: Vector3
+    max_enu_m: Vector3
+
+
+ObstacleIn = Annotated[SphereIn | CylinderIn | BoxIn, Field(discriminator="shape")]
+
+
+class MissionIn(BaseModel):
+    """A mission A to B: the swarm flies from where it is to ``goal``."""
+
+    model_config = STRICT
+    goal: GoalLocal | GoalGeo
+    vehicles: list[Annotated[int, Field(ge=1, le=255)]] | None = Field(
+        default=None, min_length=1, description="sysids; default: every ready vehicle not in use"
+    )
+    params: ParamsIn = Field(default_factory=ParamsIn)
+    obstacles: list[ObstacleIn] = Field(default_factory=list, max_length=1000)
+    on_arrival: Literal["hold", "land", "rtl"] = "hold"
+    altitude_m: float = Field(default=10.0, gt=0, le=1000, description="take-off altitude, m")
+    name: str = Field(default="", max_length=200)
+
+
+class Progress(BaseModel):
+    t_s: float | None = None
+    distance_to_goal_m: float | None = None
+    formation_error_m: float | None = None
+    min_separation_m: float | None = None
+    vehicles: int | None = None
+
+
+class MissionOut(BaseModel):
+    id: str
+    state: Literal[
+        "pending",
+        "preparing",
+        "flying",
+        "arrived",
+        "aborting",
+        "landing",
+        "done",
+        "aborted",
+        "failed",
+        "interrupted",
+    ]
+    reason: str
+    arrived: bool
+    vehicles: list[int]
+    progress: Progress
+    created_s: float
+    started_s: float | None
+    ended_s: float | None
+    updated_s: float
+    log: str
+    """URL of the log (GET downloads the MCAP once the mission has ended)."""
+    request: dict
+
+
+class VehicleOut(BaseModel):
+    sysid: int
+    link: str
+    mode: str
+    armed: bool
+    ready: bool
+    lost: bool
+    position_enu_m: list[float] | None
+    """Mission frame (ENU from the swarm's home), m."""
+    lat_deg: float | None
+    lon_deg: float | None
+    alt_m: float | None
+    velocity_enu_mps: list[float] | None
+    battery_pct: int | None
+    link_quality: float
+    """Fraction of the vehicle's packets received (from sequence numbers)."""
+    last_heard_s: float
+    """Seconds since the vehicle was last heard."""
+    mission: str | None
+    """The live mission holding the vehicle, if any."""
+
+
+class Health(BaseModel):
+    status: Literal["ok"]
+    vehicles: int
+    home: dict | None
