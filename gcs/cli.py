@@ -26,8 +26,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="URL",
         help="udpin:HOST:PORT, one port for several vehicles; repeatable",
     )
-    g.add_argument("--count", type=int, required=True, help="vehicles to wait for")
-    g.add_argument("--scenario", required=True, help="goal, parameters, obstacles and home")
+    g.add_argument("--count", type=int, help="vehicles to wait for (one mission, no --api)")
+    g.add_argument("--scenario", help="goal, parameters, obstacles and home (no --api)")
     g.add_argument("--altitude", type=float, default=10.0, help="take-off altitude, m")
     g.add_argument("--swarm-id", default="swarm", help="Zenoh key chunk of this swarm")
     g.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT")
@@ -46,6 +46,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="fly only the first COUNT vehicles (default: vehicles found later join)",
     )
     _mesh_options(g)
+    service_options(g)
     g.set_defaults(handler=_gcs)
     p = sub.add_parser("log", help="review and recover MCAP logs of runs")
     verbs = p.add_subparsers(dest="verb", metavar="VERB", required=True)
@@ -70,6 +71,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     recover.add_argument("src", metavar="IN")
     recover.add_argument("dst", metavar="OUT")
     recover.set_defaults(handler=_recover)
+
+
+def service_options(p: argparse.ArgumentParser) -> None:
+    """``--api`` and what the REST service needs (shared with ``swarm up``)."""
+    a = p.add_argument_group("REST service (instead of one --scenario mission)")
+    a.add_argument("--api", metavar="HOST:PORT", help="serve the REST API (e.g. 127.0.0.1:8000)")
+    a.add_argument("--token-file", metavar="FILE", help="bearer token (else $SWARM_API_TOKEN)")
+    a.add_argument("--data-dir", default="runs", metavar="DIR", help="mission logs (default runs)")
+    a.add_argument("--db", metavar="FILE", help="mission history (default DIR/missions.sqlite3)")
+    a.add_argument(
+        "--home", metavar="LAT,LON,ALT", help="origin of the mission frame (default: first home)"
+    )
+    a.add_argument("--geofence-radius", type=float, default=500.0, metavar="M")
+    a.add_argument("--geofence-alt", type=float, default=120.0, metavar="M")
 
 
 def _mesh_options(p: argparse.ArgumentParser) -> None:
@@ -108,6 +123,7 @@ def _gcs(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from gcs import foxglove as fx
+    from gcs.errors import GcsError
     from gcs.mavlink.station import GroundStation
     from gcs.mesh import Mesh
     from gcs.mission import SwarmMission
@@ -116,6 +132,15 @@ def _gcs(args: argparse.Namespace) -> int:
     from scenarios import load_scenario
     from swarm_cli.signals import Stop
 
+    urls = args.vehicle + args.listen
+    if args.api:
+        if args.scenario or args.count:
+            raise GcsError("--api serves missions over REST: leave out --scenario and --count")
+        from api.serve import serve  # the CLI is the edge: it may wire the API in
+
+        return serve(args, urls)
+    if not (args.scenario and args.count):
+        raise GcsError("give --scenario and --count for one mission, or --api to serve")
     logging.basicConfig(
         level=logging.INFO, stream=sys.stderr, format="%(asctime)s %(name)s %(message)s"
     )

@@ -29,6 +29,15 @@ class Home:
         if not (isinstance(self.alt_m, int | float) and np.isfinite(self.alt_m)):
             raise GeoError(f"Home.alt_m must be a finite number, got {self.alt_m!r}")
 
+    @classmethod
+    def parse(cls, text: str) -> Home:
+        """``LAT,LON,ALT`` (degrees, degrees, metres); GeoError naming the text."""
+        try:
+            lat, lon, alt = (float(v) for v in text.split(","))
+        except ValueError:
+            raise GeoError(f"a home must be LAT,LON,ALT, got {text!r}") from None
+        return cls(lat, lon, alt)
+
 
 def enu_to_geodetic(pos_enu_m: np.ndarray, home: Home) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Latitude, longitude (degrees) and ellipsoid altitude (m) of ENU positions (..., 3)."""

@@ -18,9 +18,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sysid-start", type=int, default=1, help="sysid of vehicle 0")
     p.add_argument(
         "--home",
-        default="-35.363261,149.165230,584",
-        help="LAT,LON,ALT of the frame origin (default ArduPilot's SITL field); "
-        "write --home=-35.3,149.1,584 for a negative latitude",
+        default=None,
+        help="LAT,LON,ALT of the frame origin (default: the scenario's home, else ArduPilot's "
+        "SITL field); write --home=-35.3,149.1,584 for a negative latitude",
     )
     p.add_argument("--spacing-m", type=float, default=10.0, help="grid spacing (default 10)")
     p.add_argument("--scenario", help="spawn at a scenario's start positions (on the ground)")
@@ -77,10 +77,13 @@ def run(args: argparse.Namespace) -> int:
     )
     if args.count < 1:
         raise SitlError(f"--count must be >= 1, got {args.count}")
+    home = None if args.home is None else _parse_home(args.home)
     if args.scenario:
         from scenarios import load_scenario
 
-        spawn = load_scenario(args.scenario).state.pos_enu_m.copy()
+        scenario = load_scenario(args.scenario)
+        home = home or scenario.home
+        spawn = scenario.state.pos_enu_m.copy()
         spawn[:, 2] = 0.0
         if args.count not in (1, len(spawn)):
             raise SitlError(
@@ -93,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
         sysid_start=args.sysid_start,
         base_port=args.base_port,
         bind=args.bind,
-        home=_parse_home(args.home),
+        home=home or _parse_home("-35.363261,149.165230,584"),
         speedup=args.speedup,
         out=_parse_out(args.out),
         settle_s=args.settle_s,

@@ -19,6 +19,8 @@ COMMAND_MODULES = (
     "gcs.cli",
     "gcs.agent_cli",
     "sitl_quad.cli",
+    "swarm_cli.up",
+    "swarm_cli.mission",
 )
 
 

@@ -1,0 +1,144 @@
+"""``swarm mission start|status|abort|list|log``: the REST API from a shell (httpx).
+
+The API's address comes from ``--api URL`` or $SWARM_API_URL (default
+http://127.0.0.1:8000), the token from $SWARM_API_TOKEN or ``--token-file``.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("mission", help="start, watch and abort missions over the REST API")
+    p.add_argument("--api", metavar="URL", help="the API (default $SWARM_API_URL or :8000)")
+    p.add_argument("--token-file", metavar="FILE", help="bearer token (else $SWARM_API_TOKEN)")
+    verbs = p.add_subparsers(dest="verb", metavar="VERB", required=True)
+    start = verbs.add_parser("start", help="launch a mission A to B")
+    start.add_argument("--scenario", default="case2", help="parameters and obstacles (case2)")
+    start.add_argument("--north", type=float, metavar="M", help="goal north of home, m")
+    start.add_argument("--east", type=float, metavar="M", help="goal east of home, m")
+    start.add_argument("--alt", type=float, metavar="M", help="goal altitude above home, m")
+    start.add_argument("--vehicles", metavar="1,2,3", help="sysids (default: all ready)")
+    start.add_argument("--on-arrival", choices=("hold", "land", "rtl"), default="hold")
+    start.add_argument("--wait", action="store_true", help="follow it until it ends")
+    start.set_defaults(handler=_start)
+    status = verbs.add_parser("status", help="one mission's state and progress")
+    status.add_argument("id")
+    status.add_argument("--wait", action="store_true", help="follow it until it ends")
+    status.set_defaults(handler=_status)
+    abort = verbs.add_parser("abort", help="brake, hold, land")
+    abort.add_argument("id")
+    abort.set_defaults(handler=_abort)
+    listing = verbs.add_parser("list", help="the mission history, newest first")
+    listing.add_argument("--limit", type=int, default=20)
+    listing.set_defaults(handler=_list)
+    logs = verbs.add_parser("log", help="download a mission's MCAP")
+    logs.add_argument("id")
+    logs.add_argument("-o", "--out", required=True, metavar="FILE")
+    logs.set_defaults(handler=_log)
+
+
+def _client(args):
+    from pathlib import Path
+
+    from api.client import ApiClient, ApiError
+
+    token = None
+    if args.token_file:
+        try:
+            token = Path(args.token_file).read_text().strip()
+        except OSError as e:
+            raise ApiError(f"cannot read the token file {args.token_file}: {e.strerror}") from e
+    return ApiClient(args.api, token=token)
+
+
+ENDED = ("done", "aborted", "failed", "interrupted")
+
+
+def line(m: dict) -> str:
+    """One status line: state, distance to goal, formation error, minimum separation."""
+    p = m.get("progress") or {}
+
+    def fmt(key: str) -> str:
+        v = p.get(key)
+        return "-" if v is None else f"{v:.2f} m"
+
+    return (
+        f"{m['id']}  {m['state']:<11} to goal {fmt('distance_to_goal_m'):>9}  "
+        f"formation error {fmt('formation_error_m'):>8}  "
+        f"min separation {fmt('min_separation_m'):>8}"
+    )
+
+
+def follow(client, mission_id: str, *, timeout_s: float = 3600.0, out=None) -> dict:
+    """Poll a mission once a second (a live status line) until it ends; returns it."""
+    import sys
+    import time
+
+    out = out or sys.stderr
+    deadline = time.monotonic() + timeout_s
+    tty = out.isatty()
+    while True:
+        m = client.mission(mission_id)
+        text = line(m)
+        print(("\r" + text) if tty else text, end="" if tty else "\n", file=out, flush=True)
+        if m["state"] in ENDED or time.monotonic() > deadline:
+            if tty:
+                print(file=out)
+            return m
+        time.sleep(1.0)
+
+
+def _start(args) -> int:
+    from api.client import ApiError, mission_body
+    from scenarios import load_scenario
+
+    s = load_scenario(args.scenario)
+    goal = None
+    given = [args.north, args.east, args.alt]
+    if any(v is not None for v in given):
+        if any(v is None for v in given):
+            raise ApiError("give all of --north, --east and --alt (or none: the scenario's goal)")
+        goal = [args.east, args.north, args.alt]
+    vehicles = None
+    if args.vehicles:
+        try:
+            vehicles = [int(x) for x in args.vehicles.split(",")]
+        except ValueError:
+            raise ApiError(f"--vehicles must be sysids like 1,2,3, got {args.vehicles!r}") from None
+    with _client(args) as c:
+        m = c.start(mission_body(s, goal_enu_m=goal, vehicles=vehicles, on_arrival=args.on_arrival))
+        print(m["id"])
+        if args.wait:
+            m = follow(c, m["id"])
+            return 0 if m["state"] == "done" else 1
+    return 0
+
+
+def _status(args) -> int:
+    with _client(args) as c:
+        if args.wait:
+            m = follow(c, args.id)
+            return 0 if m["state"] == "done" else 1
+        print(line(c.mission(args.id)))
+    return 0
+
+
+def _abort(args) -> int:
+    with _client(args) as c:
+        print(line(c.abort(args.id)))
+    return 0
+
+
+def _list(args) -> int:
+    with _client(args) as c:
+        for m in c.missions(limit=args.limit):
+            print(line(m))
+    return 0
+
+
+def _log(args) -> int:
+    with _client(args) as c:
+        print(c.download_log(args.id, args.out))
+    return 0
