@@ -8,7 +8,6 @@ it collides with the fleet (vehicles held by another mission, none free),
 404 for an unknown mission or vehicle, 401 without the token.
 """
 
-from __future__ import annotations
 
 import asyncio
 import dataclasses
@@ -21,6 +20,7 @@ from typing import Annotated
 
 import numpy as np
 from fastapi import Depends, FastAPI, HTTPException, Query, Request, Response, status
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from fastapi.sse import EventSourceResponse
@@ -91,6 +91,16 @@ def create_app(service: SwarmService, settings: Settings, *, manage_service: boo
             )
 
     auth = [Depends(authorized)]
+
+    @app.exception_handler(RequestValidationError)
+    async def _invalid(_r: Request, e: RequestValidationError):
+        # FastAPI echoes each bad input back; a NaN or an infinity cannot be written as JSON
+        # (the default handler then fails with a 500), so name the field and the fault only.
+        detail = [
+            {"loc": list(err.get("loc", ())), "msg": err.get("msg", ""), "type": err.get("type")}
+            for err in e.errors()
+        ]
+        return JSONResponse({"detail": detail}, status_code=422)
 
     @app.exception_handler(ConflictError)
     async def _conflict(_r: Request, e: ConflictError):

@@ -64,7 +64,7 @@ def _agent(args: argparse.Namespace) -> int:
         mesh = stack.enter_context(
             Mesh(args.swarm_id, listen=args.zenoh_listen, connect=args.zenoh_connect)
         )
-        mesh.on_mission(records.put)
+        subscription = mesh.on_mission(records.put)
         gs.wait_for(
             lambda: any(v.sysid == args.sysid and v.home for v in gs.vehicles),
             timeout_s=args.timeout,
@@ -80,7 +80,10 @@ def _agent(args: argparse.Namespace) -> int:
                     record = records.get_nowait()
                 except queue.Empty:
                     return False
-                if record.get("state") not in ("preparing", "flying"):
+                if not isinstance(record, dict) or record.get("state") not in (
+                    "preparing",
+                    "flying",
+                ):
                     continue  # a finished mission, or one between states
                 try:
                     mission = SwarmMission.from_record(
@@ -97,6 +100,8 @@ def _agent(args: argparse.Namespace) -> int:
             return True
 
         gs.wait_for(next_mission, timeout_s=args.timeout, what="a mission on the mesh")
+        mesh.release(subscription)  # the mission follows the central part from here
+        gs.set_position_rate(1.0 / mission.period_s)
         log.info("agent %d: mission %s (%s)", args.sysid, mission.mission_id, mission.name)
         stop = Stop.install(mission.abort)
         try:

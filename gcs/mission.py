@@ -63,6 +63,8 @@ TERMINAL = ("done", "aborted", "failed")
 BATCH_WAIT_S = 0.001
 """Agents due are stepped together once the oldest position waited this long (or the pump ends):
 batching cuts the per-agent cost several times, this bounds what it adds to the latency."""
+STAMP_SLACK_S = 0.0015
+"""time_boot_ms is whole milliseconds: a step is due this much before a full period."""
 LATENCY_SAMPLES = 200_000
 """Control-loop latencies kept (the most recent), for the benchmark and /swarm/metrics."""
 
@@ -108,6 +110,7 @@ class Member:
     phase: str = "preparing"
     """preparing, ready (at altitude, waiting for the swarm), flying, lost, landing, done."""
     pending: PendingCommand | None = None
+    pending_step: str = ""
     steps_done: set[str] = field(default_factory=set)
     origin_enu_m: np.ndarray | None = None
     origin_of: Home | None = None
@@ -155,6 +158,7 @@ class SwarmMission:
         mission_id: str = "mission",
         name: str = "",
         central: bool = True,
+        keep_history: bool = True,
     ) -> None:
         if on_arrival not in ON_ARRIVAL:
             raise MissionError(
@@ -182,6 +186,8 @@ class SwarmMission:
         self.telemetry = telemetry
         """A SwarmTelemetry that records every supervision tick (optional)."""
         self.mission_id, self.name = mission_id, name
+        self.keep_history = keep_history
+        """Keep every tick's positions in the result (tests); a long-running service does not."""
         self.central = central
         """The central part publishes the mission; a standalone agent (False) follows it."""
         self.central_state: str | None = None
@@ -270,14 +276,18 @@ class SwarmMission:
         """
         from gcs.logfile import obstacles_from_records, params_from_record
 
+        if not isinstance(record, dict):
+            kind = type(record).__name__
+            raise MissionError(f"a mission record must be a JSON object, got {kind}")
         try:
             goal = Goal(**record["goal"])
             params = params_from_record(record["params"])
             obstacles = obstacles_from_records(record["obstacles"])
             home = Home(**record["home"])
             settings = {
-                k: record[k] for k in ("altitude_m", "rate_hz", "arrive_m", "hold_s", "on_arrival")
+                k: float(record[k]) for k in ("altitude_m", "rate_hz", "arrive_m", "hold_s")
             }
+            settings["on_arrival"] = str(record["on_arrival"])
             mission_id, name = str(record["mission_id"]), str(record.get("name", ""))
             if adjust_params is not None:
                 params = adjust_params(params)
@@ -303,6 +313,9 @@ class SwarmMission:
     # ------------------------------------------------------------ members
 
     def _add(self, v: VehicleRecord) -> Member:
+        if any(k[1] == v.sysid for k in self.members):
+            # Agents, the mesh and the log know a vehicle by its sysid: one per mission.
+            raise MissionError(f"sysid {v.sysid} is on two links; a mission needs unique sysids")
         endpoint = self.mesh.agent(v.sysid)
         member = Member(vehicle=v, agent=self.agents.add(v.sysid, endpoint), endpoint=endpoint)
         self.members[v.key] = member
@@ -326,13 +339,30 @@ class SwarmMission:
         if member is None:
             return
         t_v = self._advance_clock(rec)
-        if member.phase != "flying" or self.state != "flying":
-            return
-        if t_v - member.last_step_vehicle_s < 0.999 * self.period_s:
+        if t_v < member.last_step_vehicle_s:
+            member.last_step_vehicle_s = -math.inf  # the vehicle rebooted: its clock restarted
+        # Stamps are whole milliseconds: allow for their rounding, or 15 Hz would step at 7.5.
+        if t_v - member.last_step_vehicle_s < self.period_s - STAMP_SLACK_S:
             return
         member.last_step_vehicle_s = t_v
-        member.rx_perf_s = self.gs.rx_perf_s
-        self._due.append(member)
+        if member.phase == "flying" and self.state == "flying":
+            member.rx_perf_s = self.gs.rx_perf_s
+            self._due.append(member)
+        elif rec.armed and not rec.lost:
+            self._publish_only(member)
+
+    def _publish_only(self, m: Member) -> None:
+        """An airborne vehicle not being swarmed (climbing, holding, landing) is still on the
+        mesh, so the agents that are keep away from it."""
+        pos = m.pos_enu_m(self.home)
+        if pos is not None and self.state not in TERMINAL:
+            self.heard.set_own(m.vehicle.sysid, pos)
+            self.agents.publish(
+                [m.vehicle.sysid],
+                self._clock_s,
+                pos[None],
+                frames.ned_to_enu(m.vehicle.vel_ned_mps)[None],
+            )
 
     def _step_if_waiting(self) -> None:
         """Cut the batch when its oldest position has waited ``BATCH_WAIT_S`` (after a link)."""
@@ -391,8 +421,12 @@ class SwarmMission:
                     return
             except CommandError as e:
                 m.pending = None
-                self._member_failed(m, str(e))
-                return
+                climbing = v.armed and v.pos_ned_m is not None and -v.pos_ned_m[2] > 0.3
+                if not (m.pending_step == "takeoff" and climbing):
+                    self._member_failed(m, str(e))
+                    return
+                # A retried take-off whose first ACK was lost: "already flying" is success.
+                log.info("vehicle %s: take-off retry refused while climbing: ignored", v.key)
             m.pending = None
         if not v.ready or v.home is None or v.pos_ned_m is None:
             return
@@ -400,16 +434,29 @@ class SwarmMission:
         airborne = v.armed and altitude > 1.0
         if "mode" not in m.steps_done and v.mode != packets.GUIDED:
             m.steps_done.add("mode")
+            m.pending_step = "mode"
             m.pending = self.gs.set_mode(v, packets.GUIDED, wait=False)
         elif "arm" not in m.steps_done and not v.armed:
             m.steps_done.add("arm")
+            m.pending_step = "arm"
             m.pending = self.gs.arm(v, wait=False)
         elif "takeoff" not in m.steps_done and not airborne:
             m.steps_done.add("takeoff")
+            m.pending_step = "takeoff"
             m.pending = self.gs.takeoff(v, self.altitude_m, wait=False)
         elif altitude > self.altitude_m - 0.5 or (airborne and "takeoff" not in m.steps_done):
             m.phase = "ready"
             log.info("vehicle %s at %.1f m, ready", v.key, altitude)
+
+    def _initial_ready(self) -> bool:
+        """Every initial vehicle still heard is ready (the lost ones are not waited for), and
+        a follower also waits for the central part to fly."""
+        phases = [self.members[k].phase for k in self._initial]
+        present = [p for p in phases if p != "lost"]
+        ready = bool(present) and all(p == "ready" for p in present)
+        if not self.central:
+            ready = ready and self.central_state in ("flying", "arrived")
+        return ready
 
     def _member_failed(self, m: Member, reason: str) -> None:
         if self.state == "preparing" and m.vehicle.key in self._initial:
@@ -449,6 +496,7 @@ class SwarmMission:
         self._deadline = self.gs._clock() + timeout_s
         self._timeout_s = timeout_s
         self._next_tick = self._clock_s
+        self._next_wall_tick = self.gs._clock() + 1.0
 
     def poll(self) -> bool:
         """One pass of the mission after a pump; False once it has ended."""
@@ -466,12 +514,14 @@ class SwarmMission:
                 self._prepare(m)
             elif m.pending is not None and m.phase == "landing":
                 self._poll_quietly(m)
-        if self.state == "preparing" and all(
-            self.members[k].phase == "ready" for k in self._initial
-        ):
+        if self.state == "preparing" and self._initial_ready():
             self._set_state("flying")
-        if self._clock_s >= self._next_tick:
+        wall = self.gs._clock()
+        if self._clock_s >= self._next_tick or wall >= self._next_wall_tick:
+            # On the mission clock, and at least once a second of wall time: when no vehicle
+            # reports, the clock stops, but losses must still be noticed and the inbox drained.
             self._next_tick = max(self._next_tick + self.supervise_period_s, self._clock_s)
+            self._next_wall_tick = wall + 1.0
             self._supervise()
         return self.state not in TERMINAL
 
@@ -504,7 +554,7 @@ class SwarmMission:
 
     def _on_central(self, record: dict) -> None:
         """A follower hears the central part: an abort there is an abort here."""
-        if record.get("mission_id") != self.mission_id:
+        if not isinstance(record, dict) or record.get("mission_id") != self.mission_id:
             return
         self.central_state = record.get("state")
         if self.central_state in ("aborting", "aborted", "failed") and self._abort is None:
@@ -548,6 +598,7 @@ class SwarmMission:
             for v in self.gs.vehicles:
                 if (
                     v.key not in self.members
+                    and all(k[1] != v.sysid for k in self.members)
                     and not v.lost
                     and v.sysid not in self._elsewhere
                     and self.may_join(v)
@@ -567,6 +618,13 @@ class SwarmMission:
             for m in self._flying():
                 self.gs.send_velocity(m.vehicle, np.zeros(3))
         elif self.state == "landing":
+            for m in self.members.values():
+                v = m.vehicle
+                if m.phase != "landing" and v.armed and not v.lost:
+                    # Lost when the others were told to land, and back armed: land it too.
+                    log.warning("vehicle %s is back while landing: landing it", v.key)
+                    m.phase = "landing"
+                    m.pending = self._land_command(v)
             if all(not m.vehicle.armed or m.vehicle.lost for m in self.members.values()):
                 self._set_state("aborted" if self._abort is not None else "done")
 
@@ -579,11 +637,12 @@ class SwarmMission:
         pos = {m.vehicle.sysid: m.pos_enu_m(self.home) for m in flying}
         pos = {k: p for k, p in pos.items() if p is not None}
         result = self.result
-        result.t_s.append(t)
-        result.positions.append(pos)
-        result.heard.append(
-            {m.vehicle.sysid: m.agent.neighbours for m in flying if m.agent.command is not None}
-        )
+        if self.keep_history:
+            result.t_s.append(t)
+            result.positions.append(pos)
+            result.heard.append(
+                {m.vehicle.sysid: m.agent.neighbours for m in flying if m.agent.command is not None}
+            )
         if self.telemetry is not None:
             self._record(t, [m for m in flying if m.agent.command is not None])
         for hook in self.tick_hooks:
@@ -595,6 +654,11 @@ class SwarmMission:
         for sysid, (p, when) in self._remote.items():
             if sysid not in ours and t - when <= stale:
                 swarm[sysid] = p
+        if not self.central and self.central_state in ("arrived", "landing", "done"):
+            self.arrived = True  # the central part judged the swarm arrived: so are we
+            self._set_state("arrived")
+            self._on_arrived()
+            return
         if not swarm:
             self._arrived_since = None
             return
@@ -634,7 +698,7 @@ class SwarmMission:
                 m.phase = "done"
             self._set_state("done")
         else:
-            self._land_all("landing", rtl=self.on_arrival == "rtl")
+            self._land_all("landing")
 
     def _begin_abort(self) -> None:
         if self.state in TERMINAL or self.state == "aborting":
@@ -650,18 +714,19 @@ class SwarmMission:
             self.gs.send_velocity(m.vehicle, np.zeros(3))
         self._set_state("aborting")
 
-    def _land_all(self, state: str, *, rtl: bool = False) -> None:
+    def _land_all(self, state: str) -> None:
         for m in self.members.values():
             if m.vehicle.lost or not m.vehicle.armed:
                 m.phase = "done"
                 continue
             m.phase = "landing"
-            m.pending = (
-                self.gs.set_mode(m.vehicle, packets.RTL, wait=False)
-                if rtl
-                else self.gs.land(m.vehicle, wait=False)
-            )
+            m.pending = self._land_command(m.vehicle)
         self._set_state(state)
+
+    def _land_command(self, v: VehicleRecord) -> PendingCommand:
+        if self._abort is None and self.on_arrival == "rtl":
+            return self.gs.set_mode(v, packets.RTL, wait=False)
+        return self.gs.land(v, wait=False)
 
     def _record(self, t: float, live: list[Member]) -> None:
         """One tick into the telemetry: the agents' last commands stacked as one SwarmCommand."""

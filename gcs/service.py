@@ -285,7 +285,11 @@ class SwarmService:
 
     def _start(self, mission_id: str, req: MissionRequest, sysids: list[int]) -> None:
         by_sysid = {v.sysid: v for v in self.gs.vehicles}
-        vehicles = [by_sysid[s] for s in sysids if s in by_sysid]
+        vehicles = [by_sysid[s] for s in sysids if s in by_sysid and not by_sysid[s].lost]
+        if len(vehicles) != len(sysids):
+            gone = sorted(set(sysids) - {v.sysid for v in vehicles})
+            self._end(mission_id, "failed", f"vehicles {gone} were lost before the start")
+            return
         path = self.runs_dir / mission_id / "run.mcap"
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -307,7 +311,20 @@ class SwarmService:
             backend="mavlink",
             control_rate_hz=self.rate_hz,
         )
-        mission = SwarmMission(
+        try:
+            mission = self._mission(mission_id, req, vehicles, goal, telemetry)
+        except GcsError as e:
+            telemetry.finish(0.0, aborted=str(e))
+            recorder.close()
+            self._end(mission_id, "failed", str(e))
+            return
+        live = _Live(mission_id, mission, recorder, telemetry, {v.key for v in vehicles})
+        self._live[mission_id] = live
+        mission.start(timeout_s=self.mission_timeout_s)
+        self._poll(live)
+
+    def _mission(self, mission_id, req, vehicles, goal, telemetry) -> SwarmMission:
+        return SwarmMission(
             self.gs,
             self.mesh,
             vehicles,
@@ -321,11 +338,8 @@ class SwarmService:
             telemetry=telemetry,
             mission_id=mission_id,
             name=req.name,
+            keep_history=False,
         )
-        live = _Live(mission_id, mission, recorder, telemetry, {v.key for v in vehicles})
-        self._live[mission_id] = live
-        mission.start(timeout_s=self.mission_timeout_s)
-        self._poll(live)
 
     def _poll(self, live: _Live) -> None:
         m = live.mission

@@ -75,3 +75,73 @@ def test_a_bad_record_is_refused_naming_what_is_wrong(change, named):
     change(record)
     with pytest.raises(MissionError, match=named):
         SwarmMission.from_record(None, _Mesh(), [VehicleRecord(link="l", sysid=3)], record)
+
+
+@pytest.mark.parametrize("setting", ["altitude_m", "rate_hz", "hold_s"])
+def test_a_record_with_a_null_setting_is_refused_not_crashed_on(setting):
+    _, central = _central()
+    record = json.loads(json.dumps(central.record()))
+    record[setting] = None
+    with pytest.raises(MissionError):
+        SwarmMission.from_record(None, _Mesh(), [VehicleRecord(link="l", sysid=3)], record)
+    with pytest.raises(MissionError, match="JSON object"):
+        SwarmMission.from_record(None, _Mesh(), [], [record])
+
+
+class _Msg:
+    def __init__(self, t_ms):
+        self.t_ms = t_ms
+
+    def get_type(self):
+        return "LOCAL_POSITION_NED"
+
+
+class _Gs:
+    rx_perf_s = 0.0
+
+    def _clock(self):
+        return 0.0
+
+
+def _flying_member(rate_hz):
+    s = load_scenario("case2")
+    v = VehicleRecord(link="l", sysid=1)
+    m = SwarmMission(
+        _Gs(),
+        _Mesh(),
+        [v],
+        goal=s.goal,
+        params=s.params,
+        obstacles=s.obstacles,
+        mission_home=s.home,
+        altitude_m=10.0,
+        rate_hz=rate_hz,
+    )
+    m.state = "flying"
+    member = m.members[v.key]
+    member.phase = "flying"
+    return m, v
+
+
+@pytest.mark.parametrize("rate_hz", [10.0, 15.0, 20.0, 30.0])
+def test_agents_step_at_the_asked_rate_despite_whole_millisecond_stamps(rate_hz):
+    m, v = _flying_member(rate_hz)
+    period_ms = 1000.0 / rate_hz
+    steps = 0
+    for k in range(300):  # ArduPilot streams at whole-millisecond intervals
+        v.time_boot_ms = int(k * period_ms)
+        m._on_message(None, v, _Msg(v.time_boot_ms))
+        steps += len(m._due)
+        m._due.clear()
+    assert steps >= 299
+
+
+def test_a_rebooted_vehicle_is_stepped_again_at_once():
+    m, v = _flying_member(10.0)
+    v.time_boot_ms = 500_000
+    m._on_message(None, v, _Msg(500_000))
+    assert len(m._due) == 1
+    m._due.clear()
+    v.time_boot_ms = 1_000  # rebooted: its clock starts again
+    m._on_message(None, v, _Msg(1_000))
+    assert len(m._due) == 1

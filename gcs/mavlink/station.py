@@ -129,10 +129,17 @@ class GroundStation:
             log.warning("vehicle %s lost (silent %.1f s)", rec.key, self.fleet.lost_after_s)
 
     def _fold(self, link: Link, msg) -> None:
-        known = (link.name, msg.get_srcSystem()) in self.fleet.vehicles
+        before = self.fleet.vehicles.get((link.name, msg.get_srcSystem()))
+        was_lost = before is not None and before.lost
+        boot_ms = before.time_boot_ms if before is not None else 0
         rec = self.fleet.on_message(link.name, msg, self._clock())
-        if rec is not None and not known:
+        if rec is not None and before is None:
             log.info("vehicle %s found", rec.key)
+            self._request_streams(link, rec)
+        elif rec is not None and (was_lost or rec.time_boot_ms < boot_ms):
+            # Back after a silence, or rebooted (its clock went back): an autopilot forgets
+            # SET_MESSAGE_INTERVAL across a reboot, so ask again.
+            log.info("vehicle %s back%s", rec.key, "" if was_lost else " (rebooted)")
             self._request_streams(link, rec)
         if msg.get_type() == "COMMAND_ACK" and rec is not None:
             self._acks[(link.name, rec.sysid, msg.command)] = msg.result
@@ -155,6 +162,17 @@ class GroundStation:
             ),
             rec.sysid,
         )
+
+    def set_position_rate(self, position_hz: float) -> None:
+        """Ask every vehicle for LOCAL_POSITION_NED at ``position_hz`` (the control rate)."""
+        if not (math.isfinite(position_hz) and 0 < position_hz <= 50):
+            raise LinkError(f"position_hz must be in (0, 50], got {position_hz}")
+        msg_id = mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED
+        self.streams_hz[msg_id] = position_hz
+        for rec in self.vehicles:
+            self.links[rec.link].send(
+                packets.set_message_interval(rec.sysid, msg_id, position_hz), rec.sysid
+            )
 
     def wait_for(
         self, predicate: Callable[[], bool], *, timeout_s: float, what: str = "condition"

@@ -1,0 +1,283 @@
+"""The REST API: through TestClient and through a real uvicorn server, on SITL vehicles."""
+
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from sitl_client import free_ports, start_host, stop
+
+from api.client import ApiClient, ApiError, mission_body
+from api.settings import SettingsError, load_settings
+from gcs.logfile import read_run
+from scenarios import load_scenario
+
+REPO = Path(__file__).resolve().parent.parent
+TOKEN = "t0ken-for-the-tests-0123456789"
+AUTH = {"Authorization": f"Bearer {TOKEN}"}
+
+
+def _free_tcp_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _until(probe, timeout_s: float, what: str, step_s: float = 0.2):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = probe()
+        if value:
+            return value
+        time.sleep(step_s)
+    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+
+
+def test_settings_refuse_what_they_must():
+    with pytest.raises(SettingsError, match="without a token"):
+        load_settings("0.0.0.0:8000", environ={})
+    with pytest.raises(SettingsError, match="16 characters"):
+        load_settings("127.0.0.1:8000", environ={"SWARM_API_TOKEN": "short"})
+    with pytest.raises(SettingsError, match="HOST:PORT"):
+        load_settings("8000", environ={})
+    with pytest.raises(SettingsError, match="0-65535"):
+        load_settings("127.0.0.1:70000", environ={})
+    ok = load_settings("[::1]:8001", environ={})
+    assert (ok.host, ok.port, ok.token) == ("::1", 8001, None)
+    assert load_settings("0.0.0.0:80", environ={"SWARM_API_TOKEN": TOKEN}).token == TOKEN
+
+
+@pytest.fixture(scope="module")
+def stack(tmp_path_factory):
+    """Three SITL vehicles (2x speed) and the service behind a TestClient."""
+    from fastapi.testclient import TestClient
+
+    from api.app import create_app
+    from api.settings import Settings
+    from gcs.geofence import Geofence
+    from gcs.history import MissionHistory
+    from gcs.service import SwarmService
+
+    data = tmp_path_factory.mktemp("api")
+    s = load_scenario("case2")
+    base = free_ports(3)
+    host = start_host(
+        *("--count", "3", "--base-port", str(base), "--settle-s", "1", "--speedup", "2"),
+        *("--scenario", "case2", "--duration", "300"),
+    )
+    try:
+        service = SwarmService(
+            [f"udpout:127.0.0.1:{base}-{base + 2}"],
+            history=MissionHistory(data / "missions.sqlite3"),
+            runs_dir=data,
+            zenoh_listen=[f"tcp/127.0.0.1:{_free_tcp_port()}"],
+            home=s.home,
+            geofence=Geofence(radius_m=400.0, max_alt_m=100.0),
+        )
+        app = create_app(service, Settings(token=TOKEN, data_dir=data))
+        with TestClient(app) as client:
+            _until(
+                lambda: (
+                    [
+                        v for v in client.get("/vehicles", headers=AUTH).json() if v["ready"]
+                    ].__len__()
+                    == 3
+                ),
+                60,
+                "three ready vehicles",
+            )
+            yield client, s, data
+    finally:
+        stop(host)
+
+
+def test_auth_is_required_everywhere_but_healthz(stack):
+    client, _, _ = stack
+    assert client.get("/healthz").status_code == 200
+    for method, path in [
+        ("GET", "/vehicles"),
+        ("GET", "/vehicles/1"),
+        ("GET", "/missions"),
+        ("POST", "/missions"),
+        ("GET", "/missions/x"),
+        ("POST", "/missions/x/abort"),
+        ("GET", "/missions/x/log"),
+        ("GET", "/telemetry"),
+    ]:
+        r = client.request(method, path)
+        assert r.status_code == 401, (method, path)
+        assert r.headers["www-authenticate"] == "Bearer"
+        r = client.request(method, path, headers={"Authorization": "Bearer wrong-token-xxxxxxxx"})
+        assert r.status_code == 401
+
+
+def test_vehicles_report_frame_and_geodetic_positions(stack):
+    client, s, _ = stack
+    vehicles = client.get("/vehicles", headers=AUTH).json()
+    assert sorted(v["sysid"] for v in vehicles) == [1, 2, 3]
+    one = client.get("/vehicles/1", headers=AUTH).json()
+    start = s.state.pos_enu_m[0]
+    assert math.dist(one["position_enu_m"][:2], start[:2]) < 0.5  # spawned where case2 says
+    assert abs(one["lat_deg"] - s.home.lat_deg) < 0.001
+    assert one["ready"]
+    assert one["link_quality"] > 0.9
+    r = client.get("/vehicles/99", headers=AUTH)
+    assert r.status_code == 404
+    assert "99" in r.json()["detail"]
+
+
+@pytest.mark.parametrize(
+    ("change", "status", "named"),
+    [
+        (lambda b: b["goal"].update(north_m=float("nan")), 422, "finite"),
+        (lambda b: b["goal"].update(east_m=float("inf")), 422, "finite"),
+        (lambda b: b["params"]["potential"].update(b=0.01), 422, "b"),
+        (lambda b: b["params"]["sensing"].update(comm_range_m=-5.0), 422, "comm_range_m"),
+        (lambda b: b["goal"].update(north_m=900.0), 422, "geofence"),
+        (lambda b: b.update(vehicles=[1, 7]), 422, "unknown vehicles"),
+        (lambda b: b.update(colour="red"), 422, "colour"),
+        (lambda b: b["params"]["gains"].update(k_maxx=1.0), 422, "k_maxx"),
+        (lambda b: b.update(on_arrival="crash"), 422, "on_arrival"),
+        (
+            lambda b: b["obstacles"].append(
+                {"shape": "sphere", "centre_enu_m": [0, 0, 10], "radius_m": -1}
+            ),
+            422,
+            "radius_m",
+        ),
+        (
+            lambda b: b["obstacles"].append(
+                {"shape": "box", "min_enu_m": [0, 0, 0], "max_enu_m": [-1, 5, 5]}
+            ),
+            422,
+            "obstacles[0]",
+        ),
+    ],
+)
+def test_bad_missions_are_refused_naming_what_is_wrong(stack, change, status, named):
+    client, s, _ = stack
+    body = mission_body(s)
+    change(body)
+    headers = {**AUTH, "Content-Type": "application/json"}
+    r = client.post("/missions", headers=headers, content=json.dumps(body))  # NaN stays NaN
+    assert r.status_code == status, r.text
+    assert named in r.text
+    assert all(m["state"] != "pending" for m in client.get("/missions", headers=AUTH).json())
+
+
+def test_a_mission_flies_to_arrival_conflicts_are_409_and_the_log_downloads(stack, tmp_path):
+    client, s, _ = stack
+    r = client.post("/missions", headers=AUTH, json=mission_body(s, on_arrival="hold"))
+    assert r.status_code == 202, r.text
+    mission = r.json()
+    assert r.headers["location"] == f"/missions/{mission['id']}"
+    assert mission["state"] == "pending"
+    again = client.post("/missions", headers=AUTH, json=mission_body(s, vehicles=[2]))
+    assert again.status_code == 409
+    assert "held by mission" in again.json()["detail"]
+    early = client.get(f"/missions/{mission['id']}/log", headers=AUTH)
+    assert early.status_code == 409  # still being written
+    events = []
+    with client.stream("GET", "/telemetry?rate_hz=5&count=3", headers=AUTH) as sse:
+        for text in sse.iter_lines():
+            if text.startswith("data:"):
+                events.append(json.loads(text[5:]))
+    assert len(events) == 3
+    assert {v["sysid"] for v in events[0]["vehicles"]} == {1, 2, 3}
+    assert client.get("/telemetry?rate_hz=1000", headers=AUTH).status_code == 422
+
+    def ended():
+        m = client.get(f"/missions/{mission['id']}", headers=AUTH).json()
+        return m if m["state"] in ("done", "aborted", "failed") else None
+
+    final = _until(ended, 150, "the mission's end", step_s=0.5)
+    assert final["state"] == "done", final
+    assert final["arrived"]
+    assert final["progress"]["distance_to_goal_m"] < 1.0
+    assert final["progress"]["min_separation_m"] > 0.5 * s.params.potential.delta_m
+    assert final["started_s"] <= final["ended_s"]
+    log = client.get(f"/missions/{mission['id']}/log", headers=AUTH)
+    assert log.status_code == 200
+    path = tmp_path / "run.mcap"
+    path.write_bytes(log.content)
+    run = read_run(path)
+    assert run.trajectory.ids.tolist() == [1, 2, 3]
+    assert run.topics["/mavlink/raw"].count > 500
+    assert any(text.startswith("mission finished") for _, _, text in run.events)
+    listed = client.get("/missions", headers=AUTH).json()
+    assert listed[0]["id"] == mission["id"]
+    assert client.get("/missions/nope", headers=AUTH).status_code == 404
+
+
+def test_a_real_server_survives_kill_9_with_its_history(tmp_path):
+    """uvicorn on an ephemeral port: fly to arrival, start another, kill -9, restart."""
+    base = free_ports(3)
+    host = start_host(
+        *("--count", "3", "--base-port", str(base), "--settle-s", "1", "--speedup", "2"),
+        *("--scenario", "case2", "--duration", "400"),
+    )
+    port = _free_tcp_port()
+    env = dict(os.environ, PYTHONPATH=str(REPO), SWARM_API_TOKEN=TOKEN)
+    command = [
+        *(sys.executable, "-m", "swarm_cli", "gcs", "--api", f"127.0.0.1:{port}"),
+        *("--vehicle", f"udpout:127.0.0.1:{base}-{base + 2}", "--data-dir", str(tmp_path)),
+        *("--zenoh-listen", f"tcp/127.0.0.1:{_free_tcp_port()}"),
+    ]
+    s = load_scenario("case2")
+    servers = []
+
+    def serve():
+        log = (tmp_path / f"gcs{len(servers)}.log").open("wb")
+        servers.append(subprocess.Popen(command, env=env, stdout=log, stderr=log))
+        log.close()
+        client = ApiClient(f"http://127.0.0.1:{port}", token=TOKEN)
+
+        def healthy():
+            try:
+                return client.health()
+            except ApiError:
+                return None
+
+        _until(healthy, 30, "the API")
+        return client
+
+    try:
+        client = serve()
+        _until(lambda: sum(v["ready"] for v in client.vehicles()) == 3, 60, "ready vehicles")
+        first = client.start(mission_body(s))
+        done = _until(
+            lambda: (m := client.mission(first["id"]))["state"] in ("done", "failed") and m,
+            150,
+            "the first mission",
+            step_s=0.5,
+        )
+        assert done["state"] == "done", done
+        goal = s.goal.position_enu_m + np.array([0.0, -60.0, 0.0])  # back south, 60 m
+        second = client.start(mission_body(s, goal_enu_m=goal))
+        _until(lambda: client.mission(second["id"])["state"] == "flying", 60, "flying")
+        servers[0].send_signal(signal.SIGKILL)
+        servers[0].wait(timeout=10)
+        client.close()
+        client = serve()
+        history = {m["id"]: m for m in client.missions()}
+        assert history[first["id"]]["state"] == "done"
+        assert history[first["id"]]["arrived"]
+        assert history[second["id"]]["state"] == "interrupted"
+        assert "flying" in history[second["id"]]["reason"]
+        # The interrupted mission's vehicles are free again for a new one.
+        _until(lambda: sum(v["ready"] for v in client.vehicles()) == 3, 60, "ready vehicles")
+        third = client.start(mission_body(s, goal_enu_m=goal))
+        assert third["vehicles"] == [1, 2, 3]
+        client.abort(third["id"])
+        client.close()
+    finally:
+        for p in servers:
+            stop(p)
+        stop(host)
