@@ -48,6 +48,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     _mesh_options(g)
     service_options(g)
     g.set_defaults(handler=_gcs)
+    ping = sub.add_parser(
+        "ping", help="wait for a vehicle's HEARTBEAT on a link (health checks, set-up)"
+    )
+    ping.add_argument("url", help="udpout:HOST:PORT (a range: every port must answer)")
+    ping.add_argument("--timeout", type=float, default=5.0, help="seconds (default 5)")
+    ping.set_defaults(handler=_ping)
     p = sub.add_parser("log", help="review and recover MCAP logs of runs")
     verbs = p.add_subparsers(dest="verb", metavar="VERB", required=True)
     info = verbs.add_parser("info", help="duration, vehicles, topics, outcome, key figures")
@@ -243,6 +249,27 @@ def _gcs(args: argparse.Namespace) -> int:
         + (f" ({result.reason})" if result.reason else "")
     )
     return 0 if result.state == "done" else 1
+
+
+def _ping(args: argparse.Namespace) -> int:
+    from gcs.mavlink.links import expand
+    from gcs.mavlink.station import GroundStation
+
+    links = expand(args.url)
+    with GroundStation(links) as gs:
+        try:
+            gs.wait_for(
+                lambda: len({v.link for v in gs.vehicles}) == len(links),
+                timeout_s=args.timeout,
+                what=f"a HEARTBEAT on each of {len(links)} link(s)",
+            )
+        except TimeoutError as e:
+            heard = sorted({v.link for v in gs.vehicles})
+            print(f"swarm ping: {e} (answered: {', '.join(heard) or 'none'})")
+            return 1
+        for v in sorted(gs.vehicles, key=lambda v: (v.link, v.sysid)):
+            print(f"{v.link} sysid {v.sysid}")
+    return 0
 
 
 def _fmt(value, unit: str = "", digits: int = 2) -> str:

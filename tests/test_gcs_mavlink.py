@@ -172,3 +172,34 @@ def test_a_killed_host_is_lost_within_three_seconds():
             assert gs._clock() - killed < 3.0 + 1.5  # 3 s of silence, a heartbeat period of slack
     finally:
         stop(proc)
+
+
+def test_swarm_ping_waits_for_every_link_and_says_which_did_not_answer():
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    base = free_ports(3)
+    host = start_host("--count", "2", "--base-port", str(base), "--settle-s", "1")
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parent.parent))
+
+    def ping(url, timeout="20"):
+        return subprocess.run(
+            [sys.executable, "-m", "swarm_cli", "ping", url, "--timeout", timeout],
+            capture_output=True,
+            text=True,
+            env=env,
+            timeout=60,
+        )
+
+    try:
+        ok = ping(f"udpout:127.0.0.1:{base}-{base + 1}")
+        bad = ping(f"udpout:127.0.0.1:{base}-{base + 2}", timeout="2")
+    finally:
+        stop(host)
+    assert ok.returncode == 0, ok.stdout + ok.stderr
+    assert f"udpout:127.0.0.1:{base + 1} sysid 2" in ok.stdout
+    assert bad.returncode == 1
+    assert "answered" in bad.stdout
+    assert f"{base + 2}" not in bad.stdout.split("answered:")[1]

@@ -1,0 +1,22 @@
+# swarm-gcs: one image for every service of docker-compose.yml (sitl, gcs, agents).
+FROM python:3.11-slim
+
+ENV PYTHONDONTWRITEBYTECODE=1 \
+    PYTHONUNBUFFERED=1 \
+    MAVLINK20=1
+
+WORKDIR /app
+COPY pyproject.toml README.md ./
+COPY swarm_core ./swarm_core
+COPY sitl_quad ./sitl_quad
+COPY gcs ./gcs
+COPY scenarios ./scenarios
+COPY swarm_cli ./swarm_cli
+COPY api ./api
+RUN pip install --no-cache-dir . \
+    && python -c "import sitl_quad._kernels"
+
+# The API (gcs service) and the vehicles' UDP ports (sitl service).
+EXPOSE 8000 14561-14563/udp
+ENTRYPOINT ["swarm"]
+CMD ["--help"]
