@@ -8,7 +8,6 @@ it collides with the fleet (vehicles held by another mission, none free),
 404 for an unknown mission or vehicle, 401 without the token.
 """
 
-
 import asyncio
 import dataclasses
 import secrets
@@ -25,7 +24,7 @@ from fastapi.responses import FileResponse, JSONResponse
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from fastapi.sse import EventSourceResponse
 
-from api.models import GoalGeo, Health, MissionIn, MissionOut, VehicleOut
+from api.models import ErrorOut, GoalGeo, Health, MissionIn, MissionOut, VehicleOut
 from api.settings import Settings
 from gcs.geo import geodetic_to_enu
 from gcs.geofence import GeofenceError
@@ -91,6 +90,9 @@ def create_app(service: SwarmService, settings: Settings, *, manage_service: boo
             )
 
     auth = [Depends(authorized)]
+    denied = {401: {"model": ErrorOut, "description": "no or wrong bearer token"}}
+    missing = {404: {"model": ErrorOut, "description": "no such mission or vehicle"}}
+    conflict = {409: {"model": ErrorOut, "description": "collides with the fleet's state"}}
 
     @app.exception_handler(RequestValidationError)
     async def _invalid(_r: Request, e: RequestValidationError):
@@ -114,7 +116,9 @@ def create_app(service: SwarmService, settings: Settings, *, manage_service: boo
 
         @app.exception_handler(error)
         async def _unprocessable(_r: Request, e: Exception):
-            return JSONResponse({"detail": str(e)}, status_code=422)
+            # The same shape as a field error, so a client reads every 422 one way.
+            detail = [{"loc": ["body"], "msg": str(e), "type": "value_error"}]
+            return JSONResponse({"detail": detail}, status_code=422)
 
     @app.get("/healthz", response_model=Health)
     def healthz():
@@ -125,11 +129,16 @@ def create_app(service: SwarmService, settings: Settings, *, manage_service: boo
             "home": None if home is None else dataclasses.asdict(home),
         }
 
-    @app.get("/vehicles", response_model=list[VehicleOut], dependencies=auth)
+    @app.get("/vehicles", response_model=list[VehicleOut], dependencies=auth, responses=denied)
     def vehicles():
         return service.vehicles()
 
-    @app.get("/vehicles/{sysid}", response_model=VehicleOut, dependencies=auth)
+    @app.get(
+        "/vehicles/{sysid}",
+        response_model=VehicleOut,
+        dependencies=auth,
+        responses={**denied, **missing},
+    )
     def vehicle(sysid: int):
         return service.vehicle(sysid)
 
@@ -138,22 +147,32 @@ def create_app(service: SwarmService, settings: Settings, *, manage_service: boo
         status_code=202,
         response_model=MissionOut,
         dependencies=auth,
-        responses={409: {"description": "vehicles held or none free"}},
+        responses={**denied, **conflict},
     )
     def start_mission(body: MissionIn, response: Response):
         row = service.submit(_request(service, body))
         response.headers["Location"] = f"/missions/{row.id}"
         return _out(row)
 
-    @app.get("/missions", response_model=list[MissionOut], dependencies=auth)
+    @app.get("/missions", response_model=list[MissionOut], dependencies=auth, responses=denied)
     def missions(limit: Annotated[int, Query(ge=1, le=1000)] = 100):
         return [_out(r) for r in service.missions(limit=limit)]
 
-    @app.get("/missions/{mission_id}", response_model=MissionOut, dependencies=auth)
+    @app.get(
+        "/missions/{mission_id}",
+        response_model=MissionOut,
+        dependencies=auth,
+        responses={**denied, **missing},
+    )
     def mission(mission_id: str):
         return _out(service.mission(mission_id))
 
-    @app.post("/missions/{mission_id}/abort", response_model=MissionOut, dependencies=auth)
+    @app.post(
+        "/missions/{mission_id}/abort",
+        response_model=MissionOut,
+        dependencies=auth,
+        responses={**denied, **missing},
+    )
     def abort(mission_id: str):
         return _out(service.abort(mission_id))
 
@@ -161,7 +180,12 @@ def create_app(service: SwarmService, settings: Settings, *, manage_service: boo
         "/missions/{mission_id}/log",
         dependencies=auth,
         response_class=FileResponse,
-        responses={200: {"content": {"application/octet-stream": {}}}, 409: {}},
+        responses={
+            200: {"content": {"application/octet-stream": {}}},
+            **denied,
+            **missing,
+            **conflict,
+        },
     )
     def mission_log(mission_id: str):
         row = service.mission(mission_id)
@@ -172,7 +196,7 @@ def create_app(service: SwarmService, settings: Settings, *, manage_service: boo
             raise NotFoundError(f"mission {mission_id} has no log file")
         return FileResponse(path, media_type="application/octet-stream", filename="run.mcap")
 
-    @app.get("/telemetry", response_class=EventSourceResponse, dependencies=auth)
+    @app.get("/telemetry", response_class=EventSourceResponse, dependencies=auth, responses=denied)
     async def telemetry(
         rate_hz: Annotated[float, Query(gt=0, le=settings.max_sse_hz)] = 2.0,
         count: Annotated[int | None, Query(ge=1, le=1_000_000)] = None,

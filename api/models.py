@@ -181,3 +181,9 @@ class Health(BaseModel):
     status: Literal["ok"]
     vehicles: int
     home: dict | None
+
+
+class ErrorOut(BaseModel):
+    """An error: what was wrong, in words."""
+
+    detail: str
