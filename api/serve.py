@@ -3,14 +3,35 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import signal
+
+import uvicorn
+
+
+class _Server(uvicorn.Server):
+    """uvicorn's server, but a SIGTERM or Ctrl-C only ends the serving.
+
+    uvicorn re-raises the signal it caught once it has shut down, which kills the
+    process before the caller's ``finally`` runs: the service would not finish
+    its logs and ``swarm up`` would leave its SITL child running.
+    """
+
+    @contextlib.contextmanager
+    def capture_signals(self):
+        handled = (signal.SIGINT, signal.SIGTERM)
+        previous = {sig: signal.signal(sig, self.handle_exit) for sig in handled}
+        try:
+            yield
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
 
 
 def serve(args: argparse.Namespace, urls: list[str], *, home=None, on_ready=None) -> int:
     """Run the REST service until SIGTERM or Ctrl-C (uvicorn's graceful shutdown)."""
     import logging
     import sys
-
-    import uvicorn
 
     from api.app import create_app
     from api.settings import load_settings
@@ -44,7 +65,7 @@ def serve(args: argparse.Namespace, urls: list[str], *, home=None, on_ready=None
         config = uvicorn.Config(
             app, host=settings.host, port=settings.port, log_level="warning", lifespan="on"
         )
-        server = uvicorn.Server(config)
+        server = _Server(config)
         print(
             f"swarm gcs: API on http://{settings.host}:{settings.port} (OpenAPI at /docs)",
             file=sys.stderr,

@@ -130,16 +130,19 @@ def live(args: argparse.Namespace) -> int:
     facts = info(log)
     sep = facts["min_separation"]
     print(f"  outcome            {facts['outcome']}")
-    print(f"  flight             {facts['duration_s']:.1f} s of mission time")
+    t = log.trajectory.t_s
+    if t.size:
+        print(f"  flight             {t[0]:.1f} s to {t[-1]:.1f} s of mission time")
     if facts["distance_to_goal_m"] is not None:
         print(f"  distance to goal   {facts['distance_to_goal_m']:.2f} m")
     if sep:
         delta = scenario.params.potential.delta_m
         print(f"  min separation     {sep['m']:.2f} m (delta {delta:.2f} m)")
     if facts["time_to_formation_s"] is not None:
-        print(f"  time to formation  {facts['time_to_formation_s']:.1f} s")
+        print(f"  in formation from  {facts['time_to_formation_s']:.1f} s")
     print(f"  log                {run_dir / 'run.mcap'}")
     if log.trajectory.t_s.size:
+        (run_dir / "figures").mkdir(exist_ok=True)
         paths = plot_run(
             log.trajectory,
             run_dir / "figures",

@@ -21,12 +21,12 @@ def _swarm(*args):
 def test_help_lists_subcommands():
     out = _swarm("--help")
     assert out.returncode == 0
-    for command in ("demo", "scenario"):
+    for command in ("demo", "scenario", "sitl", "gcs", "agent", "up", "mission", "log", "ping"):
         assert command in out.stdout
 
 
-def test_demo_prints_measured_and_predicted_distances():
-    out = _swarm("demo")
+def test_offline_demo_prints_measured_and_predicted_distances():
+    out = _swarm("demo", "--offline")
     assert out.returncode == 0, out.stderr
     assert "delta = sqrt(c ln(b/a)) = 9.3629 m" in out.stdout
     rows = [
@@ -60,7 +60,7 @@ def test_bad_scenario_file_is_a_clear_error(tmp_path):
 
 
 def test_unknown_scenario_name():
-    out = _swarm("demo", "--scenario", "case9")
+    out = _swarm("demo", "--offline", "--scenario", "case9")
     assert out.returncode == 2
     assert "case9" in out.stderr
 
