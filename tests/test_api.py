@@ -271,6 +271,17 @@ def test_a_real_server_survives_kill_9_with_its_history(tmp_path):
         assert history[first["id"]]["arrived"]
         assert history[second["id"]]["state"] == "interrupted"
         assert "flying" in history[second["id"]]["reason"]
+        # The shell client reads the same history.
+        cli = [sys.executable, "-m", "swarm_cli", "mission", "--api", f"http://127.0.0.1:{port}"]
+        listed = subprocess.run([*cli, "list"], capture_output=True, text=True, env=env, timeout=60)
+        assert listed.returncode == 0, listed.stderr
+        assert f"{first['id']}  done" in listed.stdout
+        assert f"{second['id']}  interrupted" in listed.stdout
+        missing = subprocess.run(
+            [*cli, "status", "nope"], capture_output=True, text=True, env=env, timeout=60
+        )
+        assert missing.returncode == 2
+        assert "404" in missing.stderr
         # The interrupted mission's vehicles are free again for a new one.
         _until(lambda: sum(v["ready"] for v in client.vehicles()) == 3, 60, "ready vehicles")
         third = client.start(mission_body(s, goal_enu_m=goal))
@@ -281,3 +292,43 @@ def test_a_real_server_survives_kill_9_with_its_history(tmp_path):
         for p in servers:
             stop(p)
         stop(host)
+
+
+def test_a_vehicle_leaving_the_geofence_aborts_its_mission_to_a_hold(tmp_path):
+    """The goal is inside a 155 m fence, 153 m out; a formation around it must reach outside."""
+    from gcs.geofence import Geofence
+    from gcs.history import MissionHistory
+    from gcs.service import MissionRequest, SwarmService
+
+    s = load_scenario("case2")
+    base = free_ports(3)
+    host = start_host(
+        *("--count", "3", "--base-port", str(base), "--settle-s", "1", "--speedup", "2"),
+        *("--scenario", "case2", "--duration", "300"),
+    )
+    try:
+        with SwarmService(
+            [f"udpout:127.0.0.1:{base}-{base + 2}"],
+            history=MissionHistory(tmp_path / "missions.sqlite3"),
+            runs_dir=tmp_path,
+            zenoh_listen=[f"tcp/127.0.0.1:{_free_tcp_port()}"],
+            home=s.home,
+            geofence=Geofence(radius_m=155.0, max_alt_m=50.0),
+        ) as service:
+            _until(lambda: sum(v["ready"] for v in service.vehicles()) == 3, 60, "ready")
+            row = service.submit(
+                MissionRequest(goal_enu_m=s.goal.position_enu_m, params=s.params, name="fence")
+            )
+            end = _until(
+                lambda: (m := service.mission(row.id)).state in ("done", "aborted", "failed") and m,
+                150,
+                "the mission's end",
+                step_s=0.5,
+            )
+            vehicles = service.vehicles()
+    finally:
+        stop(host)
+    assert end.state == "aborted", end
+    assert "left the geofence" in end.reason
+    assert all(v["armed"] for v in vehicles)  # held in the air, not landed
+    assert all(v["position_enu_m"][2] > 5.0 for v in vehicles)
