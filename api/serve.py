@@ -35,6 +35,7 @@ def serve(args: argparse.Namespace, urls: list[str], *, home=None, on_ready=None
 
     from api.app import create_app
     from api.settings import load_settings
+    from gcs.cli import signing_key_of
     from gcs.geo import Home
     from gcs.geofence import Geofence
     from gcs.history import MissionHistory
@@ -58,6 +59,7 @@ def serve(args: argparse.Namespace, urls: list[str], *, home=None, on_ready=None
         home=home,
         geofence=Geofence(radius_m=args.geofence_radius, max_alt_m=args.geofence_alt),
         rate_hz=args.rate,
+        signing_key=signing_key_of(args),
     )
     service.start()
     try:

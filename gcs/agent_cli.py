@@ -14,7 +14,7 @@ import argparse
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from gcs.cli import _mesh_options
+    from gcs.cli import _mesh_options, signing_option
 
     a = sub.add_parser(
         "agent",
@@ -33,6 +33,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--timeout", type=float, default=600.0, help="wall seconds for the whole mission"
     )
     _mesh_options(a)
+    signing_option(a)
     a.set_defaults(handler=_agent)
 
 
@@ -42,7 +43,7 @@ def _agent(args: argparse.Namespace) -> int:
     import queue
     import sys
 
-    from gcs.cli import link_model_of, params_of
+    from gcs.cli import link_model_of, params_of, signing_key_of
     from gcs.errors import LinkError
     from gcs.mavlink.station import GroundStation
     from gcs.mesh import Mesh
@@ -60,7 +61,13 @@ def _agent(args: argparse.Namespace) -> int:
     link_model = link_model_of(args)
     records: queue.SimpleQueue[dict] = queue.SimpleQueue()
     with contextlib.ExitStack() as stack:
-        gs = stack.enter_context(GroundStation(args.vehicle + args.listen, sysid=args.gcs_sysid))
+        gs = stack.enter_context(
+            GroundStation(
+                args.vehicle + args.listen,
+                sysid=args.gcs_sysid,
+                signing_key=signing_key_of(args),
+            )
+        )
         mesh = stack.enter_context(
             Mesh(args.swarm_id, listen=args.zenoh_listen, connect=args.zenoh_connect)
         )

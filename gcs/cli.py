@@ -47,12 +47,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     _mesh_options(g)
     service_options(g)
+    signing_option(g)
     g.set_defaults(handler=_gcs)
+    keys = sub.add_parser("keys", help="MAVLink 2 signing keys")
+    kv = keys.add_subparsers(dest="verb", metavar="VERB", required=True)
+    gen = kv.add_parser("generate", help="a new random fleet key in FILE (mode 0600)")
+    gen.add_argument("file")
+    gen.set_defaults(handler=_keys_generate)
     ping = sub.add_parser(
         "ping", help="wait for a vehicle's HEARTBEAT on a link (health checks, set-up)"
     )
     ping.add_argument("url", help="udpout:HOST:PORT (a range: every port must answer)")
     ping.add_argument("--timeout", type=float, default=5.0, help="seconds (default 5)")
+    ping.add_argument("--signing-key", metavar="FILE", help="the fleet key, if signing is on")
     ping.set_defaults(handler=_ping)
     p = sub.add_parser("log", help="review and recover MCAP logs of runs")
     verbs = p.add_subparsers(dest="verb", metavar="VERB", required=True)
@@ -91,6 +98,14 @@ def service_options(p: argparse.ArgumentParser) -> None:
     )
     a.add_argument("--geofence-radius", type=float, default=500.0, metavar="M")
     a.add_argument("--geofence-alt", type=float, default=120.0, metavar="M")
+
+
+def signing_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--signing-key",
+        metavar="FILE",
+        help="MAVLink 2 signing with the fleet key (swarm keys generate FILE)",
+    )
 
 
 def _mesh_options(p: argparse.ArgumentParser) -> None:
@@ -155,7 +170,11 @@ def _gcs(args: argparse.Namespace) -> int:
     link_model = link_model_of(args)
     zenoh_listen = args.zenoh_listen or ([] if args.zenoh_connect else ["tcp/127.0.0.1:7447"])
     with contextlib.ExitStack() as stack:
-        gs = stack.enter_context(GroundStation(args.vehicle + args.listen, position_hz=args.rate))
+        gs = stack.enter_context(
+            GroundStation(
+                args.vehicle + args.listen, position_hz=args.rate, signing_key=signing_key_of(args)
+            )
+        )
         mesh = stack.enter_context(
             Mesh(args.swarm_id, listen=zenoh_listen, connect=args.zenoh_connect)
         )
@@ -251,12 +270,26 @@ def _gcs(args: argparse.Namespace) -> int:
     return 0 if result.state == "done" else 1
 
 
+def signing_key_of(args: argparse.Namespace) -> bytes | None:
+    """The fleet key from ``--signing-key FILE`` (None: signing off)."""
+    from gcs.mavlink.signing import load_key
+
+    return None if getattr(args, "signing_key", None) is None else load_key(args.signing_key)
+
+
+def _keys_generate(args: argparse.Namespace) -> int:
+    from gcs.mavlink.signing import generate_key_file
+
+    print(generate_key_file(args.file))
+    return 0
+
+
 def _ping(args: argparse.Namespace) -> int:
     from gcs.mavlink.links import expand
     from gcs.mavlink.station import GroundStation
 
     links = expand(args.url)
-    with GroundStation(links) as gs:
+    with GroundStation(links, signing_key=signing_key_of(args)) as gs:
         try:
             gs.wait_for(
                 lambda: len({v.link for v in gs.vehicles}) == len(links),

@@ -105,6 +105,7 @@ class SwarmService:
         rate_hz: float = 10.0,
         mission_timeout_s: float = 900.0,
         gcs_sysid: int = 255,
+        signing_key: bytes | None = None,
     ) -> None:
         self.urls = list(urls)
         self.history = history
@@ -116,6 +117,7 @@ class SwarmService:
         self.rate_hz = rate_hz
         self.mission_timeout_s = mission_timeout_s
         self.gcs_sysid = gcs_sysid
+        self.signing_key = signing_key
         self._commands: queue.SimpleQueue[tuple] = queue.SimpleQueue()
         self._lock = threading.Lock()
         self._snapshot: list[dict] = []
@@ -232,7 +234,12 @@ class SwarmService:
 
     def _loop(self) -> None:
         try:
-            gs = GroundStation(self.urls, sysid=self.gcs_sysid, position_hz=self.rate_hz)
+            gs = GroundStation(
+                self.urls,
+                sysid=self.gcs_sysid,
+                position_hz=self.rate_hz,
+                signing_key=self.signing_key,
+            )
             gs.open()
             listen = self.zenoh_listen or ([] if self.zenoh_connect else ["tcp/127.0.0.1:7447"])
             mesh = Mesh(self.swarm_id, listen=listen, connect=self.zenoh_connect)

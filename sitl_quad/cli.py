@@ -29,6 +29,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--bind", default="127.0.0.1", help="address to bind (default loopback)")
     p.add_argument("--settle-s", type=float, default=3.0, help="seconds until ready to arm")
     p.add_argument("--duration", type=float, help="stop after this many wall seconds")
+    p.add_argument(
+        "--signing-key", metavar="FILE", help="sign packets, refuse unsigned ones (swarm keys)"
+    )
+    p.add_argument(
+        "--gcs-sysid",
+        action="append",
+        type=int,
+        metavar="SYSID",
+        help="obey only this ground-station sysid (repeatable; default 255)",
+    )
     p.set_defaults(handler=run)
 
 
@@ -51,6 +61,12 @@ def _parse_out(text: str | None):
 
         raise SitlError(f"--out must look like udp:HOST:PORT, got {text!r}")
     return host, int(port)
+
+
+def _load_key(path: str) -> bytes:
+    from gcs.mavlink.signing import load_key
+
+    return load_key(path)
 
 
 def _parse_home(text: str):
@@ -100,6 +116,8 @@ def run(args: argparse.Namespace) -> int:
         speedup=args.speedup,
         out=_parse_out(args.out),
         settle_s=args.settle_s,
+        signing_key=None if args.signing_key is None else _load_key(args.signing_key),
+        gcs_sysids=tuple(args.gcs_sysid or (255,)),
     )
     stop = []
     signal.signal(signal.SIGTERM, lambda *_: stop.append("SIGTERM"))

@@ -13,7 +13,7 @@ import argparse
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from gcs.cli import _mesh_options, service_options
+    from gcs.cli import _mesh_options, service_options, signing_option
 
     p = sub.add_parser(
         "up",
@@ -24,6 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_up_options(p)
     _mesh_options(p)
     service_options(p)
+    signing_option(p)
     p.set_defaults(handler=run, api="127.0.0.1:8000")
 
 
@@ -49,6 +50,7 @@ def sitl_command(args: argparse.Namespace) -> list[str]:
         "sitl",
         *("--count", str(args.count), "--base-port", str(args.base_port)),
         *("--scenario", args.scenario, "--speedup", f"{args.speedup:g}"),
+        *(("--signing-key", args.signing_key) if getattr(args, "signing_key", None) else ()),
     ]
 
 

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from gcs.errors import LinkError
+from gcs.mavlink.signing import Verifier, sign_outgoing
 
 RCVBUF_BYTES = 4 << 20
 MAX_DATAGRAMS = 512
@@ -85,6 +86,8 @@ class Link:
     parsers: dict = field(default_factory=dict)
     bad_datagrams: int = 0
     sent: int = 0
+    verifier: object = None
+    """With signing on, the :class:`~gcs.mavlink.signing.Verifier` every datagram passes first."""
     on_send: object = None
     """Called as on_send(link, packet_bytes, msg, sysid) for every message sent (the tlog)."""
 
@@ -101,6 +104,10 @@ class Link:
                 break
             except OSError:  # ICMP port unreachable from a vehicle that went away
                 break
+            if self.verifier is not None:
+                data = self.verifier.filter(data)
+                if not data:
+                    continue
             parser = self.parsers.get(addr)
             if parser is None:
                 parser = self.parsers[addr] = new_parser()
@@ -138,8 +145,18 @@ class Link:
         self.sock.close()
 
 
-def open_link(url: str, *, sysid: int = 255, compid: int = mav.MAV_COMP_ID_MISSIONPLANNER) -> Link:
-    """Open one link from a connection string (no ranges: see :func:`expand`)."""
+def open_link(
+    url: str,
+    *,
+    sysid: int = 255,
+    compid: int = mav.MAV_COMP_ID_MISSIONPLANNER,
+    signing_key: bytes | None = None,
+) -> Link:
+    """Open one link from a connection string (no ranges: see :func:`expand`).
+
+    With ``signing_key``, every packet sent is signed and only validly signed
+    packets are received (see :mod:`gcs.mavlink.signing`).
+    """
     (url,) = expand(url)
     scheme, _, rest = url.partition(":")
     host, _, port = rest.rpartition(":")
@@ -157,4 +174,8 @@ def open_link(url: str, *, sysid: int = 255, compid: int = mav.MAV_COMP_ID_MISSI
     except OSError as e:
         raise LinkError(f"{url}: {e.strerror or e}") from e
     packer = mav.MAVLink(None, srcSystem=sysid, srcComponent=compid)
-    return Link(name=url, sock=sock, remote=remote, packer=packer)
+    verifier = None
+    if signing_key is not None:
+        sign_outgoing(packer, signing_key)
+        verifier = Verifier(signing_key)
+    return Link(name=url, sock=sock, remote=remote, packer=packer, verifier=verifier)

@@ -55,6 +55,7 @@ class GroundStation:
         heartbeat_hz: float = 1.0,
         lost_after_s: float = LOST_AFTER_S,
         position_hz: float = 10.0,
+        signing_key: bytes | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         if not urls:
@@ -65,6 +66,7 @@ class GroundStation:
         """Rates asked of each vehicle: positions at the control rate, as agents step on them."""
         self.urls = [u for url in urls for u in expand(url)]
         self.sysid = sysid
+        self.signing_key = signing_key
         self.fleet = FleetRegistry(lost_after_s)
         self.links: dict[str, Link] = {}
         self._clock = clock
@@ -83,7 +85,7 @@ class GroundStation:
         self._selector = selectors.DefaultSelector()
         try:
             for url in self.urls:
-                link = open_link(url, sysid=self.sysid)
+                link = open_link(url, sysid=self.sysid, signing_key=self.signing_key)
                 self.links[url] = link
                 self._selector.register(link, selectors.EVENT_READ, link)
         except LinkError:

@@ -31,6 +31,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from gcs.geo import Home, enu_to_geodetic
 from gcs.mavlink.links import new_parser, parse_datagram
+from gcs.mavlink.signing import Verifier, sign_outgoing
 from sitl_quad import _kernels as k
 from sitl_quad.errors import SitlError
 from sitl_quad.mavlink.vehicle import SimVehicle, VehicleView
@@ -86,6 +87,10 @@ class HostCounters:
     """Datagrams or frames that did not parse (garbage, truncated, bad CRC, unknown id)."""
     ticks: int = 0
     per_vehicle_bad: dict = field(default_factory=dict)
+    rejected_signing: int = 0
+    """Frames refused by signing: unsigned, wrongly signed, replayed."""
+    rejected_foreign: int = 0
+    """Messages from a sysid that is not a configured ground station (HEARTBEATs excepted)."""
 
 
 class SitlHost:
@@ -106,6 +111,8 @@ class SitlHost:
         physics_rate_hz: float = 400.0,
         airframe: Airframe | None = None,
         gains: StabilizerGains | None = None,
+        signing_key: bytes | None = None,
+        gcs_sysids: tuple[int, ...] | None = (255,),
     ) -> None:
         spawn = np.atleast_2d(np.asarray(spawn_enu_m, dtype=float))
         n = spawn.shape[0]
@@ -145,6 +152,11 @@ class SitlHost:
         self.steps_per_tick = max(1, round(physics_rate_hz / logic_rate_hz))
         self.tick_s = self.steps_per_tick * self.fleet.dt_s
         self.counters = HostCounters()
+        self.signing_key = signing_key
+        """With a key: every packet is signed, and unsigned or wrongly signed ones are refused."""
+        self.gcs_sysids = None if gcs_sysids is None else frozenset(gcs_sysids)
+        """Only these sysids are obeyed (anything but a HEARTBEAT from others is dropped)."""
+        self._verifiers: list = []
         self._selector: selectors.BaseSelector | None = None
         self._socks: list[socket.socket] = []
         self._senders: list[_Sender] = []
@@ -171,6 +183,9 @@ class SitlHost:
                 link = mav.MAVLink(
                     sender, srcSystem=v.sysid, srcComponent=mav.MAV_COMP_ID_AUTOPILOT1
                 )
+                if self.signing_key is not None:
+                    sign_outgoing(link, self.signing_key)
+                    self._verifiers.append(Verifier(self.signing_key))
                 self._links.append(link)
                 self._parsers.append(new_parser())
                 self._selector.register(sock, selectors.EVENT_READ, i)
@@ -336,12 +351,31 @@ class SitlHost:
             except OSError:
                 return  # e.g. ICMP port unreachable reported on a UDP socket
             self.counters.datagrams += 1
+            if self._verifiers:
+                before = self._verifiers[i].counters.rejected
+                data = self._verifiers[i].filter(data)
+                rejected = self._verifiers[i].counters.rejected - before
+                self.counters.rejected_signing += rejected
+                self.vehicles[i].counters.rx_errors += rejected
+                if not data:
+                    continue
             good, bad = parse_datagram(self._parsers[i], data)
             if bad:
                 self._count_bad(i)
+            if self.gcs_sysids is not None:
+                foreign = [
+                    m
+                    for m in good
+                    if m.get_srcSystem() not in self.gcs_sysids and m.get_type() != "HEARTBEAT"
+                ]
+                if foreign:
+                    self.counters.rejected_foreign += len(foreign)
+                    self.vehicles[i].counters.rx_errors += len(foreign)
+                    good = [m for m in good if m not in foreign]
             if not good:
                 continue
-            self._senders[i].peer = addr
+            if self.gcs_sysids is None or any(m.get_srcSystem() in self.gcs_sysids for m in good):
+                self._senders[i].peer = addr  # replies go to the ground station, nobody else
             view = self._one_view(i)
             link = self._links[i]
             for m in good:
