@@ -84,6 +84,8 @@ def wait(conn, kind, cond=lambda m: True, timeout_s: float = 20.0, poke=None):
     while time.monotonic() < deadline:
         if poke:
             poke()
+        if time.monotonic() - getattr(conn, "last_hello_s", 0.0) > 1.0:
+            hello(conn)  # a ground station's 1 Hz HEARTBEAT (the vehicle's GCS failsafe needs it)
         msg = conn.recv_match(type=kind, blocking=True, timeout=0.2)
         if msg is not None and cond(msg):
             return msg
@@ -95,3 +97,4 @@ def hello(conn) -> None:
     conn.mav.heartbeat_send(
         mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
     )
+    conn.last_hello_s = time.monotonic()

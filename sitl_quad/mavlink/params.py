@@ -46,6 +46,8 @@ _RANGES = {
     "ARMING_CHECK": (0, 1 << 20),
     "SIM_SETTLE_S": (0.0, 600.0),
     "SYSID_MYGCS": (1, 255),
+    "FS_GCS_ENABLE": (0, 7),
+    "FS_GCS_TIMEOUT": (2.0, 120.0),
 }
 
 
@@ -66,6 +68,10 @@ class ParamTable:
         self._add("WPNAV_SPEED_UP", 250, INT)  # cm/s
         self._add("RTL_ALT", 1500, INT)  # cm
         self._add("DISARM_DELAY", 10, INT)  # s
+        # GCS failsafe: 0 off, 1 RTL, 5 LAND (ArduCopter's numbers); ArduCopter's default
+        # timeout is 5 s, ours 10 s as our operators asked.
+        self._add("FS_GCS_ENABLE", 5, INT)
+        self._add("FS_GCS_TIMEOUT", 10.0, REAL)  # s
         self._add("ARMING_CHECK", 1, INT)  # all pre-arm checks on (ArduCopter's default)
         self._add("SIM_SETTLE_S", settle_s, REAL)
         for name, attr in GAIN_PARAMS.items():

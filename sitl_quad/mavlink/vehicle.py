@@ -31,6 +31,8 @@ HARD_LANDING_MPS = 3.0
 """Touching the ground faster than this is reported as a hard landing, m/s."""
 TAKEOFF_DONE_M = 0.5
 """Take-off is complete within this distance of its altitude, m."""
+BRAKED_MPS = 0.2
+"""After a GUIDED velocity timeout the vehicle brakes to below this speed, then holds there."""
 
 # Default stream intervals, s. ArduPilot's defaults on a GCS link are a few Hz;
 # these keep 1000 vehicles in one host affordable and are what QGC and MAVProxy show smoothly.
@@ -166,6 +168,9 @@ class SimVehicle:
         self._frame = mav.MAV_FRAME_LOCAL_NED
         self.gains_changed = False
         self.crashed = False
+        self.last_gcs_s: float | None = None
+        """Vehicle time of the last ground-station HEARTBEAT (None: never heard one)."""
+        self.gcs_failsafe = False
 
     # ---------------------------------------------------------------- helpers
 
@@ -207,6 +212,11 @@ class SimVehicle:
         if target is not None and target not in (0, self.sysid):
             self.counters.wrong_target += 1
             return []
+        if kind == "HEARTBEAT" and msg.type == mav.MAV_TYPE_GCS:
+            self.last_gcs_s = now_s
+            if self.gcs_failsafe:
+                self.gcs_failsafe = False  # the mode it chose stays, as on ArduCopter
+                return [self._text(mav.MAV_SEVERITY_INFO, "GCS Failsafe Cleared")]
         handler = _HANDLERS.get(kind)
         return handler(self, msg, now_s, view) if handler else []
 
@@ -520,13 +530,16 @@ class SimVehicle:
             )
         if not self.armed:
             return out
+        out += self._check_gcs_failsafe(now_s, view)
         if self._yaw_rate_rps and self._yaw_rad is not None:
             self._yaw_rad = float(frames.wrap_pi(self._yaw_rad + self._yaw_rate_rps * dt_s))
         if self.mode == ap.GUIDED and self._target == "vel":
             if now_s - self._last_setpoint_s > self.params["GUID_TIMEOUT"]:
-                self._hold_enu_m = view.pos_enu_m.copy()  # brake and hover, still GUIDED
-                self._target = "hold"
+                self._target = "brake"  # stop where it is, then hover there, still GUIDED
                 self._yaw_rate_rps = 0.0
+        if self._target == "brake" and np.linalg.norm(view.vel_enu_mps) < BRAKED_MPS:
+            self._hold_enu_m = view.pos_enu_m.copy()
+            self._target = "hold"
         if (
             self._takeoff_alt_m is not None
             and abs(view.pos_enu_m[2] - self._hold_enu_m[2]) < TAKEOFF_DONE_M
@@ -553,6 +566,27 @@ class SimVehicle:
             self._disarm()
             out.append(self._text(mav.MAV_SEVERITY_INFO, "Disarming motors (auto)"))
         return out
+
+    def _check_gcs_failsafe(self, now_s: float, view: VehicleView) -> list:
+        """Ground station silent for FS_GCS_TIMEOUT while flying: LAND (5) or RTL (1).
+
+        As ArduCopter: only once a ground station has been heard, only in the air,
+        and the GUIDED velocity timeout has already stopped the vehicle by then.
+        """
+        action = int(self.params["FS_GCS_ENABLE"])
+        if (
+            action == 0
+            or self.gcs_failsafe
+            or self.last_gcs_s is None
+            or not self.in_air
+            or now_s - self.last_gcs_s <= self.params["FS_GCS_TIMEOUT"]
+            or self.mode == ap.LAND
+        ):
+            return []
+        self.gcs_failsafe = True
+        mode, name = (ap.RTL, "RTL") if action == 1 else (ap.LAND, "Land")
+        self._set_mode(mode, view)
+        return [self._text(mav.MAV_SEVERITY_CRITICAL, f"GCS Failsafe: {name}")]
 
     def _rtl(self, view: VehicleView) -> list:
         rtl_alt = self.spawn_enu_m[2] + self.params["RTL_ALT"] / 100.0
@@ -583,12 +617,14 @@ class SimVehicle:
             return Setpoint("vel", vel_enu_mps=v, yaw_rad=yaw)
         if self.mode == ap.GUIDED and self._target == "vel":
             return Setpoint("vel", vel_enu_mps=self._vel_enu_mps.copy(), yaw_rad=yaw)
+        if self._target == "brake":
+            return Setpoint("vel", vel_enu_mps=np.zeros(3), yaw_rad=yaw)
         return Setpoint("hold", pos_enu_m=self._hold_enu_m.copy(), yaw_rad=yaw)
 
     # ---------------------------------------------------------------- telemetry
 
     def heartbeat(self, now_s: float):
-        if self.crashed:
+        if self.crashed or self.gcs_failsafe:
             status = mav.MAV_STATE_CRITICAL
         elif not self.armed:
             status = mav.MAV_STATE_STANDBY
