@@ -209,6 +209,9 @@ class SwarmMission:
         """Latest state of every agent heard, not range-limited: the mission's own judgement."""
         self._abort: str | None = None
         self._abort_land = True
+        self.separation_alarms = 0
+        """Times two vehicles came closer than half of delta (the telemetry logs each)."""
+        self._too_close = False
         self.progress: dict = {}
         """Distance to goal, formation error and minimum separation at the last tick (m)."""
         self._arrived_since: float | None = None
@@ -680,6 +683,11 @@ class SwarmMission:
             "min_separation_m": float(d_all.min()) if d_all.size else None,
             "vehicles": len(alive),
         }
+        sep = self.progress["min_separation_m"]
+        if sep is not None and sep < 0.5 * delta and not self._too_close:
+            log.error("mission %s: two vehicles %.2f m apart (< delta / 2)", self.mission_id, sep)
+            self.separation_alarms += 1
+        self._too_close = sep is not None and sep < 0.55 * delta
         ok = distance < self.arrive_m and err < 0.05 * delta
         if not ok:
             self._arrived_since = None

@@ -40,6 +40,8 @@ PAIR_LIMIT = 32
 """Above this many vehicles, per-pair J_ij is left out of /swarm/metrics (N^2 numbers a tick)."""
 ARRIVAL_M = 1.0
 """The centre within this distance of the goal counts as arrived, m."""
+SAFETY_FRACTION = 0.5
+"""Default safety distance as a fraction of delta: two vehicles closer raise the alarm."""
 
 _SHAPE_NAMES = {Sphere: "sphere", Cylinder: "cylinder", Box: "box"}
 
@@ -83,6 +85,7 @@ class SwarmTelemetry:
         backend: str = "",
         control_rate_hz: float = 20.0,
         view_rate_hz: float = 5.0,
+        safety_m: float | None = None,
     ) -> None:
         self._rec = recorder
         self.ids = np.asarray(ids).astype(int)
@@ -96,6 +99,11 @@ class SwarmTelemetry:
         self._heard_before: dict[int, bool] | None = None
         self._present = set(self.ids.tolist())
         self._arrived = False
+        self.safety_m = SAFETY_FRACTION * params.potential.delta_m if safety_m is None else safety_m
+        """Two vehicles closer than this raise a separation alarm in /events, m."""
+        self._too_close = False
+        self.alarms = 0
+        """Separation alarms raised so far (one per episode, not per tick)."""
         mission = {
             "timestamp": fx.stamp(self.start_ns),
             "name": name,
@@ -258,6 +266,7 @@ class SwarmTelemetry:
                 j = np.where(d_all <= comm, j, pot.out_of_range_potential)
             message["pair_potential"] = j
         self._rec.write(TOPIC_METRICS, "swarm.Metrics", t_ns, message)
+        self._separation_alarm(t_s, ids, pos, sep)
         if message["distance_to_goal_m"] < ARRIVAL_M and not self._arrived:
             self._arrived = True
             self.event(
@@ -266,6 +275,25 @@ class SwarmTelemetry:
                 f"arrived: centre {message['distance_to_goal_m']:.2f} m from the goal",
             )
         return links
+
+    def _separation_alarm(self, t_s: float, ids: np.ndarray, pos: np.ndarray, sep: float) -> None:
+        """An ERROR event when two vehicles come closer than ``safety_m``, once per episode
+        (it re-arms when they are 10% beyond it again), naming the pair and the distance."""
+        if not self._too_close and sep < self.safety_m:
+            d = np.linalg.norm(pos[:, None] - pos[None], axis=2)
+            np.fill_diagonal(d, np.inf)
+            i, j = np.unravel_index(np.argmin(d), d.shape)
+            self._too_close = True
+            self.alarms += 1
+            self.event(
+                t_s,
+                fx.LOG_ERROR,
+                f"separation alarm: vehicles {ids[min(i, j)]} and {ids[max(i, j)]} are "
+                f"{sep:.2f} m apart, closer than the safety distance {self.safety_m:.2f} m",
+            )
+        elif self._too_close and sep > 1.1 * self.safety_m:
+            self._too_close = False
+            self.event(t_s, fx.LOG_INFO, f"separation back above {self.safety_m:.2f} m")
 
     def _events(self, t_s: float, ids: np.ndarray, command: SwarmCommand) -> None:
         heard = {int(k): int(c) for k, c in zip(ids, command.n_neighbours, strict=True)}

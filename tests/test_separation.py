@@ -1,0 +1,57 @@
+"""The minimum-separation alarm: it fires on a deliberately bad parameter set, and only then."""
+
+import dataclasses
+import time
+
+from gcs.logfile import read_run
+from gcs.recorder import Recorder
+from gcs.telemetry import SwarmTelemetry
+from scenarios import load_scenario
+from scenarios.runner import run_scenario
+from swarm_core import PotentialParams
+
+
+def _fly(tmp_path, params, safety_m=None):
+    s = load_scenario("case2")
+    path = tmp_path / "run.mcap"
+    with Recorder.create(path) as rec:
+        tel = SwarmTelemetry(
+            rec,
+            ids=s.state.ids,
+            params=params,
+            goal=s.goal,
+            obstacles=s.obstacles,
+            home=s.home,
+            start_ns=time.time_ns(),
+            safety_m=safety_m,
+        )
+        run_scenario(
+            s,
+            backend="point-mass",
+            params=params,
+            duration_s=60.0,
+            observer=lambda t, pos, vel, quat, cmd: tel.tick(t, pos, vel, quat, cmd),
+        )
+        tel.finish(60.0)
+    return tel, read_run(path)
+
+
+def test_a_bad_parameter_set_raises_the_alarm_naming_the_pair(tmp_path):
+    s = load_scenario("case2")
+    # b barely above a: the equilibrium distance sqrt(c ln(b/a)) is 0.64 m, far too close
+    # for vehicles that keep 2 m between them.
+    weak = dataclasses.replace(s.params, potential=PotentialParams(a=0.03, b=0.0305, c=25.0))
+    assert weak.potential.delta_m < 1.0
+    tel, log = _fly(tmp_path, weak, safety_m=2.0)
+    alarms = [text for _, level, text in log.events if text.startswith("separation alarm")]
+    assert tel.alarms == len(alarms) >= 1
+    assert "closer than the safety distance 2.00 m" in alarms[0]
+    assert "vehicles" in alarms[0]
+
+
+def test_the_paper_parameters_never_raise_it(tmp_path):
+    s = load_scenario("case2")
+    tel, log = _fly(tmp_path, s.params)  # default: half of delta
+    assert tel.safety_m == 0.5 * s.params.potential.delta_m
+    assert tel.alarms == 0
+    assert not [t for _, _, t in log.events if t.startswith("separation alarm")]
