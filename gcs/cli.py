@@ -144,7 +144,7 @@ def _gcs(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from gcs import foxglove as fx
-    from gcs.errors import GcsError
+    from gcs.errors import GcsError, RecorderError
     from gcs.mavlink.station import GroundStation
     from gcs.mesh import Mesh
     from gcs.mission import SwarmMission
@@ -195,21 +195,29 @@ def _gcs(args: argparse.Namespace) -> int:
                 # Mission time once the mission exists (it follows vehicle time, like the
                 # telemetry, so a sped-up run has one timeline); wall time before that.
                 m = clock["mission"]
+                if clock.get("failed") or (m is not None and m.telemetry is None):
+                    return  # recording failed (reported once): the mission flies on
                 now = time.time_ns() if m is None else start_ns + round(m.clock_s * 1e9)
-                rec.write(
-                    TOPIC_MAVLINK_RAW,
-                    "swarm.MavlinkPacket",
-                    now,
-                    {
-                        "timestamp": fx.stamp(now),
-                        "direction": direction,
-                        "link": link.name,
-                        "sysid": int(sysid or 0),
-                        "msgid": msg.get_msgId(),
-                        "type": msg.get_type(),
-                        "packet_hex": packet.hex(),
-                    },
-                )
+                try:
+                    rec.write(
+                        TOPIC_MAVLINK_RAW,
+                        "swarm.MavlinkPacket",
+                        now,
+                        {
+                            "timestamp": fx.stamp(now),
+                            "direction": direction,
+                            "link": link.name,
+                            "sysid": int(sysid or 0),
+                            "msgid": msg.get_msgId(),
+                            "type": msg.get_type(),
+                            "packet_hex": packet.hex(),
+                        },
+                    )
+                except RecorderError as e:
+                    logging.getLogger("gcs").error("recording stopped: %s", e)
+                    clock["failed"] = True
+                    if m is not None:
+                        m.log_error, m.telemetry = str(e), None
 
             gs.on_message.append(
                 lambda link, r, msg: raw(
@@ -257,11 +265,13 @@ def _gcs(args: argparse.Namespace) -> int:
             result = mission.run(timeout_s=args.timeout)
         finally:
             stop.restore()
-        if telemetry is not None:
+        if telemetry is not None and mission.telemetry is not None:
             telemetry.finish(
                 mission.clock_s,
                 aborted=None if result.state == "done" else result.reason or result.state,
             )
+        if mission.log_error:
+            print(f"swarm gcs: the log is incomplete: {mission.log_error}", file=sys.stderr)
     print(
         f"mission {s.name}: {result.state}"
         + (" (arrived)" if result.arrived else "")

@@ -45,7 +45,7 @@ import numpy as np
 import orjson
 
 from gcs.agent import Agent, Agents
-from gcs.errors import CommandError, GcsError
+from gcs.errors import CommandError, GcsError, RecorderError
 from gcs.geo import Home, geodetic_to_enu
 from gcs.mavlink import packets
 from gcs.mavlink.fleet import VehicleRecord
@@ -209,6 +209,8 @@ class SwarmMission:
         """Latest state of every agent heard, not range-limited: the mission's own judgement."""
         self._abort: str | None = None
         self._abort_land = True
+        self.log_error = ""
+        """Why recording stopped mid-mission, if it did (the mission flies on)."""
         self.separation_alarms = 0
         """Times two vehicles came closer than half of delta (the telemetry logs each)."""
         self._too_close = False
@@ -749,11 +751,16 @@ class SwarmMission:
         )
         quat = np.zeros((len(live), 4))
         quat[:, 0] = 1.0  # attitude is not in the registry: identity, nose east
-        self.telemetry.tick(
-            t,
-            np.array([m.pos_enu_m(self.home) for m in live]),
-            np.array([frames.ned_to_enu(m.vehicle.vel_ned_mps) for m in live]),
-            quat,
-            stacked,
-            ids=[m.vehicle.sysid for m in live],
-        )
+        try:
+            self.telemetry.tick(
+                t,
+                np.array([m.pos_enu_m(self.home) for m in live]),
+                np.array([frames.ned_to_enu(m.vehicle.vel_ned_mps) for m in live]),
+                quat,
+                stacked,
+                ids=[m.vehicle.sysid for m in live],
+            )
+        except RecorderError as e:  # the disk, not the flight: fly on, say so once
+            log.error("mission %s: recording stopped: %s", self.mission_id, e)
+            self.log_error = str(e)
+            self.telemetry = None

@@ -15,6 +15,7 @@ constants below name them.
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -121,16 +122,26 @@ class Recorder:
             raise RecorderError("recorder is closed")
         channel_id = self._channel(topic, schema_name)
         data = orjson.dumps(message, option=_JSON_OPTIONS, default=_json_default)
-        self._writer.add_message(
-            channel_id=channel_id,
-            log_time=int(log_time_ns),
-            publish_time=int(log_time_ns),
-            data=data,
-            sequence=self._sequence,
-        )
+        with self._io("write"):
+            self._writer.add_message(
+                channel_id=channel_id,
+                log_time=int(log_time_ns),
+                publish_time=int(log_time_ns),
+                data=data,
+                sequence=self._sequence,
+            )
         self._sequence += 1
         self.messages_written += 1
         self.maybe_flush()
+
+    @contextlib.contextmanager
+    def _io(self, what: str):
+        """A failing disk (full, gone) becomes one RecorderError naming the file."""
+        try:
+            yield
+        except OSError as e:
+            name = getattr(self._stream, "name", "the log stream")
+            raise RecorderError(f"cannot {what} log file {name}: {e.strerror or e}") from e
 
     def maybe_flush(self) -> None:
         """Flush if the chunk in progress is older than ``flush_period_s``.
@@ -145,7 +156,8 @@ class Recorder:
     def flush(self) -> None:
         """Close the chunk in progress and push it to the file now."""
         if not self._closed:
-            self._writer.flush()
+            with self._io("flush"):
+                self._writer.flush()
             self._last_flush = self._clock()
 
     def close(self) -> None:
@@ -154,10 +166,12 @@ class Recorder:
             return
         self._closed = True
         try:
-            self._writer.finish()
+            with self._io("finish"):
+                self._writer.finish()
         finally:
             if self._owns:
-                self._stream.close()
+                with contextlib.suppress(OSError):  # the error above says what went wrong
+                    self._stream.close()
 
     def __enter__(self) -> Recorder:
         return self

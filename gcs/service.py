@@ -17,6 +17,7 @@ were interrupted by a dead service are told to hold when they are heard again.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import queue
 import threading
@@ -81,8 +82,8 @@ class MissionRequest:
 class _Live:
     row_id: str
     mission: SwarmMission
-    recorder: Recorder
-    telemetry: SwarmTelemetry
+    recorder: Recorder | None
+    telemetry: SwarmTelemetry | None
     keys: set
     last_state: str = "pending"
     next_progress_s: float = 0.0
@@ -298,33 +299,43 @@ class SwarmService:
             self._end(mission_id, "failed", f"vehicles {gone} were lost before the start")
             return
         path = self.runs_dir / mission_id / "run.mcap"
+        goal = Goal(position_enu_m=req.goal_enu_m)
+        recorder = telemetry = None
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             recorder = Recorder.create(path)
+            telemetry = SwarmTelemetry(
+                recorder,
+                ids=sysids,
+                params=req.params,
+                goal=goal,
+                obstacles=req.obstacles,
+                home=self._home,
+                start_ns=time.time_ns(),
+                name=req.name or mission_id,
+                source="api",
+                backend="mavlink",
+                control_rate_hz=self.rate_hz,
+            )
         except (OSError, GcsError) as e:
-            self._end(mission_id, "failed", f"cannot write the log {path}: {e}")
-            return
-        goal = Goal(position_enu_m=req.goal_enu_m)
-        telemetry = SwarmTelemetry(
-            recorder,
-            ids=sysids,
-            params=req.params,
-            goal=goal,
-            obstacles=req.obstacles,
-            home=self._home,
-            start_ns=time.time_ns(),
-            name=req.name or mission_id,
-            source="api",
-            backend="mavlink",
-            control_rate_hz=self.rate_hz,
-        )
+            # An unwritable or full disk must not keep the swarm on the ground: fly, say so.
+            log.error("mission %s: not recorded: %s", mission_id, e)
+            self.history.update(mission_id, reason=f"log not recorded: {e}")
+            if recorder is not None:
+                with contextlib.suppress(GcsError):
+                    recorder.close()
+            recorder = telemetry = None
         try:
             mission = self._mission(mission_id, req, vehicles, goal, telemetry)
         except GcsError as e:
-            telemetry.finish(0.0, aborted=str(e))
-            recorder.close()
+            if telemetry is not None:
+                with contextlib.suppress(GcsError):
+                    telemetry.finish(0.0, aborted=str(e))
+                    recorder.close()
             self._end(mission_id, "failed", str(e))
             return
+        if telemetry is None:
+            mission.log_error = f"log not recorded ({path})"
         live = _Live(mission_id, mission, recorder, telemetry, {v.key for v in vehicles})
         self._live[mission_id] = live
         mission.start(timeout_s=self.mission_timeout_s)
@@ -356,7 +367,7 @@ class SwarmService:
             self.history.update(
                 live.row_id,
                 state=m.state,
-                reason=m.reason,
+                reason=_reason(m.reason, m.log_error),
                 arrived=m.arrived,
                 progress=m.progress or None,
             )
@@ -370,10 +381,23 @@ class SwarmService:
         m = live.mission
         result = m.finish()
         state, reason = state or result.state, reason if reason is not None else result.reason
-        live.telemetry.finish(m.clock_s, aborted=None if state == "done" else reason or state)
-        live.recorder.close()
+        if m.telemetry is not None and live.recorder is not None:
+            try:
+                m.telemetry.finish(m.clock_s, aborted=None if state == "done" else reason or state)
+                live.recorder.close()
+            except GcsError as e:
+                m.log_error = str(e)
+        elif live.recorder is not None:
+            with contextlib.suppress(GcsError):  # recording already failed and was reported
+                live.recorder.close()
         self._live.pop(live.row_id, None)
-        self._end(live.row_id, state, reason, arrived=result.arrived, progress=m.progress)
+        self._end(
+            live.row_id,
+            state,
+            _reason(reason, m.log_error),
+            arrived=result.arrived,
+            progress=m.progress,
+        )
 
     def _end(self, mission_id: str, state: str, reason: str, **kw) -> None:
         self.history.update(mission_id, state=state, reason=reason, **kw)
@@ -467,20 +491,34 @@ class SwarmService:
 
     def _raw(self, direction: str, link, sysid: int, msg, packet: bytes) -> None:
         for live in self._live.values():
-            if (link.name, sysid) in live.keys:
+            if (link.name, sysid) in live.keys and live.mission.telemetry is not None:
                 t_ns = live.telemetry.start_ns + round(live.mission.clock_s * 1e9)
-                live.recorder.write(
-                    TOPIC_MAVLINK_RAW,
-                    "swarm.MavlinkPacket",
-                    t_ns,
-                    {
-                        "timestamp": fx.stamp(t_ns),
-                        "direction": direction,
-                        "link": link.name,
-                        "sysid": int(sysid),
-                        "msgid": msg.get_msgId(),
-                        "type": msg.get_type(),
-                        "packet_hex": packet.hex(),
-                    },
-                )
+                try:
+                    self._write_raw(live, t_ns, direction, link, sysid, msg, packet)
+                except GcsError as e:  # the disk failed: the mission flies on unrecorded
+                    log.error("mission %s: recording stopped: %s", live.row_id, e)
+                    live.mission.log_error = str(e)
+                    live.mission.telemetry = None
                 return
+
+    @staticmethod
+    def _write_raw(live: _Live, t_ns: int, direction: str, link, sysid: int, msg, packet) -> None:
+        live.recorder.write(
+            TOPIC_MAVLINK_RAW,
+            "swarm.MavlinkPacket",
+            t_ns,
+            {
+                "timestamp": fx.stamp(t_ns),
+                "direction": direction,
+                "link": link.name,
+                "sysid": int(sysid),
+                "msgid": msg.get_msgId(),
+                "type": msg.get_type(),
+                "packet_hex": packet.hex(),
+            },
+        )
+
+
+def _reason(reason: str, log_error: str) -> str:
+    """The mission's reason, with the recording's trouble after it (never hidden)."""
+    return "; ".join(x for x in (reason, log_error) if x)

@@ -295,12 +295,18 @@ def test_a_real_server_survives_kill_9_with_its_history(tmp_path):
 
 
 def test_a_vehicle_leaving_the_geofence_aborts_its_mission_to_a_hold(tmp_path):
-    """The goal is inside a 155 m fence, 153 m out; a formation around it must reach outside."""
+    """The goal is inside a 155 m fence, 153 m out; a formation around it must reach outside.
+
+    The runs directory is unwritable (a file stands where it should be): the mission flies
+    all the same and says its log was not recorded.
+    """
     from gcs.geofence import Geofence
     from gcs.history import MissionHistory
     from gcs.service import MissionRequest, SwarmService
 
     s = load_scenario("case2")
+    blocked = tmp_path / "runs"
+    blocked.write_text("a file, not a directory")
     base = free_ports(3)
     host = start_host(
         *("--count", "3", "--base-port", str(base), "--settle-s", "1", "--speedup", "2"),
@@ -310,7 +316,7 @@ def test_a_vehicle_leaving_the_geofence_aborts_its_mission_to_a_hold(tmp_path):
         with SwarmService(
             [f"udpout:127.0.0.1:{base}-{base + 2}"],
             history=MissionHistory(tmp_path / "missions.sqlite3"),
-            runs_dir=tmp_path,
+            runs_dir=blocked,
             zenoh_listen=[f"tcp/127.0.0.1:{_free_tcp_port()}"],
             home=s.home,
             geofence=Geofence(radius_m=155.0, max_alt_m=50.0),
@@ -330,5 +336,6 @@ def test_a_vehicle_leaving_the_geofence_aborts_its_mission_to_a_hold(tmp_path):
         stop(host)
     assert end.state == "aborted", end
     assert "left the geofence" in end.reason
+    assert "log not recorded" in end.reason
     assert all(v["armed"] for v in vehicles)  # held in the air, not landed
     assert all(v["position_enu_m"][2] > 5.0 for v in vehicles)

@@ -7,8 +7,10 @@ import socket
 import time
 
 import numpy as np
+import pytest
 from sitl_client import free_ports, start_host, stop
 
+from gcs.errors import RecorderError
 from gcs.logfile import read_run
 from gcs.mavlink.station import GroundStation
 from gcs.mesh import Mesh
@@ -195,15 +197,18 @@ def test_a_lost_vehicle_is_recorded_absent_and_rejoins_when_back(tmp_path):
 
 
 def test_abort_brakes_holds_then_lands():
+    """Recording to a full disk (/dev/full) all along: the mission flies and aborts the same."""
     s = load_scenario("case2")
     base = free_ports(3)
     host = _host(base, 3, "--scenario", "case2")
+    full = None
     try:
         with (
             GroundStation([f"udpout:127.0.0.1:{base}-{base + 2}"]) as gs,
             Mesh("abort", listen=[f"tcp/127.0.0.1:{_free_tcp_port()}"]) as mesh,
         ):
             vehicles = _wait_vehicles(gs, 3)
+            full = Recorder.create("/dev/full")  # its first flush, a second from now, fails
             mission = SwarmMission(
                 gs,
                 mesh,
@@ -214,6 +219,7 @@ def test_abort_brakes_holds_then_lands():
                 mission_home=s.home,
                 altitude_m=10.0,
                 brake_s=3.0,
+                telemetry=_telemetry(full, s, [1, 2, 3]),
             )
             flying_at = []
             speeds = []  # (mission state, horizontal speed) of every position report
@@ -236,6 +242,9 @@ def test_abort_brakes_holds_then_lands():
         stop(host)
     assert result.state == "aborted"
     assert result.reason == "operator abort"
+    assert "No space left on device" in mission.log_error  # reported, and the flight went on
+    with pytest.raises(RecorderError):
+        full.close()
     assert not result.arrived
     flying = [v for st, _, v in speeds if st == "flying"]
     assert max(flying) > 1.0  # it was moving when aborted
