@@ -7,7 +7,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: all demo test lint format bench clean
+.PHONY: all demo test lint format bench fuzz clean
 
 all: test
 
@@ -31,6 +31,9 @@ lint: $(STAMP)
 format: $(STAMP)
 	$(BIN)/ruff check --fix .
 	$(BIN)/ruff format .
+
+fuzz: $(STAMP)
+	FUZZ_EXAMPLES=20000 API_FUZZ_EXAMPLES=1000 $(BIN)/python -m pytest -q tests/test_fuzz.py tests/test_api_fuzz.py
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_swarm_core.py

@@ -6,6 +6,7 @@ geofence, conflicts, lookups) with nothing to fly. /telemetry is left out:
 it is a stream that ends only when asked (tested in test_api.py).
 """
 
+import os
 import socket
 
 import pytest
@@ -54,7 +55,7 @@ def test_no_server_errors_and_answers_match_the_schema(app):
 
         @given(case=operation.as_strategy())
         @settings(
-            max_examples=40,
+            max_examples=int(os.environ.get("API_FUZZ_EXAMPLES", "40")),
             deadline=None,
             database=None,
             suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much],
