@@ -111,6 +111,7 @@ class Member:
     """preparing, ready (at altitude, waiting for the swarm), flying, lost, landing, done."""
     pending: PendingCommand | None = None
     pending_step: str = ""
+    mode_acked_s: float = 0.0
     steps_done: set[str] = field(default_factory=set)
     origin_enu_m: np.ndarray | None = None
     origin_of: Home | None = None
@@ -420,10 +421,13 @@ class SwarmMission:
     def _prepare(self, m: Member) -> None:
         """One non-blocking step of a member's sequence: GUIDED, arm, take off, climb."""
         v = m.vehicle
+        now_wall = self.gs._clock()
         if m.pending is not None:
             try:
                 if not m.pending.poll():
                     return
+                if m.pending_step == "mode":
+                    m.mode_acked_s = now_wall
             except CommandError as e:
                 m.pending = None
                 climbing = v.armed and v.pos_ned_m is not None and -v.pos_ned_m[2] > 0.3
@@ -440,15 +444,19 @@ class SwarmMission:
         if "mode" not in m.steps_done and v.mode != packets.GUIDED:
             m.steps_done.add("mode")
             m.pending_step = "mode"
-            m.pending = self.gs.set_mode(v, packets.GUIDED, wait=False)
+            m.pending = self.gs.set_mode(v, packets.GUIDED, wait=False, retries=_retries(v))
         elif "arm" not in m.steps_done and not v.armed:
             m.steps_done.add("arm")
             m.pending_step = "arm"
-            m.pending = self.gs.arm(v, wait=False)
+            m.pending = self.gs.arm(v, wait=False, retries=_retries(v))
+        elif "takeoff" not in m.steps_done and not airborne and v.mode != packets.GUIDED:
+            # The ACK said GUIDED but the HEARTBEAT does not (yet): never take off on hearsay.
+            if now_wall - m.mode_acked_s > 2.0:
+                m.steps_done.discard("mode")  # ask again
         elif "takeoff" not in m.steps_done and not airborne:
             m.steps_done.add("takeoff")
             m.pending_step = "takeoff"
-            m.pending = self.gs.takeoff(v, self.altitude_m, wait=False)
+            m.pending = self.gs.takeoff(v, self.altitude_m, wait=False, retries=_retries(v))
         elif altitude > self.altitude_m - 0.5 or (airborne and "takeoff" not in m.steps_done):
             m.phase = "ready"
             log.info("vehicle %s at %.1f m, ready", v.key, altitude)
@@ -735,8 +743,8 @@ class SwarmMission:
 
     def _land_command(self, v: VehicleRecord) -> PendingCommand:
         if self._abort is None and self.on_arrival == "rtl":
-            return self.gs.set_mode(v, packets.RTL, wait=False)
-        return self.gs.land(v, wait=False)
+            return self.gs.set_mode(v, packets.RTL, wait=False, retries=_retries(v))
+        return self.gs.land(v, wait=False, retries=_retries(v))
 
     def _record(self, t: float, live: list[Member]) -> None:
         """One tick into the telemetry: the agents' last commands stacked as one SwarmCommand."""
@@ -764,3 +772,16 @@ class SwarmMission:
             log.error("mission %s: recording stopped: %s", self.mission_id, e)
             self.log_error = str(e)
             self.telemetry = None
+
+
+def _retries(v: VehicleRecord) -> int:
+    """Tries enough for a command and its ACK to get through 999 times in 1000 on this link.
+
+    A round trip succeeds with about q^2 (q: the fraction of the vehicle's packets that
+    arrive): 3 retries on a clean link, up to 30 on a bad one (50% loss each way: 24).
+    """
+    q = min(max(v.link_quality, 0.05), 1.0)
+    p = q * q
+    if p >= 0.999:
+        return 3
+    return int(min(30, max(3, math.ceil(math.log(0.001) / math.log(1.0 - p)) - 1)))

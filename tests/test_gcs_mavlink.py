@@ -60,6 +60,10 @@ def test_registry_counts_loss_marks_lost_and_back():
     rec = fleet.vehicles[("a", 5)]
     assert (rec.received, rec.missed) == (3, 2)
     assert rec.link_quality == pytest.approx(0.6)
+    fleet.on_message("a", _hb(5, 3), 1.0)  # late, not lost: overtaken by 4
+    fleet.on_message("a", _hb(5, 4), 1.0)  # a duplicate
+    fleet.on_message("a", _hb(5, 5), 1.0)
+    assert (rec.received, rec.missed) == (6, 1)
     assert fleet.check_lost(3.9) == []
     assert fleet.check_lost(4.1) == [rec]
     assert rec.lost

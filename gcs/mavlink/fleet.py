@@ -117,11 +117,15 @@ class FleetRegistry:
         if compid != rec.compid:
             return rec  # another component of the same system (a gimbal, a companion)
         seq = msg.get_seq()
-        if rec._last_seq is not None:
+        if rec._last_seq is None:
+            rec._last_seq = seq
+        elif seq != rec._last_seq:  # the same number again is a duplicate: neither lost nor new
             gap = (seq - rec._last_seq - 1) % 256
-            if gap < 128:  # larger means reordering or a restart, not loss
+            if gap < 128:
                 rec.missed += gap
-        rec._last_seq = seq
+                rec._last_seq = seq
+            elif rec.missed > 0:
+                rec.missed -= 1  # a late packet, counted missing when it was overtaken
         rec.received += 1
         rec.last_heard_s = now_s
         rec.lost = False
