@@ -207,6 +207,9 @@ def test_a_mission_flies_to_arrival_conflicts_are_409_and_the_log_downloads(stac
     assert log.status_code == 200
     path = tmp_path / "run.mcap"
     path.write_bytes(log.content)
+    _, _, data = stack
+    for stored in [path, *data.glob("*.sqlite3*")]:  # the log and the history
+        assert TOKEN.encode() not in stored.read_bytes(), stored
     run = read_run(path)
     assert run.trajectory.ids.tolist() == [1, 2, 3]
     assert run.topics["/mavlink/raw"].count > 500
