@@ -391,12 +391,15 @@ class SwarmService:
             with contextlib.suppress(GcsError):  # recording already failed and was reported
                 live.recorder.close()
         self._live.pop(live.row_id, None)
+        progress = dict(m.progress)
+        if live.recorder is not None:
+            progress["log_messages"] = live.recorder.messages_written  # to check the file by
         self._end(
             live.row_id,
             state,
             _reason(reason, m.log_error),
             arrived=result.arrived,
-            progress=m.progress,
+            progress=progress,
         )
 
     def _end(self, mission_id: str, state: str, reason: str, **kw) -> None:

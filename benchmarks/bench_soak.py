@@ -1,0 +1,154 @@
+"""Soak: 100 vehicles flying missions that are started and aborted over and over.
+
+One ``swarm sitl`` host (its own process, ``--speedup``) and the ground-station
+service in this process (no HTTP). Missions to alternating goals 60 m apart
+are started, flown for a random 15-45 s of mission time, and aborted (brake,
+hold, land), until ``--sim-minutes`` of simulated flight. Reported: the
+ground station's resident memory at each start (growth beyond the first
+mission is the figure), whether each finished MCAP holds exactly the messages
+the recorder wrote, and every ERROR logged. Results go to
+benchmarks/results/bench_soak.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+os.environ.setdefault("MAVLINK20", "1")
+
+from mcap.reader import make_reader  # noqa: E402
+
+from gcs.history import MissionHistory  # noqa: E402
+from gcs.service import MissionRequest, SwarmService  # noqa: E402
+from scenarios import load_scenario  # noqa: E402
+
+
+def rss_mb() -> float:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+class Errors(logging.Handler):
+    def __init__(self) -> None:
+        super().__init__(logging.ERROR)
+        self.records: list[str] = []
+
+    def emit(self, record) -> None:
+        self.records.append(self.format(record))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--vehicles", type=int, default=100)
+    ap.add_argument("--sim-minutes", type=float, default=10.0)
+    ap.add_argument("--speedup", type=float, default=2.0)
+    ap.add_argument("--json", default=str(REPO / "benchmarks/results/bench_soak.json"))
+    args = ap.parse_args()
+    n, base = args.vehicles, 24000
+    errors = Errors()
+    logging.getLogger().addHandler(errors)
+    logging.getLogger().setLevel(logging.WARNING)
+    s = load_scenario("case2")
+    rng = np.random.default_rng(3)
+    host = subprocess.Popen(
+        [
+            *(sys.executable, "-m", "swarm_cli", "sitl", "--count", str(n)),
+            *("--base-port", str(base), "--settle-s", "1", "--spacing-m", "10"),
+            *("--speedup", f"{args.speedup:g}"),
+        ],
+        env=dict(os.environ, PYTHONPATH=str(REPO)),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    data = Path(tempfile.mkdtemp(prefix="soak"))
+    service = SwarmService(
+        [f"udpout:127.0.0.1:{base}-{base + n - 1}"],
+        history=MissionHistory(data / "missions.sqlite3"),
+        runs_dir=data,
+        zenoh_listen=["tcp/127.0.0.1:27555"],
+    )
+    missions, memory = [], []
+    wall0 = time.monotonic()
+    sim_s = 0.0
+    try:
+        service.start()
+        deadline = time.monotonic() + 120
+        while sum(v["ready"] for v in service.vehicles()) < n:
+            if time.monotonic() > deadline:
+                raise RuntimeError("vehicles never ready")
+            time.sleep(0.5)
+        k = 0
+        while sim_s < args.sim_minutes * 60:
+            goal = np.array([45.0, 45.0 + (60.0 if k % 2 else 0.0), 10.0])
+            row = service.submit(MissionRequest(goal_enu_m=goal, params=s.params, name=f"soak{k}"))
+            memory.append(rss_mb())
+            fly_s = float(rng.uniform(15, 45))
+            t0 = time.monotonic()
+            while True:
+                m = service.mission(row.id)
+                if m.state == "flying" and time.monotonic() - t0 > fly_s / args.speedup:
+                    service.abort(row.id)
+                if m.state in ("done", "aborted", "failed", "interrupted"):
+                    break
+                if time.monotonic() - t0 > 600:
+                    raise RuntimeError(f"mission {row.id} never ended")
+                time.sleep(0.2)
+            sim_s += (time.monotonic() - t0) * args.speedup
+            missions.append(m)
+            k += 1
+            print(
+                f"  mission {k:3d} {m.state:<8} {sim_s / 60:5.1f} sim min, "
+                f"RSS {memory[-1]:6.1f} MB",
+                flush=True,
+            )
+    finally:
+        service.stop()
+        host.terminate()
+        try:
+            host.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            host.kill()
+    complete = []
+    for m in missions:
+        with open(m.log_path, "rb") as f:
+            count = sum(1 for _ in make_reader(f).iter_messages())
+        complete.append(count == m.progress.get("log_messages"))
+    result = {
+        "vehicles": n,
+        "missions": len(missions),
+        "states": [m.state for m in missions],
+        "sim_minutes": sim_s / 60,
+        "wall_minutes": (time.monotonic() - wall0) / 60,
+        "rss_first_mb": memory[0],
+        "rss_last_mb": memory[-1],
+        "rss_growth_after_first_mb": max(memory) - memory[0],
+        "mcap_complete": all(complete),
+        "errors_logged": errors.records,
+    }
+    print(
+        f"  {len(missions)} missions, {result['sim_minutes']:.1f} simulated minutes; RSS "
+        f"{memory[0]:.0f} -> {memory[-1]:.0f} MB (max growth "
+        f"{result['rss_growth_after_first_mb']:.1f} MB); every MCAP complete: {all(complete)}; "
+        f"errors logged: {len(errors.records)}"
+    )
+    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
