@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import orjson
 
+from gcs import foxglove as fx
 from gcs.agent import Agent, Agents
 from gcs.errors import CommandError, GcsError, RecorderError
 from gcs.geo import Home, geodetic_to_enu
@@ -53,7 +54,7 @@ from gcs.mavlink.station import GroundStation, PendingCommand
 from gcs.mesh import AgentEndpoint, AgentState, Mesh
 from gcs.sensing import Heard, LinkModel
 from gcs.telemetry import obstacle_records, params_record
-from swarm_core import Goal, ObstacleSet, SwarmCommand, SwarmParams, frames
+from swarm_core import Goal, ObstacleSet, Sphere, SwarmCommand, SwarmParams, frames
 
 log = logging.getLogger("gcs.mission")
 
@@ -63,6 +64,12 @@ TERMINAL = ("done", "aborted", "failed")
 BATCH_WAIT_S = 0.001
 """Agents due are stepped together once the oldest position waited this long (or the pump ends):
 batching cuts the per-agent cost several times, this bounds what it adds to the latency."""
+HELD_RADIUS_M = 1.0
+"""A vehicle held out of the swarm is avoided as a sphere this size, m."""
+DIVERGE_S = 5.0
+"""The window over which a vehicle's path is compared with its commands, s of mission time."""
+DIVERGE_MIN_M = 10.0
+"""Commanded travel in the window below which no judgement is made, m."""
 STAMP_SLACK_S = 0.0015
 """time_boot_ms is whole milliseconds: a step is due this much before a full period."""
 LATENCY_SAMPLES = 200_000
@@ -116,6 +123,8 @@ class Member:
     origin_enu_m: np.ndarray | None = None
     origin_of: Home | None = None
     last_step_vehicle_s: float = -math.inf
+    track: collections.deque = field(default_factory=lambda: collections.deque(maxlen=400))
+    """(mission time, position, command) of recent ticks: the divergence check's window."""
     rx_perf_s: float = 0.0
     """When the position its next step answers was found readable (perf_counter)."""
     brake_until_s: float = -math.inf
@@ -210,6 +219,8 @@ class SwarmMission:
         """Latest state of every agent heard, not range-limited: the mission's own judgement."""
         self._abort: str | None = None
         self._abort_land = True
+        self.diverged: list[tuple[int, str]] = []
+        """(sysid, why) of the vehicles taken out of the swarm for not following it."""
         self.log_error = ""
         """Why recording stopped mid-mission, if it did (the mission flies on)."""
         self.separation_alarms = 0
@@ -354,8 +365,8 @@ class SwarmMission:
         if member.phase == "flying" and self.state == "flying":
             member.rx_perf_s = self.gs.rx_perf_s
             self._due.append(member)
-        elif rec.armed and not rec.lost:
-            self._publish_only(member)
+        elif rec.armed and not rec.lost and member.phase in ("preparing", "ready"):
+            self._publish_only(member)  # a climbing joiner: the others hear it coming
 
     def _publish_only(self, m: Member) -> None:
         """An airborne vehicle not being swarmed (climbing, holding, landing) is still on the
@@ -644,8 +655,76 @@ class SwarmMission:
     def _flying(self) -> list[Member]:
         return [m for m in self.members.values() if m.phase == "flying" and not m.vehicle.lost]
 
+    def _check_divergence(self, t: float) -> None:
+        """A vehicle that does not follow its commands is taken out of the swarm and held.
+
+        Divergence: over the last ``DIVERGE_S`` of mission time it was commanded to
+        move more than ``DIVERGE_MIN_M`` but covered less than a quarter of that along
+        the commanded way (a slow, saturated vehicle still passes), or it left GUIDED
+        (a pilot took over, a failsafe fired). It is told to hold, the log gets an
+        ERROR event, and the others re-form without it.
+        """
+        for m in self._flying():
+            v, cmd = m.vehicle, m.agent.command
+            pos = m.pos_enu_m(self.home)
+            if cmd is None or pos is None:
+                continue
+            if v.mode is not None and v.mode != packets.GUIDED:
+                name = packets.MODE_NAMES.get(v.mode, v.mode)
+                self._divergent(m, t, f"left GUIDED (mode {name})")
+                continue
+            track = m.track
+            track.append((t, pos, cmd.vel_cmd_enu_mps[0].copy()))
+            while track and t - track[0][0] > DIVERGE_S:
+                track.popleft()
+            if len(track) < 3 or t - track[0][0] < 0.9 * DIVERGE_S:
+                continue
+            times = np.array([x[0] for x in track])
+            cmds = np.array([x[2] for x in track])
+            asked = (cmds[:-1] * np.diff(times)[:, None]).sum(axis=0)
+            asked_m = float(np.linalg.norm(asked))
+            if asked_m < DIVERGE_MIN_M:
+                continue
+            along = float(np.dot(pos - track[0][1], asked)) / asked_m
+            if along < 0.25 * asked_m:
+                self._divergent(
+                    m, t, f"moved {along:.1f} m of the {asked_m:.1f} m commanded in {DIVERGE_S:g} s"
+                )
+
+    def _divergent(self, m: Member, t: float, why: str) -> None:
+        v = m.vehicle
+        log.error("mission %s: vehicle %s diverged: %s; holding it", self.mission_id, v.key, why)
+        m.phase = "done"
+        m.endpoint.leave()
+        self.heard.forget(v.sysid)
+        self.diverged.append((v.sysid, why))
+        if v.mode == packets.GUIDED:
+            self.gs.send_velocity(v, np.zeros(3))  # hold where it is
+        if self.telemetry is not None:
+            try:
+                self.telemetry.event(t, fx.LOG_ERROR, f"vehicle {v.sysid} diverged ({why}): held")
+            except RecorderError as e:
+                self.log_error, self.telemetry = str(e), None
+
+    def _held_as_obstacles(self) -> None:
+        """Vehicles of ours held in the air out of the swarm (diverged) become obstacles.
+
+        Their states are not on the mesh (the law would pull the swarm toward them);
+        the agents avoid them as spheres of ``HELD_RADIUS_M`` instead (eq. 7).
+        """
+        held = []
+        for m in self.members.values():
+            v = m.vehicle
+            if m.phase == "done" and v.armed and not v.lost and self.state == "flying":
+                pos = m.pos_enu_m(self.home)
+                if pos is not None:
+                    held.append(Sphere(pos, HELD_RADIUS_M))
+        self.agents.obstacles = ObstacleSet(self.obstacles.shapes + tuple(held))
+
     def _judge(self, t: float) -> None:
         """Record the tick and decide arrival from the vehicles present."""
+        self._check_divergence(t)
+        self._held_as_obstacles()
         flying = self._flying()
         pos = {m.vehicle.sysid: m.pos_enu_m(self.home) for m in flying}
         pos = {k: p for k, p in pos.items() if p is not None}

@@ -15,6 +15,9 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
 REPO = Path(__file__).resolve().parent.parent
+FLIGHT_SPEEDUP = "3"
+"""SITL speed-up of the end-to-end mission tests: fast, and still real time for the ground
+station's own timers (a 1 Hz heartbeat is 3 vehicle-seconds, well inside every timeout)."""
 
 
 def free_ports(count: int) -> int:

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from sitl_client import free_ports, start_host, stop
+from sitl_client import FLIGHT_SPEEDUP, free_ports, start_host, stop
 
 from api.client import ApiClient, ApiError, mission_body
 from api.settings import SettingsError, load_settings
@@ -69,7 +69,7 @@ def stack(tmp_path_factory):
     s = load_scenario("case2")
     base = free_ports(3)
     host = start_host(
-        *("--count", "3", "--base-port", str(base), "--settle-s", "1", "--speedup", "2"),
+        *("--count", "3", "--base-port", str(base), "--settle-s", "1", "--speedup", FLIGHT_SPEEDUP),
         *("--scenario", "case2", "--duration", "300"),
     )
     try:
@@ -223,7 +223,7 @@ def test_a_real_server_survives_kill_9_with_its_history(tmp_path):
     """uvicorn on an ephemeral port: fly to arrival, start another, kill -9, restart."""
     base = free_ports(3)
     host = start_host(
-        *("--count", "3", "--base-port", str(base), "--settle-s", "1", "--speedup", "2"),
+        *("--count", "3", "--base-port", str(base), "--settle-s", "1", "--speedup", FLIGHT_SPEEDUP),
         *("--scenario", "case2", "--duration", "400"),
     )
     port = _free_tcp_port()
@@ -312,7 +312,7 @@ def test_a_vehicle_leaving_the_geofence_aborts_its_mission_to_a_hold(tmp_path):
     blocked.write_text("a file, not a directory")
     base = free_ports(3)
     host = start_host(
-        *("--count", "3", "--base-port", str(base), "--settle-s", "1", "--speedup", "2"),
+        *("--count", "3", "--base-port", str(base), "--settle-s", "1", "--speedup", FLIGHT_SPEEDUP),
         *("--scenario", "case2", "--duration", "300"),
     )
     try:

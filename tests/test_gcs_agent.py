@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from sitl_client import free_ports, start_host, stop
+from sitl_client import FLIGHT_SPEEDUP, free_ports, start_host, stop
 
 from gcs.logfile import read_run
 
@@ -35,7 +35,7 @@ def test_a_standalone_agent_flies_its_vehicle_in_the_gcs_swarm(tmp_path):
     base = free_ports(3)
     zenoh = f"tcp/127.0.0.1:{_free_tcp_port()}"
     host = start_host(
-        *("--count", "3", "--base-port", str(base), "--settle-s", "1", "--speedup", "2"),
+        *("--count", "3", "--base-port", str(base), "--settle-s", "1", "--speedup", FLIGHT_SPEEDUP),
         *("--scenario", "case2", "--duration", "240"),
     )
     gcs = agent = None
@@ -72,7 +72,7 @@ def test_sigterm_aborts_the_mission_safely_and_finishes_the_log(tmp_path):
 
     base = free_ports(3)
     host = start_host(
-        *("--count", "3", "--base-port", str(base), "--settle-s", "1", "--speedup", "2"),
+        *("--count", "3", "--base-port", str(base), "--settle-s", "1", "--speedup", FLIGHT_SPEEDUP),
         *("--scenario", "case2", "--duration", "240"),
     )
     env = dict(os.environ, PYTHONPATH=str(REPO))

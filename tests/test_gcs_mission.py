@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from sitl_client import free_ports, start_host, stop
+from sitl_client import FLIGHT_SPEEDUP, free_ports, start_host, stop
 
 from gcs.mavlink.station import GroundStation
 from gcs.mesh import Mesh
@@ -30,7 +30,7 @@ def _fly(name: str):
         "--settle-s",
         "1",
         "--speedup",
-        "2",
+        FLIGHT_SPEEDUP,
         "--scenario",
         name,
         "--duration",
@@ -130,7 +130,7 @@ def test_swarm_gcs_command_flies_and_records_everything(tmp_path):
         "--settle-s",
         "1",
         "--speedup",
-        "2",
+        FLIGHT_SPEEDUP,
         "--scenario",
         "case2",
         "--duration",
@@ -193,7 +193,7 @@ def test_a_vehicle_lost_mid_mission_the_others_still_arrive_in_formation():
         "--settle-s",
         "1",
         "--speedup",
-        "2",
+        FLIGHT_SPEEDUP,
         "--duration",
         "240",
     )
@@ -209,7 +209,7 @@ def test_a_vehicle_lost_mid_mission_the_others_still_arrive_in_formation():
         "--settle-s",
         "1",
         "--speedup",
-        "2",
+        FLIGHT_SPEEDUP,
         "--duration",
         "240",
         f"--home={north},{s.home.lon_deg},{s.home.alt_m}",
@@ -272,7 +272,7 @@ def test_the_mission_over_one_shared_listening_port():
         "--settle-s",
         "1",
         "--speedup",
-        "2",
+        FLIGHT_SPEEDUP,
         "--scenario",
         "case2",
         "--out",

@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 import pytest
-from sitl_client import free_ports, start_host, stop
+from sitl_client import FLIGHT_SPEEDUP, free_ports, start_host, stop
 
 from gcs.errors import RecorderError
 from gcs.logfile import read_run
@@ -35,7 +35,7 @@ def _host(base: int, count: int, *extra: str):
         "--settle-s",
         "1",
         "--speedup",
-        "2",
+        FLIGHT_SPEEDUP,
         "--duration",
         "240",
         *extra,
@@ -180,7 +180,7 @@ def test_a_lost_vehicle_is_recorded_absent_and_rejoins_when_back(tmp_path):
         if back is not None:
             stop(back)
     assert [e for e, _ in events] == ["killed", "lost"]
-    assert events[1][1] - events[0][1] < 3.5 * 2  # lost within 3 s of wall time (2x speed)
+    assert events[1][1] - events[0][1] < 3.5 * float(FLIGHT_SPEEDUP)  # 3 s of wall time
     assert result.state == "done", result.reason
     assert result.arrived
     pos = result.position_array([1, 2, 3])
@@ -253,3 +253,52 @@ def test_abort_brakes_holds_then_lands():
     assert max(v for t, v in braking if t > t_end - 0.5) < 0.3  # stopped and holding
     assert not any(armed)
     assert max(alt) < 0.5
+
+
+def test_a_vehicle_taken_out_of_guided_is_held_and_the_rest_arrive(tmp_path):
+    """Vehicle 3 is switched to BRAKE mid-flight (as a pilot taking over would): it no longer
+    follows the swarm's commands, so it is taken out of the swarm, and the others arrive."""
+
+    s = load_scenario("case2")
+    base = free_ports(3)
+    host = _host(base, 3, "--scenario", "case2")
+    try:
+        with (
+            GroundStation([f"udpout:127.0.0.1:{base}-{base + 2}"]) as gs,
+            Mesh("diverge", listen=[f"tcp/127.0.0.1:{_free_tcp_port()}"]) as mesh,
+            Recorder.create(tmp_path / "run.mcap") as rec,
+        ):
+            vehicles = _wait_vehicles(gs, 3)
+            mission = SwarmMission(
+                gs,
+                mesh,
+                vehicles,
+                goal=s.goal,
+                params=s.params,
+                obstacles=s.obstacles,
+                mission_home=s.home,
+                altitude_m=10.0,
+                telemetry=_telemetry(rec, s, [1, 2, 3]),
+            )
+            flying_at = []
+
+            def cripple(t):
+                flying_at.append(t)
+                if len(flying_at) == 20:  # 2 s into the flight
+                    gs.set_mode(vehicles[2], 17, wait=False)  # BRAKE
+
+            mission.tick_hooks.append(cripple)
+            result = mission.run(timeout_s=180)
+            mission.telemetry.finish(mission.clock_s)
+    finally:
+        stop(host)
+    assert result.state == "done", result.reason
+    assert result.arrived
+    assert [sysid for sysid, _ in mission.diverged] == [3]
+    assert "left GUIDED (mode BRAKE)" in mission.diverged[0][1]
+    final = result.position_array([1, 2, 3])[-1]
+    assert np.isnan(final[2]).all()  # out of the swarm
+    d = np.linalg.norm(final[0] - final[1])
+    assert abs(d - s.params.potential.delta_m) < 0.05 * s.params.potential.delta_m
+    log = read_run(tmp_path / "run.mcap")
+    assert any("vehicle 3 diverged" in text for _, _, text in log.events)

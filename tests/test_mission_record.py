@@ -145,3 +145,30 @@ def test_a_rebooted_vehicle_is_stepped_again_at_once():
     v.time_boot_ms = 1_000  # rebooted: its clock starts again
     m._on_message(None, v, _Msg(1_000))
     assert len(m._due) == 1
+
+
+def test_a_vehicle_that_covers_little_of_what_it_is_told_is_taken_out():
+    """The path check alone: commanded 2 m/s east for 5 s, the vehicle moves 1 m."""
+    import collections
+
+    import numpy as np
+
+    from gcs.mavlink import packets
+    from swarm_core import agent_command
+
+    m, v = _flying_member(10.0)
+    member = m.members[v.key]
+    v.mode, v.armed = packets.GUIDED, True
+    v.home = m.home
+    held = []
+    m.gs.send_velocity = lambda veh, cmd: held.append(cmd)
+    cmd = agent_command(np.zeros(3), np.zeros((0, 3)), m.goal, m.params)
+    member.agent._last = (cmd, 0)
+    member.track = collections.deque(maxlen=400)
+    for k in range(60):
+        v.pos_ned_m = np.array([0.0, 0.02 * k, -10.0])  # 1 m east in 6 s
+        m._check_divergence(k * 0.1)
+    assert [sysid for sysid, _ in m.diverged] == [1]
+    assert "commanded" in m.diverged[0][1]
+    assert member.phase == "done"
+    np.testing.assert_array_equal(held[-1], np.zeros(3))  # told to hold
