@@ -64,6 +64,8 @@ TERMINAL = ("done", "aborted", "failed")
 BATCH_WAIT_S = 0.001
 """Agents due are stepped together once the oldest position waited this long (or the pump ends):
 batching cuts the per-agent cost several times, this bounds what it adds to the latency."""
+MAX_PREPARE_RESTARTS = 3
+"""Times a vehicle that fell back while taking off is prepared again before it is left out."""
 HELD_RADIUS_M = 1.0
 """A vehicle held out of the swarm is avoided as a sphere this size, m."""
 DIVERGE_S = 5.0
@@ -119,6 +121,7 @@ class Member:
     pending: PendingCommand | None = None
     pending_step: str = ""
     mode_acked_s: float = 0.0
+    restarts: int = 0
     steps_done: set[str] = field(default_factory=set)
     origin_enu_m: np.ndarray | None = None
     origin_of: Home | None = None
@@ -471,6 +474,15 @@ class SwarmMission:
         elif altitude > self.altitude_m - 0.5 or (airborne and "takeoff" not in m.steps_done):
             m.phase = "ready"
             log.info("vehicle %s at %.1f m, ready", v.key, altitude)
+        elif "takeoff" in m.steps_done and (not v.armed or v.mode != packets.GUIDED):
+            # It took off and fell back (a failsafe landed it, it disarmed): start again,
+            # a bounded number of times, then leave it out.
+            m.restarts += 1
+            if m.restarts > MAX_PREPARE_RESTARTS:
+                self._member_failed(m, f"fell back {m.restarts - 1} times while taking off")
+                return
+            log.warning("vehicle %s fell back while taking off: preparing it again", v.key)
+            m.steps_done = set()
 
     def _initial_ready(self) -> bool:
         """Every initial vehicle still heard is ready (the lost ones are not waited for), and

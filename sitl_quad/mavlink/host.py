@@ -245,7 +245,14 @@ class SitlHost:
             self.serve_once(max_wait_s=min(0.2, max(0.0, deadline - time.monotonic())))
 
     def serve_once(self, max_wait_s: float = 0.2) -> None:
-        """Catch simulated time up with the wall clock, then wait for traffic or the next tick."""
+        """Catch simulated time up with the wall clock, then wait for traffic or the next tick.
+
+        What arrived while the host was behind is handled first, before time jumps
+        ahead: a HEARTBEAT that waited in the socket through a stall must not look
+        seconds old to the GCS failsafe (at --speedup 3 a 1 s stall is 3 s of flight).
+        """
+        for key, _ in self._selector.select(0):
+            self._drain(key.data)
         target = (time.monotonic() - self._wall0) * self.speedup
         for _ in range(64):  # bounded catch-up; the rest on the next call
             if self.sim_time_s + self.tick_s > target + 1e-9:
