@@ -70,7 +70,9 @@ HELD_RADIUS_M = 1.0
 """A vehicle held out of the swarm is avoided as a sphere this size, m."""
 DIVERGE_S = 5.0
 """The window over which a vehicle's path is compared with its commands, s of mission time."""
-DIVERGE_MIN_M = 10.0
+DIVERGE_VMAX_MPS = 5.0
+"""Commands are judged as if clipped to this speed, which any quadrotor can fly, m/s."""
+DIVERGE_MIN_M = 20.0
 """Commanded travel in the window below which no judgement is made, m."""
 STAMP_SLACK_S = 0.0015
 """time_boot_ms is whole milliseconds: a step is due this much before a full period."""
@@ -222,6 +224,7 @@ class SwarmMission:
         """Latest state of every agent heard, not range-limited: the mission's own judgement."""
         self._abort: str | None = None
         self._abort_land = True
+        self._last_recorded_t = -math.inf
         self.diverged: list[tuple[int, str]] = []
         """(sysid, why) of the vehicles taken out of the swarm for not following it."""
         self.log_error = ""
@@ -693,6 +696,11 @@ class SwarmMission:
                 continue
             times = np.array([x[0] for x in track])
             cmds = np.array([x[2] for x in track])
+            # Judge against what a quadrotor can fly: a law asking for 170 m/s (the paper's
+            # unclipped scenarios, large swarms) is not obeyed by anyone, and that is not
+            # divergence.
+            speed = np.linalg.norm(cmds, axis=1, keepdims=True)
+            cmds = cmds * np.minimum(1.0, DIVERGE_VMAX_MPS / np.maximum(speed, 1e-9))
             asked = (cmds[:-1] * np.diff(times)[:, None]).sum(axis=0)
             asked_m = float(np.linalg.norm(asked))
             if asked_m < DIVERGE_MIN_M:
@@ -741,6 +749,9 @@ class SwarmMission:
         pos = {m.vehicle.sysid: m.pos_enu_m(self.home) for m in flying}
         pos = {k: p for k, p in pos.items() if p is not None}
         result = self.result
+        if t <= self._last_recorded_t:
+            return  # the mission clock stood still (no vehicle reported): nothing new to log
+        self._last_recorded_t = t
         if self.keep_history:
             result.t_s.append(t)
             result.positions.append(pos)

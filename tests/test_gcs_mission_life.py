@@ -186,7 +186,7 @@ def test_a_lost_vehicle_is_recorded_absent_and_rejoins_when_back(tmp_path):
     pos = result.position_array([1, 2, 3])
     absent = np.flatnonzero(np.isnan(pos[:, 2, 0]))
     assert absent.size > 5  # recorded as absent while lost
-    assert np.isfinite(pos[-1]).all()  # re-prepared (took off again) and rejoined
+    assert np.isfinite(pos[-1]).all(), mission.diverged  # re-prepared, took off, rejoined
     log = read_run(tmp_path / "run.mcap")
     texts = [text for _, _, text in log.events]
     assert "vehicle 3 left the mission (lost)" in texts
