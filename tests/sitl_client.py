@@ -15,9 +15,9 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil
 
 REPO = Path(__file__).resolve().parent.parent
-FLIGHT_SPEEDUP = "3"
-"""SITL speed-up of the end-to-end mission tests: fast, and still real time for the ground
-station's own timers (a 1 Hz heartbeat is 3 vehicle-seconds, well inside every timeout)."""
+FLIGHT_SPEEDUP = "2"
+"""SITL speed-up of the end-to-end mission tests. At 3x a loaded CI machine tripped the GCS
+failsafe (10 vehicle-seconds is only 3.3 wall seconds there); at 2x it is 5 wall seconds."""
 
 
 def free_ports(count: int) -> int:

@@ -13,7 +13,7 @@ REPO = Path(__file__).resolve().parent.parent
 def test_the_demo_flies_case2_through_the_api_and_leaves_log_and_figures(tmp_path):
     proc = subprocess.Popen(
         [
-            *(sys.executable, "-m", "swarm_cli", "demo", "--speedup", "3"),
+            *(sys.executable, "-m", "swarm_cli", "demo", "--speedup", "2"),
             *("--data-dir", str(tmp_path / "runs")),
         ],
         cwd=tmp_path,
