@@ -22,7 +22,9 @@ failsafe (10 vehicle-seconds is only 3.3 wall seconds there); at 2x it is 5 wall
 
 def free_ports(count: int) -> int:
     """A base port with ``count`` consecutive free UDP ports on loopback."""
-    for base in range(21000 + os.getpid() % 2000 * 10, 60000, 97):
+    # Below Linux's ephemeral range (32768+): a ground station's own udpout sockets take
+    # ephemeral ports, and could take one of these before the SITL host binds it.
+    for base in [*range(21000 + os.getpid() % 1000 * 10, 32000, 97), *range(21000, 32000, 89)]:
         socks = []
         try:
             for i in range(count):
