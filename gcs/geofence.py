@@ -32,7 +32,10 @@ class Geofence:
     half_north_m: float = 500.0
     """Box: half-size along north, m."""
     max_alt_m: float = 120.0
-    """Highest altitude above home allowed, m (the lowest is the ground, 0)."""
+    """Highest altitude above home allowed, m."""
+    min_alt_m: float = -10.0
+    """Lowest altitude above home allowed, m. ArduPilot's FENCE_ALT_MIN default: a vehicle
+    resting on the ground (a few cm under home in its estimate) or on lower terrain is inside."""
 
     def __post_init__(self) -> None:
         if self.shape not in ("cylinder", "box"):
@@ -41,11 +44,16 @@ class Geofence:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise GeofenceError(f"geofence {name} must be a finite number > 0, got {value}")
+        low = self.min_alt_m
+        if not (isinstance(low, int | float) and math.isfinite(low) and low < self.max_alt_m):
+            raise GeofenceError(
+                f"geofence min_alt_m must be a finite number below max_alt_m, got {low}"
+            )
 
     def inside(self, points_enu_m) -> np.ndarray:
         """Which points (N, 3) are inside the fence (boundary included)."""
         p = np.asarray(points_enu_m, dtype=float).reshape(-1, 3)
-        up = (p[:, 2] >= -1e-9) & (p[:, 2] <= self.max_alt_m)
+        up = (p[:, 2] >= self.min_alt_m) & (p[:, 2] <= self.max_alt_m)
         if self.shape == "cylinder":
             flat = np.hypot(p[:, 0], p[:, 1]) <= self.radius_m
         else:
@@ -77,12 +85,10 @@ class Geofence:
                 )
 
     def describe(self) -> str:
+        heights = f"{self.min_alt_m:g} to {self.max_alt_m:g} m up"
         if self.shape == "cylinder":
-            return f"cylinder of radius {self.radius_m:g} m up to {self.max_alt_m:g} m"
-        return (
-            f"box of +-{self.half_east_m:g} m east, +-{self.half_north_m:g} m north, "
-            f"up to {self.max_alt_m:g} m"
-        )
+            return f"cylinder of radius {self.radius_m:g} m, {heights}"
+        return f"box of +-{self.half_east_m:g} m east, +-{self.half_north_m:g} m north, {heights}"
 
 
 def _extent(shape) -> np.ndarray:

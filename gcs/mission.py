@@ -446,13 +446,16 @@ class SwarmMission:
                 if m.pending_step == "mode":
                     m.mode_acked_s = now_wall
             except CommandError as e:
-                m.pending = None
+                retried, m.pending = m.pending.attempts > 1, None
                 climbing = v.armed and v.pos_ned_m is not None and -v.pos_ned_m[2] > 0.3
-                if not (m.pending_step == "takeoff" and climbing):
+                # A retried take-off whose first ACK was lost is refused ("already flying"):
+                # the first one was obeyed. Success; if it never climbs, the vehicle disarms
+                # on the ground (DISARM_DELAY) and the fell-back rule below starts it again.
+                retry_refused = retried and v.armed and v.mode == packets.GUIDED
+                if not (m.pending_step == "takeoff" and (climbing or retry_refused)):
                     self._member_failed(m, str(e))
                     return
-                # A retried take-off whose first ACK was lost: "already flying" is success.
-                log.info("vehicle %s: take-off retry refused while climbing: ignored", v.key)
+                log.info("vehicle %s: take-off retry refused after the first: ignored", v.key)
             m.pending = None
         if not v.ready or v.home is None or v.pos_ned_m is None:
             return

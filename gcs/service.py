@@ -457,11 +457,11 @@ class SwarmService:
                     "mission": self._held.get(v.sysid),
                 }
             )
-            if v.sysid in self._hold_on_sight and not v.lost:
+            if v.sysid in self._hold_on_sight and not v.lost and v.pos_ned_m is not None:
                 self._hold_on_sight.discard(v.sysid)
-                if v.armed and v.mode == packets.GUIDED:
+                if v.armed and v.mode == packets.GUIDED and self.gs.send_position_hold(v):
+                    # Its GUID_TIMEOUT has braked it already; a position target keeps it there.
                     log.warning("vehicle %s was in an interrupted mission: holding it", v.key)
-                    self.gs.send_velocity(v, np.zeros(3))
         with self._lock:
             self._snapshot = rows
             self._snapshot_t = time.time()

@@ -39,7 +39,29 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="SYSID",
         help="obey only this ground-station sysid (repeatable; default 255)",
     )
+    p.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="start every vehicle with this parameter (repeatable; e.g. FS_GCS_TIMEOUT=30)",
+    )
     p.set_defaults(handler=run)
+
+
+def _parse_params(items: list[str]) -> dict[str, float]:
+    from sitl_quad.errors import SitlError
+
+    params = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        try:
+            if not sep or not name:
+                raise ValueError
+            params[name.strip().upper()] = float(value)
+        except ValueError:
+            raise SitlError(f"--param must look like NAME=VALUE, got {item!r}") from None
+    return params
 
 
 def grid(count: int, spacing_m: float):
@@ -118,6 +140,7 @@ def run(args: argparse.Namespace) -> int:
         settle_s=args.settle_s,
         signing_key=None if args.signing_key is None else _load_key(args.signing_key),
         gcs_sysids=tuple(args.gcs_sysid or (255,)),
+        params=_parse_params(args.param),
     )
     stop = []
     signal.signal(signal.SIGTERM, lambda *_: stop.append("SIGTERM"))

@@ -225,6 +225,8 @@ def test_a_real_server_survives_kill_9_with_its_history(tmp_path):
     host = start_host(
         *("--count", "3", "--base-port", str(base), "--settle-s", "1", "--speedup", FLIGHT_SPEEDUP),
         *("--scenario", "case2", "--duration", "400"),
+        # The restart must not race the vehicles' GCS failsafe (10 vehicle-s, 5 s at 2x).
+        *("--param", "FS_GCS_TIMEOUT=60"),
     )
     port = _free_tcp_port()
     env = dict(os.environ, PYTHONPATH=str(REPO), SWARM_API_TOKEN=TOKEN)
@@ -274,6 +276,21 @@ def test_a_real_server_survives_kill_9_with_its_history(tmp_path):
         assert history[first["id"]]["arrived"]
         assert history[second["id"]]["state"] == "interrupted"
         assert "flying" in history[second["id"]]["reason"]
+        # Its vehicles, still in the air in GUIDED, are told to hold where they are.
+        log1 = tmp_path / "gcs1.log"
+        _until(
+            lambda: log1.read_text().count("was in an interrupted mission: holding it") == 3,
+            30,
+            "the three holds",
+        )
+
+        def hovering():
+            vs = client.vehicles()
+            return all(np.linalg.norm(v["velocity_enu_mps"]) < 0.5 for v in vs) and vs
+
+        for v in _until(hovering, 30, "the vehicles hovering"):
+            assert (v["mode"], v["armed"]) == ("GUIDED", True), v
+            assert v["position_enu_m"][2] > 5.0, v
         # The shell client reads the same history.
         cli = [sys.executable, "-m", "swarm_cli", "mission", "--api", f"http://127.0.0.1:{port}"]
         listed = subprocess.run([*cli, "list"], capture_output=True, text=True, env=env, timeout=60)

@@ -17,7 +17,7 @@ from gcs.mavlink.links import new_parser, parse_datagram
 REPO = Path(__file__).resolve().parent.parent
 LAND = 9
 SPEEDUP = 3
-"""Fast, with 3 wall seconds of heartbeat margin before the kill (the failsafe is 10 s)."""
+"""Fast: the failsafe's 10 vehicle seconds are 3.3 wall seconds (the heartbeat keeps pace)."""
 
 
 class Observer:
@@ -120,9 +120,9 @@ def test_a_killed_ground_station_leaves_the_vehicles_hovering_then_landing():
         assert stopped, after[:10]
         assert stopped[0] < 3.0 + 3.0
         # Land after the link-loss time: 10 s of vehicle time without a GCS HEARTBEAT. The
-        # ground station beats once a wall second, SPEEDUP s of vehicle time, so the last
-        # one came 0-SPEEDUP s before the kill. Announced, and flagged CRITICAL.
+        # ground station beats once a second of the vehicles' clock (SPEEDUP times a wall
+        # second), so the last came 0-1 s before the kill. Announced, and flagged CRITICAL.
         land = [dt for dt, k, v in after if k == "mode" and v[0] == LAND]
-        assert 10.0 - SPEEDUP - 0.5 <= land[0] <= 10.0 + 1.5, land[:3]
+        assert 10.0 - 1.0 - 0.5 <= land[0] <= 10.0 + 1.5, land[:3]
         assert any(k == "text" and v == "GCS Failsafe: Land" for _, k, v in after)
         assert any(k == "mode" and v[2] == mav.MAV_STATE_CRITICAL for _, k, v in after)

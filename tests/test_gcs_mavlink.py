@@ -45,6 +45,16 @@ def test_velocity_packet_byte_for_byte():
         packets.velocity_target(7, 0, [np.nan, 0.0, 0.0])
 
 
+def test_position_hold_packet():
+    msg = packets.position_target(7, 99, [3.0, -4.0, -10.0])
+    parsed = mav.MAVLink(None).parse_buffer(msg.pack(mav.MAVLink(None, srcSystem=255)))[0]
+    assert (parsed.target_system, parsed.coordinate_frame, parsed.type_mask) == (7, 1, 3576)
+    assert (parsed.x, parsed.y, parsed.z) == (3.0, -4.0, -10.0)
+    assert parsed.type_mask & 0b111 == 0  # position used; velocity, accel, yaw, rate ignored
+    with pytest.raises(ValueError, match="finite"):
+        packets.position_target(7, 0, [0.0, np.inf, 0.0])
+
+
 def _hb(sysid, seq, armed=False, mode=4):
     m = mav.MAVLink_heartbeat_message(2, 3, 1 | (128 if armed else 0), mode, 3, 3)
     packer = mav.MAVLink(None, srcSystem=sysid, srcComponent=1)
@@ -176,6 +186,48 @@ def test_a_killed_host_is_lost_within_three_seconds():
             assert gs._clock() - killed < 3.0 + 1.5  # 3 s of silence, a heartbeat period of slack
     finally:
         stop(proc)
+
+
+def test_the_heartbeat_follows_the_vehicles_clock():
+    """At --speedup 4 a heartbeat a wall second is one per 4 vehicle seconds: the
+    vehicle's GCS failsafe (counted in its own time) would fire 4 times sooner."""
+    import socket
+
+    from gcs.mavlink.fleet import VehicleRecord
+
+    port = free_ports(1)
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink.bind(("127.0.0.1", port))
+    sink.settimeout(5)
+    now = [0.0]
+    try:
+        with GroundStation([f"udpout:127.0.0.1:{port}"], clock=lambda: now[0]) as gs:
+            rec = VehicleRecord(link=gs.urls[0], sysid=1)
+            gs.fleet.vehicles[rec.key] = rec
+            sent = []
+            for step in range(200):  # 20 s of ground-station time in 0.1 s steps
+                now[0] = step * 0.1
+                rec.time_boot_ms = int(now[0] * 4000)  # the vehicle's clock runs 4x
+                rec.last_heard_s = now[0]
+                before = gs._next_heartbeat
+                gs._send_heartbeats()
+                if gs._next_heartbeat != before:
+                    sent.append(now[0])
+            assert gs.vehicle_clock_rate == pytest.approx(4.0, rel=0.05)
+            late = np.diff([t for t in sent if t > 5.0])
+            assert late.max() <= 0.25 + 0.1 + 1e-9  # one a vehicle second (+ one 0.1 s step)
+            # What was sent are real heartbeats of a ground station.
+            m = mav.MAVLink(None).parse_buffer(sink.recv(280))[0]
+            assert m.get_type() == "HEARTBEAT"
+            assert m.type == mav.MAV_TYPE_GCS
+            # A real vehicle (clock at our rate) gets the ordinary 1 Hz.
+            for step in range(200, 500):
+                now[0] = step * 0.1
+                rec.time_boot_ms = int(20 * 4000 + (now[0] - 20) * 1000)
+                gs._send_heartbeats()
+            assert gs.vehicle_clock_rate == pytest.approx(1.0, rel=0.05)
+    finally:
+        sink.close()
 
 
 def test_swarm_ping_waits_for_every_link_and_says_which_did_not_answer():

@@ -25,6 +25,9 @@ class _Mesh:
     def agent(self, sysid):
         return _Endpoint()
 
+    def publish_mission(self, *args, **kwargs):
+        pass
+
 
 def _central():
     s = load_scenario("case4")  # obstacles, a range, every parameter group
@@ -172,3 +175,37 @@ def test_a_vehicle_that_covers_little_of_what_it_is_told_is_taken_out():
     assert "commanded" in m.diverged[0][1]
     assert member.phase == "done"
     np.testing.assert_array_equal(held[-1], np.zeros(3))  # told to hold
+
+
+class _RefusedTakeoff:
+    """A take-off whose answer is a refusal, after ``attempts`` sends."""
+
+    def __init__(self, attempts):
+        self.attempts = attempts
+
+    def poll(self):
+        from gcs.errors import CommandError
+
+        raise CommandError("command 22 denied (Takeoff: already flying)", command=22, result=2)
+
+
+@pytest.mark.parametrize(("attempts", "fails"), [(1, True), (2, False)])
+def test_a_retried_take_off_refused_as_already_flying_is_the_first_one_obeyed(attempts, fails):
+    """At 100 vehicles an ACK can be late: the retry is refused because the first was obeyed,
+    often before the vehicle has climbed a centimetre. A first refusal is a real one."""
+    from gcs.mavlink import packets
+
+    m, v = _flying_member(10.0)
+    m.state = "preparing"
+    member = m.members[v.key]
+    member.phase = "preparing"
+    v.mode, v.armed, v.pos_ned_m = packets.GUIDED, True, np.array([0.0, 0.0, -0.05])
+    member.steps_done = {"mode", "arm", "takeoff"}
+    member.pending, member.pending_step = _RefusedTakeoff(attempts), "takeoff"
+    m._prepare(member)
+    assert member.pending is None
+    assert (m.state == "failed") is fails
+    if fails:
+        assert "already flying" in m.reason
+    else:
+        assert "takeoff" in member.steps_done  # waits for the climb, never asks again

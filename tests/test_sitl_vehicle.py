@@ -307,3 +307,23 @@ def test_parameter_ranges_are_enforced(host):
     host.inject(0, _cmd(400, 1))
     host.tick(15 * TICK_HZ)
     assert v.armed  # DISARM_DELAY = 0 turns auto-disarm off, as on ArduCopter
+
+
+def test_start_up_parameters_are_checked_like_a_param_set():
+    from sitl_quad.cli import _parse_params
+    from sitl_quad.errors import SitlError
+
+    params = _parse_params(["fs_gcs_timeout=30", "SQ_K_W=3.5"])
+    assert params == {"FS_GCS_TIMEOUT": 30.0, "SQ_K_W": 3.5}
+    h = SitlHost(np.zeros((2, 3)), base_port=free_ports(2), params=params)
+    assert [v.params["FS_GCS_TIMEOUT"] for v in h.vehicles] == [30.0, 30.0]
+    assert all(v.gains_changed for v in h.vehicles)  # the stabilizer picks the gain up
+    for bad, match in (
+        ({"FS_GCS_TIMEOUT": 1.0}, "FS_GCS_TIMEOUT"),  # below ArduCopter's range
+        ({"NO_SUCH": 1.0}, "unknown parameter NO_SUCH"),
+    ):
+        with pytest.raises(SitlError, match=match):
+            SitlHost(np.zeros((1, 3)), base_port=free_ports(1), params=bad)
+    for text in ("FS_GCS_TIMEOUT", "=3", "FS_GCS_TIMEOUT=soon"):
+        with pytest.raises(SitlError, match="NAME=VALUE"):
+            _parse_params([text])

@@ -17,6 +17,8 @@ VELOCITY_MASK = 3527
 """type_mask: velocity only (position, acceleration, yaw and yaw rate ignored)."""
 VELOCITY_YAW_MASK = 2503
 """type_mask: velocity and yaw."""
+POSITION_MASK = 3576
+"""type_mask: position only (ArduCopter flies there and holds it for as long as it is in GUIDED)."""
 GUIDED = 4
 """ArduCopter's GUIDED custom mode."""
 RTL = 6
@@ -94,3 +96,25 @@ def velocity_enu_to_ned(vel_enu_mps) -> np.ndarray:
     Velocities need no origin: the same vector in every vehicle's LOCAL_NED.
     """
     return frames.enu_to_ned(vel_enu_mps)
+
+
+def position_target(sysid: int, time_boot_ms: int, pos_ned_m, compid: int = 1):
+    """SET_POSITION_TARGET_LOCAL_NED carrying a position in the vehicle's LOCAL_NED frame.
+
+    Used to hold a vehicle where it is: unlike a zero velocity, a position
+    target does not lapse after GUID_TIMEOUT and does not let the vehicle drift.
+    """
+    p = np.asarray(pos_ned_m, dtype=float)
+    if p.shape != (3,) or not np.all(np.isfinite(p)):
+        raise ValueError(f"position must be three finite numbers, got {pos_ned_m!r}")
+    return mav.MAVLink_set_position_target_local_ned_message(
+        int(time_boot_ms) & 0xFFFFFFFF,
+        sysid,
+        compid,
+        mav.MAV_FRAME_LOCAL_NED,
+        POSITION_MASK,
+        float(p[0]),
+        float(p[1]),
+        float(p[2]),
+        *(0.0,) * 8,
+    )

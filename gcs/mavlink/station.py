@@ -72,6 +72,9 @@ class GroundStation:
         self._clock = clock
         self._heartbeat_period_s = 1.0 / heartbeat_hz
         self._next_heartbeat = 0.0
+        self._clock_seen: dict[tuple[str, int], tuple[int, float]] = {}
+        self.vehicle_clock_rate = 1.0
+        """Vehicle seconds per ground-station second (1 for real vehicles; K on a K-fold SITL)."""
         self._selector: selectors.BaseSelector | None = None
         self._acks: dict[tuple[str, int, int], int] = {}
         self.rx_perf_s = 0.0
@@ -114,7 +117,28 @@ class GroundStation:
             hb = packets.heartbeat()
             for link in self.links.values():
                 link.send(hb)
-            self._next_heartbeat = now + self._heartbeat_period_s
+            self._update_vehicle_clock_rate(now)
+            self._next_heartbeat = now + self._heartbeat_period_s / self.vehicle_clock_rate
+
+    def _update_vehicle_clock_rate(self, now: float) -> None:
+        """Estimate how fast the vehicles' clocks run against ours (a sped-up SITL).
+
+        A vehicle's GCS failsafe counts its own seconds since our last HEARTBEAT;
+        at ``--speedup`` K one heartbeat per wall second would be one per K of
+        its seconds, and the failsafe window would shrink K-fold. So the
+        heartbeat follows the fastest vehicle clock heard (never slower than
+        ``heartbeat_hz`` of wall time; at most 50 times faster).
+        """
+        rates = []
+        for rec in self.fleet.vehicles.values():
+            seen = self._clock_seen.get(rec.key)
+            if seen is not None and now - seen[1] < 2.0 and rec.time_boot_ms >= seen[0]:
+                continue  # measure over at least 2 s of our time
+            self._clock_seen[rec.key] = (rec.time_boot_ms, now)
+            if seen is not None and not rec.lost and rec.time_boot_ms > seen[0]:
+                rates.append((rec.time_boot_ms - seen[0]) / 1000.0 / (now - seen[1]))
+        if rates:
+            self.vehicle_clock_rate = min(max(1.0, max(rates)), 50.0)
 
     def pump(self, timeout_s: float = 0.1) -> None:
         """Serve the links for up to ``timeout_s`` (returns after the first batch of traffic)."""
@@ -252,6 +276,14 @@ class GroundStation:
         )
         self.links[vehicle.link].send(msg, vehicle.sysid)
 
+    def send_position_hold(self, vehicle: VehicleRecord) -> bool:
+        """Tell a vehicle in GUIDED to hold its last reported position; False if none is known."""
+        if vehicle.pos_ned_m is None:
+            return False
+        msg = packets.position_target(vehicle.sysid, vehicle.time_boot_ms, vehicle.pos_ned_m)
+        self.links[vehicle.link].send(msg, vehicle.sysid)
+        return True
+
     @property
     def vehicles(self) -> list[VehicleRecord]:
         """Every vehicle heard, in the order found."""
@@ -287,6 +319,11 @@ class PendingCommand:
         self._refused: tuple[int, float] | None = None
         self.done = False
         self._send()
+
+    @property
+    def attempts(self) -> int:
+        """How many times it has been sent so far (1 + retries used)."""
+        return self._attempt + 1
 
     def _send(self) -> None:
         self.gs._acks.pop(self.key, None)

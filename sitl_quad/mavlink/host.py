@@ -34,6 +34,7 @@ from gcs.mavlink.links import new_parser, parse_datagram
 from gcs.mavlink.signing import Verifier, sign_outgoing
 from sitl_quad import _kernels as k
 from sitl_quad.errors import SitlError
+from sitl_quad.mavlink.params import GAIN_PARAMS, ParamError
 from sitl_quad.mavlink.vehicle import SimVehicle, VehicleView
 from sitl_quad.params import Airframe, ModelOptions, StabilizerGains
 from sitl_quad.sim import Fleet
@@ -113,6 +114,7 @@ class SitlHost:
         gains: StabilizerGains | None = None,
         signing_key: bytes | None = None,
         gcs_sysids: tuple[int, ...] | None = (255,),
+        params: dict[str, float] | None = None,
     ) -> None:
         spawn = np.atleast_2d(np.asarray(spawn_enu_m, dtype=float))
         n = spawn.shape[0]
@@ -149,6 +151,14 @@ class SitlHost:
             )
             for i in range(n)
         ]
+        for name, value in (params or {}).items():
+            # Start-up values, as ArduPilot SITL's defaults file: checked like a PARAM_SET.
+            for v in self.vehicles:
+                try:
+                    v.params.set(name, float(value))
+                except ParamError as e:
+                    raise SitlError(f"parameter {name}={value}: {e}") from None
+                v.gains_changed = v.gains_changed or name in GAIN_PARAMS
         self.steps_per_tick = max(1, round(physics_rate_hz / logic_rate_hz))
         self.tick_s = self.steps_per_tick * self.fleet.dt_s
         self.counters = HostCounters()
