@@ -134,13 +134,14 @@ def create_app(service: SwarmService, settings: Settings, *, manage_service: boo
         return service.vehicles()
 
     @app.get(
-        "/vehicles/{sysid}",
+        "/vehicles/{vehicle_id}",
         response_model=VehicleOut,
         dependencies=auth,
         responses={**denied, **missing},
     )
-    def vehicle(sysid: int):
-        return service.vehicle(sysid)
+    def vehicle(vehicle_id: int):
+        """One vehicle by id (network * 256 + sysid; the sysid on a single network)."""
+        return service.vehicle(vehicle_id)
 
     @app.post(
         "/missions",

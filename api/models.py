@@ -110,8 +110,11 @@ class MissionIn(BaseModel):
 
     model_config = STRICT
     goal: GoalLocal | GoalGeo
-    vehicles: list[Annotated[int, Field(ge=1, le=255)]] | None = Field(
-        default=None, min_length=1, description="sysids; default: every ready vehicle not in use"
+    vehicles: list[Annotated[int, Field(ge=1, le=65535)]] | None = Field(
+        default=None,
+        min_length=1,
+        description="vehicle ids (network * 256 + sysid; the sysid on a single MAVLink "
+        "network); default: every ready vehicle not in use",
     )
     params: ParamsIn = Field(default_factory=ParamsIn)
     obstacles: list[ObstacleIn] = Field(default_factory=list, max_length=1000)
@@ -125,6 +128,8 @@ class Progress(BaseModel):
     distance_to_goal_m: float | None = None
     formation_error_m: float | None = None
     min_separation_m: float | None = None
+    formation_residual_mps: float | None = None
+    """Largest aggregation term r_pot of this station's agents: 0 at the potential's minimum."""
     vehicles: int | None = None
 
 
@@ -156,7 +161,10 @@ class MissionOut(BaseModel):
 
 
 class VehicleOut(BaseModel):
+    id: int
+    """network * 256 + sysid: unique across MAVLink networks (the sysid on network 0)."""
     sysid: int
+    network: int
     link: str
     mode: str
     armed: bool

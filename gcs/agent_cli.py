@@ -1,9 +1,10 @@
-"""``swarm agent``: one vehicle's agent as a process of its own, anywhere on the Zenoh mesh.
+"""``swarm agent``: vehicles' agents as a process of their own, anywhere on the Zenoh mesh.
 
 The central part (``swarm gcs``) publishes the mission on
 ``swarm/<id>/mission`` once a second; this process waits for it, then flies
-its vehicle exactly as an in-process agent would: it prepares the vehicle,
-publishes its state, and commands it from what it heard. It follows the
+its vehicles (one or many: a second ground station sharing the swarm)
+exactly as in-process agents would: it prepares them, publishes their
+states, and commands each from what it heard. It follows the
 central part's abort, judges arrival from its own vehicle and the agents it
 hears, and then does what the mission says (hold, land, rtl).
 """
@@ -18,11 +19,20 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     a = sub.add_parser(
         "agent",
-        help="fly one vehicle as a standalone agent of a swarm (joins over Zenoh)",
+        help="fly vehicles as standalone agents of a swarm (joins over Zenoh)",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    a.add_argument("--sysid", type=int, required=True, help="the vehicle this agent flies")
+    a.add_argument(
+        "--id",
+        "--sysid",
+        dest="ids",
+        type=int,
+        action="append",
+        required=True,
+        help="a vehicle to fly, by id (network * 256 + sysid; the sysid on a link without "
+        "#net=K); repeatable",
+    )
     a.add_argument("--vehicle", action="append", default=[], metavar="URL", help="udpout:HOST:PORT")
     a.add_argument("--listen", action="append", default=[], metavar="URL", help="udpin:HOST:PORT")
     a.add_argument("--gcs-sysid", type=int, default=255, help="MAVLink sysid of this agent")
@@ -54,8 +64,10 @@ def _agent(args: argparse.Namespace) -> int:
         level=logging.INFO, stream=sys.stderr, format="%(asctime)s %(name)s %(message)s"
     )
     log = logging.getLogger("gcs.agent")
-    if not 1 <= args.sysid <= 255:
-        raise LinkError(f"--sysid must be 1-255, got {args.sysid}")
+    bad = [i for i in args.ids if not (1 <= i % 256 <= 254 and i < 65536)]
+    if bad:
+        raise LinkError(f"--id must be network * 256 + sysid with sysid 1-254, got {bad}")
+    ids = sorted(set(args.ids))
     if not args.zenoh_listen and not args.zenoh_connect:
         raise LinkError("a standalone agent needs --zenoh-connect (or --zenoh-listen)")
     link_model = link_model_of(args)
@@ -73,11 +85,11 @@ def _agent(args: argparse.Namespace) -> int:
         )
         subscription = mesh.on_mission(records.put)
         gs.wait_for(
-            lambda: any(v.sysid == args.sysid and v.home for v in gs.vehicles),
+            lambda: {v.agent_id for v in gs.vehicles if v.home} >= set(ids),
             timeout_s=args.timeout,
-            what=f"vehicle {args.sysid}",
+            what=f"vehicle(s) {ids}",
         )
-        vehicle = next(v for v in gs.vehicles if v.sysid == args.sysid)
+        vehicles = sorted((v for v in gs.vehicles if v.agent_id in ids), key=lambda v: v.agent_id)
         mission = None
 
         def next_mission() -> bool:
@@ -96,7 +108,7 @@ def _agent(args: argparse.Namespace) -> int:
                     mission = SwarmMission.from_record(
                         gs,
                         mesh,
-                        [vehicle],
+                        vehicles,
                         record,
                         link_model=link_model,
                         adjust_params=lambda p: params_of(args, p),
@@ -109,14 +121,14 @@ def _agent(args: argparse.Namespace) -> int:
         gs.wait_for(next_mission, timeout_s=args.timeout, what="a mission on the mesh")
         mesh.release(subscription)  # the mission follows the central part from here
         gs.set_position_rate(1.0 / mission.period_s)
-        log.info("agent %d: mission %s (%s)", args.sysid, mission.mission_id, mission.name)
+        log.info("agents %s: mission %s (%s)", ids, mission.mission_id, mission.name)
         stop = Stop.install(mission.abort)
         try:
             result = mission.run(timeout_s=args.timeout)
         finally:
             stop.restore()
     print(
-        f"agent {args.sysid}: {result.state}"
+        f"agent {','.join(map(str, ids))}: {result.state}"
         + (" (arrived)" if result.arrived else "")
         + (f" ({result.reason})" if result.reason else "")
     )

@@ -183,7 +183,7 @@ def _gcs(args: argparse.Namespace) -> int:
             timeout_s=args.timeout,
             what=f"{args.count} vehicles",
         )
-        vehicles = sorted(gs.vehicles, key=lambda v: (v.link, v.sysid))[: args.count]
+        vehicles = sorted(gs.vehicles, key=lambda v: v.agent_id)[: args.count]
         telemetry = None
         if args.out:
             rec = stack.enter_context(Recorder.create(Path(args.out) / "run.mcap"))
@@ -228,7 +228,7 @@ def _gcs(args: argparse.Namespace) -> int:
                 link.on_send = lambda link, buf, msg, sysid: raw("out", link, sysid, msg, buf)
             telemetry = SwarmTelemetry(
                 rec,
-                ids=[v.sysid for v in vehicles],
+                ids=[v.agent_id for v in vehicles],
                 params=params,
                 goal=s.goal,
                 obstacles=s.obstacles,
@@ -311,7 +311,7 @@ def _ping(args: argparse.Namespace) -> int:
             print(f"swarm ping: {e} (answered: {', '.join(heard) or 'none'})")
             return 1
         for v in sorted(gs.vehicles, key=lambda v: (v.link, v.sysid)):
-            print(f"{v.link} sysid {v.sysid}")
+            print(f"{v.link} sysid {v.sysid} id {v.agent_id}")
     return 0
 
 

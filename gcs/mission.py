@@ -18,8 +18,12 @@ does not stop it. Supervision (arrival, joins and losses, the log) runs at
 Mission states: ``pending``, ``preparing`` (every vehicle: readiness,
 GUIDED, arm, take-off to the mission altitude, all at once, without
 blocking), ``flying``, ``arrived`` (the centre of the vehicles present
-within ``arrive_m`` of B and the formation error, over pairs within
-communication range, under 5% of delta, held for ``hold_s``), ``landing``
+within ``arrive_m`` of B and the swarm in formation, held for ``hold_s``:
+every pair within communication range within 5% of delta, or, where no
+arrangement can do that (more than four agents), at the potential's
+equilibrium: each own agent's aggregation term r_pot (eq. 5, minus the
+potential's gradient) below what a 5%-of-delta error of one pair would give,
+0.05 delta * 2 a delta^2 / c), ``landing``
 (after arrival with ``on_arrival`` land or rtl, or after an abort), and the
 ends ``done``, ``aborted`` (:meth:`SwarmMission.abort`: brake and hold for
 ``brake_s``, then land) and ``failed`` (the reason is given; flying vehicles
@@ -71,9 +75,9 @@ HELD_RADIUS_M = 1.0
 DIVERGE_S = 5.0
 """The window over which a vehicle's path is compared with its commands, s of mission time."""
 DIVERGE_VMAX_MPS = 5.0
-"""Commands are judged as if clipped to this speed, which any quadrotor can fly, m/s."""
+"""Commands are judged as if clipped to this horizontal speed, which any quadrotor flies, m/s."""
 DIVERGE_MIN_M = 20.0
-"""Commanded travel in the window below which no judgement is made, m."""
+"""Commanded horizontal travel in the window below which no judgement is made, m."""
 STAMP_SLACK_S = 0.0015
 """time_boot_ms is whole milliseconds: a step is due this much before a full period."""
 LATENCY_SAMPLES = 200_000
@@ -335,12 +339,19 @@ class SwarmMission:
 
     # ------------------------------------------------------------ members
 
+    def _ids(self) -> set[int]:
+        """Agent ids of this mission's own vehicles."""
+        return {m.vehicle.agent_id for m in self.members.values()}
+
     def _add(self, v: VehicleRecord) -> Member:
-        if any(k[1] == v.sysid for k in self.members):
-            # Agents, the mesh and the log know a vehicle by its sysid: one per mission.
-            raise MissionError(f"sysid {v.sysid} is on two links; a mission needs unique sysids")
-        endpoint = self.mesh.agent(v.sysid)
-        member = Member(vehicle=v, agent=self.agents.add(v.sysid, endpoint), endpoint=endpoint)
+        if v.agent_id in self._ids():
+            # Agents, the mesh and the log know a vehicle by its agent id: one per mission.
+            raise MissionError(
+                f"agent id {v.agent_id} (sysid {v.sysid}) is on two links; give each MAVLink "
+                "network its own number (URL#net=K) so every vehicle has a distinct id"
+            )
+        endpoint = self.mesh.agent(v.agent_id)
+        member = Member(vehicle=v, agent=self.agents.add(v.agent_id, endpoint), endpoint=endpoint)
         self.members[v.key] = member
         return member
 
@@ -379,9 +390,9 @@ class SwarmMission:
         mesh, so the agents that are keep away from it."""
         pos = m.pos_enu_m(self.home)
         if pos is not None and self.state not in TERMINAL:
-            self.heard.set_own(m.vehicle.sysid, pos)
+            self.heard.set_own(m.vehicle.agent_id, pos)
             self.agents.publish(
-                [m.vehicle.sysid],
+                [m.vehicle.agent_id],
                 self._clock_s,
                 pos[None],
                 frames.ned_to_enu(m.vehicle.vel_ned_mps)[None],
@@ -400,7 +411,7 @@ class SwarmMission:
         if not due:
             return
         self._drain()
-        sysids = [m.vehicle.sysid for m in due]
+        sysids = [m.vehicle.agent_id for m in due]
         pos = [p for p in pos if p is not None]
         commands = self.agents.step(sysids, self._clock_s, pos)
         for m, command in zip(due, commands, strict=True):
@@ -417,7 +428,7 @@ class SwarmMission:
                 sysid, alive = self._gone.get_nowait()
             except queue.Empty:
                 break
-            ours = any(k[1] == sysid for k in self.members)
+            ours = sysid in self._ids()
             if alive and not ours:
                 self._elsewhere.add(sysid)
             if not alive:
@@ -629,7 +640,7 @@ class SwarmMission:
                 log.warning("vehicle %s lost: the swarm goes on without it", v.key)
                 m.phase, m.pending = "lost", None
                 m.endpoint.leave()
-                self.heard.forget(v.sysid)
+                self.heard.forget(v.agent_id)
             elif m.phase == "lost" and not v.lost and self.state in ("preparing", "flying"):
                 log.info("vehicle %s is back: preparing it to rejoin", v.key)
                 m.phase, m.steps_done = "preparing", set()
@@ -640,9 +651,9 @@ class SwarmMission:
             for v in self.gs.vehicles:
                 if (
                     v.key not in self.members
-                    and all(k[1] != v.sysid for k in self.members)
+                    and v.agent_id not in self._ids()
                     and not v.lost
-                    and v.sysid not in self._elsewhere
+                    and v.agent_id not in self._elsewhere
                     and self.may_join(v)
                 ):
                     log.info("vehicle %s joins the mission", v.key)
@@ -677,10 +688,15 @@ class SwarmMission:
         """A vehicle that does not follow its commands is taken out of the swarm and held.
 
         Divergence: over the last ``DIVERGE_S`` of mission time it was commanded to
-        move more than ``DIVERGE_MIN_M`` but covered less than a quarter of that along
-        the commanded way (a slow, saturated vehicle still passes), or it left GUIDED
-        (a pilot took over, a failsafe fired). It is told to hold, the log gets an
-        ERROR event, and the others re-form without it.
+        move more than ``DIVERGE_MIN_M`` horizontally but covered less than a quarter
+        of that along the commanded way (a slow, saturated vehicle still passes), or
+        it left GUIDED (a pilot took over, a failsafe fired). Only the horizontal way
+        is judged: vertical speed answers slowly by design (ArduCopter limits the
+        vertical acceleration, our stabilizer to 1 m/s^2), and in a large swarm the
+        law's vertical command turns over faster than any vehicle follows it (found
+        by the 100-vehicle soak); the geofence's floor and ceiling bound altitude.
+        It is told to hold, the log gets an ERROR event, and the others re-form
+        without it.
         """
         for m in self._flying():
             v, cmd = m.vehicle, m.agent.command
@@ -699,6 +715,7 @@ class SwarmMission:
                 continue
             times = np.array([x[0] for x in track])
             cmds = np.array([x[2] for x in track])
+            cmds[:, 2] = 0.0  # the horizontal way only (see above)
             # Judge against what a quadrotor can fly: a law asking for 170 m/s (the paper's
             # unclipped scenarios, large swarms) is not obeyed by anyone, and that is not
             # divergence.
@@ -708,10 +725,14 @@ class SwarmMission:
             asked_m = float(np.linalg.norm(asked))
             if asked_m < DIVERGE_MIN_M:
                 continue
-            along = float(np.dot(pos - track[0][1], asked)) / asked_m
+            moved = pos - track[0][1]
+            along = float(np.dot(moved[:2], asked[:2])) / asked_m
             if along < 0.25 * asked_m:
                 self._divergent(
-                    m, t, f"moved {along:.1f} m of the {asked_m:.1f} m commanded in {DIVERGE_S:g} s"
+                    m,
+                    t,
+                    f"moved {along:.1f} m of the {asked_m:.1f} m commanded horizontally "
+                    f"in {DIVERGE_S:g} s",
                 )
 
     def _divergent(self, m: Member, t: float, why: str) -> None:
@@ -719,13 +740,15 @@ class SwarmMission:
         log.error("mission %s: vehicle %s diverged: %s; holding it", self.mission_id, v.key, why)
         m.phase = "done"
         m.endpoint.leave()
-        self.heard.forget(v.sysid)
-        self.diverged.append((v.sysid, why))
+        self.heard.forget(v.agent_id)
+        self.diverged.append((v.agent_id, why))
         if v.mode == packets.GUIDED:
             self.gs.send_velocity(v, np.zeros(3))  # hold where it is
         if self.telemetry is not None:
             try:
-                self.telemetry.event(t, fx.LOG_ERROR, f"vehicle {v.sysid} diverged ({why}): held")
+                self.telemetry.event(
+                    t, fx.LOG_ERROR, f"vehicle {v.agent_id} diverged ({why}): held"
+                )
             except RecorderError as e:
                 self.log_error, self.telemetry = str(e), None
 
@@ -749,7 +772,7 @@ class SwarmMission:
         self._check_divergence(t)
         self._held_as_obstacles()
         flying = self._flying()
-        pos = {m.vehicle.sysid: m.pos_enu_m(self.home) for m in flying}
+        pos = {m.vehicle.agent_id: m.pos_enu_m(self.home) for m in flying}
         pos = {k: p for k, p in pos.items() if p is not None}
         result = self.result
         if t <= self._last_recorded_t:
@@ -759,7 +782,11 @@ class SwarmMission:
             result.t_s.append(t)
             result.positions.append(pos)
             result.heard.append(
-                {m.vehicle.sysid: m.agent.neighbours for m in flying if m.agent.command is not None}
+                {
+                    m.vehicle.agent_id: m.agent.neighbours
+                    for m in flying
+                    if m.agent.command is not None
+                }
             )
         if self.telemetry is not None:
             self._record(t, [m for m in flying if m.agent.command is not None])
@@ -768,7 +795,7 @@ class SwarmMission:
         # The swarm as judged here: own vehicles' truth, plus agents elsewhere heard lately.
         swarm = dict(pos)
         stale = self.heard.model.stale_s
-        ours = {k[1] for k in self.members}
+        ours = self._ids()
         for sysid, (p, when) in self._remote.items():
             if sysid not in ours and t - when <= stale:
                 swarm[sysid] = p
@@ -791,11 +818,19 @@ class SwarmMission:
         err = float(np.abs(d - delta).max()) if d.size else 0.0
         distance = float(np.linalg.norm(centre - self.goal.position_enu_m))
         d_all = np.linalg.norm(alive[:, None] - alive[None], axis=2)[iu]
+        # Six agents cannot all be delta apart; their formation is the potential's minimum,
+        # where every agent's r_pot (minus the gradient) vanishes. The pair force's slope
+        # at delta is 2 a delta^2 / c, so a 5% error of one pair leaves this much.
+        pot = self.params.potential
+        residual_ok = 0.05 * delta * 2.0 * pot.a * delta**2 / pot.c
+        own = [m.agent.command for m in flying if m.agent.command is not None]
+        residual = max((float(np.linalg.norm(c.r_pot_enu_mps[0])) for c in own), default=math.inf)
         self.progress = {
             "t_s": t,
             "distance_to_goal_m": distance,
             "formation_error_m": err if d.size else None,
             "min_separation_m": float(d_all.min()) if d_all.size else None,
+            "formation_residual_mps": residual if own else None,
             "vehicles": len(alive),
         }
         sep = self.progress["min_separation_m"]
@@ -803,7 +838,7 @@ class SwarmMission:
             log.error("mission %s: two vehicles %.2f m apart (< delta / 2)", self.mission_id, sep)
             self.separation_alarms += 1
         self._too_close = sep is not None and sep < 0.55 * delta
-        ok = distance < self.arrive_m and err < 0.05 * delta
+        ok = distance < self.arrive_m and (err < 0.05 * delta or residual <= residual_ok)
         if not ok:
             self._arrived_since = None
             return
@@ -871,7 +906,7 @@ class SwarmMission:
                 np.array([frames.ned_to_enu(m.vehicle.vel_ned_mps) for m in live]),
                 quat,
                 stacked,
-                ids=[m.vehicle.sysid for m in live],
+                ids=[m.vehicle.agent_id for m in live],
             )
         except RecorderError as e:  # the disk, not the flight: fly on, say so once
             log.error("mission %s: recording stopped: %s", self.mission_id, e)

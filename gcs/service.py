@@ -124,7 +124,7 @@ class SwarmService:
         self._snapshot: list[dict] = []
         self._snapshot_t = 0.0
         self._held: dict[int, str] = {}
-        """sysid -> id of the live mission holding it (pending ones included)."""
+        """vehicle id -> id of the live mission holding it (pending ones included)."""
         self._live: dict[str, _Live] = {}
         self._hold_on_sight: set[int] = set()
         self._origins: dict[tuple, tuple[Home, np.ndarray]] = {}
@@ -175,11 +175,12 @@ class SwarmService:
         with self._lock:
             return list(self._snapshot)
 
-    def vehicle(self, sysid: int) -> dict:
+    def vehicle(self, vehicle_id: int) -> dict:
+        """One vehicle by id (network * 256 + sysid; the sysid on a single network)."""
         for v in self.vehicles():
-            if v["sysid"] == sysid:
+            if v["id"] == vehicle_id:
                 return v
-        raise NotFoundError(f"no vehicle with sysid {sysid}")
+        raise NotFoundError(f"no vehicle with id {vehicle_id}")
 
     def missions(self, *, limit: int = 1000) -> list[MissionRow]:
         return self.history.list(limit=limit)
@@ -198,7 +199,7 @@ class SwarmService:
             raise ConflictError("no vehicle has reported its home yet: the swarm has no frame")
         self.geofence.check_goal(req.goal_enu_m)
         self.geofence.check_obstacles(req.obstacles)
-        snapshot = {v["sysid"]: v for v in self.vehicles()}
+        snapshot = {v["id"]: v for v in self.vehicles()}
         with self._lock:
             if req.vehicles is None:
                 chosen = sorted(
@@ -291,11 +292,11 @@ class SwarmService:
                 if live is not None:
                     live.mission.abort(cmd[2])
 
-    def _start(self, mission_id: str, req: MissionRequest, sysids: list[int]) -> None:
-        by_sysid = {v.sysid: v for v in self.gs.vehicles}
-        vehicles = [by_sysid[s] for s in sysids if s in by_sysid and not by_sysid[s].lost]
-        if len(vehicles) != len(sysids):
-            gone = sorted(set(sysids) - {v.sysid for v in vehicles})
+    def _start(self, mission_id: str, req: MissionRequest, ids: list[int]) -> None:
+        by_id = {v.agent_id: v for v in self.gs.vehicles}
+        vehicles = [by_id[s] for s in ids if s in by_id and not by_id[s].lost]
+        if len(vehicles) != len(ids):
+            gone = sorted(set(ids) - {v.agent_id for v in vehicles})
             self._end(mission_id, "failed", f"vehicles {gone} were lost before the start")
             return
         path = self.runs_dir / mission_id / "run.mcap"
@@ -306,7 +307,7 @@ class SwarmService:
             recorder = Recorder.create(path)
             telemetry = SwarmTelemetry(
                 recorder,
-                ids=sysids,
+                ids=ids,
                 params=req.params,
                 goal=goal,
                 obstacles=req.obstacles,
@@ -440,7 +441,9 @@ class SwarmService:
             vel = None if v.vel_ned_mps is None else frames.ned_to_enu(v.vel_ned_mps)
             rows.append(
                 {
+                    "id": v.agent_id,
                     "sysid": v.sysid,
+                    "network": v.network,
                     "link": v.link,
                     "mode": packets.MODE_NAMES.get(v.mode, str(v.mode)),
                     "armed": v.armed,
@@ -454,11 +457,11 @@ class SwarmService:
                     "battery_pct": v.battery_pct,
                     "link_quality": v.link_quality,
                     "last_heard_s": max(0.0, now - v.last_heard_s),
-                    "mission": self._held.get(v.sysid),
+                    "mission": self._held.get(v.agent_id),
                 }
             )
-            if v.sysid in self._hold_on_sight and not v.lost and v.pos_ned_m is not None:
-                self._hold_on_sight.discard(v.sysid)
+            if v.agent_id in self._hold_on_sight and not v.lost and v.pos_ned_m is not None:
+                self._hold_on_sight.discard(v.agent_id)
                 if v.armed and v.mode == packets.GUIDED and self.gs.send_position_hold(v):
                     # Its GUID_TIMEOUT has braked it already; a position target keeps it there.
                     log.warning("vehicle %s was in an interrupted mission: holding it", v.key)
@@ -477,7 +480,7 @@ class SwarmService:
                 if (r["link"], r["sysid"]) in live.keys and r["position_enu_m"] is not None:
                     if not self.geofence.inside(r["position_enu_m"])[0]:
                         live.mission.abort(
-                            f"vehicle {r['sysid']} left the geofence ({self.geofence.describe()})",
+                            f"vehicle {r['id']} left the geofence ({self.geofence.describe()})",
                             land=False,
                         )
                         break

@@ -19,7 +19,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     start.add_argument("--north", type=float, metavar="M", help="goal north of home, m")
     start.add_argument("--east", type=float, metavar="M", help="goal east of home, m")
     start.add_argument("--alt", type=float, metavar="M", help="goal altitude above home, m")
-    start.add_argument("--vehicles", metavar="1,2,3", help="sysids (default: all ready)")
+    start.add_argument(
+        "--vehicles",
+        metavar="1,2,3",
+        help="vehicle ids (the sysids on one network; default: all ready)",
+    )
     start.add_argument("--on-arrival", choices=("hold", "land", "rtl"), default="hold")
     start.add_argument("--wait", action="store_true", help="follow it until it ends")
     start.set_defaults(handler=_start)
@@ -106,7 +110,9 @@ def _start(args) -> int:
         try:
             vehicles = [int(x) for x in args.vehicles.split(",")]
         except ValueError:
-            raise ApiError(f"--vehicles must be sysids like 1,2,3, got {args.vehicles!r}") from None
+            raise ApiError(
+                f"--vehicles must be vehicle ids like 1,2,3, got {args.vehicles!r}"
+            ) from None
     with _client(args) as c:
         m = c.start(mission_body(s, goal_enu_m=goal, vehicles=vehicles, on_arrival=args.on_arrival))
         print(m["id"])

@@ -20,34 +20,48 @@ def _free_tcp_port() -> int:
         return s.getsockname()[1]
 
 
-def _swarm(*args: str) -> subprocess.Popen:
+def _swarm(*args: str, log: Path | None = None) -> subprocess.Popen:
     env = dict(os.environ, PYTHONPATH=str(REPO))
-    return subprocess.Popen(
-        [sys.executable, "-m", "swarm_cli", *args],
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.DEVNULL,
-        text=True,
-    )
+    with open(log or os.devnull, "w") as err:
+        return subprocess.Popen(
+            [sys.executable, "-m", "swarm_cli", *args],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=err,
+            text=True,
+        )
 
 
-def test_a_standalone_agent_flies_its_vehicle_in_the_gcs_swarm(tmp_path):
-    base = free_ports(3)
+def test_two_hosts_and_two_ground_stations_fly_one_swarm_over_zenoh(tmp_path):
+    """Scaling out on one machine: two SITL hosts, both numbering their vehicles 1-3, on
+    two MAVLink networks; `swarm gcs` flies host A's three, `swarm agent` (a second ground
+    station, another process) flies host B's three as agents 257-259 (network 1). They meet
+    only on the Zenoh mesh, form one swarm of six and arrive together."""
+    a = free_ports(6)  # one block: two calls could hand out the same free ports
+    b = a + 3
     zenoh = f"tcp/127.0.0.1:{_free_tcp_port()}"
-    host = start_host(
-        *("--count", "3", "--base-port", str(base), "--settle-s", "1", "--speedup", FLIGHT_SPEEDUP),
-        *("--scenario", "case2", "--duration", "240"),
-    )
+    common = ("--settle-s", "1", "--speedup", FLIGHT_SPEEDUP, "--duration", "240")
+    host_a = start_host("--count", "3", "--base-port", str(a), "--scenario", "case2", *common)
+    host_b = None
     gcs = agent = None
     try:
+        # Host B's grid, 25 m apart, its origin 50 m west of case 2's home (over 20 m from
+        # host A's vehicles): each vehicle reports its own home, so the frames agree.
+        host_b = start_host(
+            *("--count", "3", "--base-port", str(b), "--spacing-m", "25"),
+            *("--home=-35.363261,149.164678,584", *common),
+        )
         gcs = _swarm(
-            *("gcs", "--vehicle", f"udpout:127.0.0.1:{base}-{base + 1}", "--count", "2"),
+            *("gcs", "--vehicle", f"udpout:127.0.0.1:{a}-{a + 2}", "--count", "3"),
             *("--no-join", "--scenario", "case2", "--zenoh-listen", zenoh),
             *("--out", str(tmp_path), "--timeout", "180"),
+            log=tmp_path / "gcs.log",
         )
         agent = _swarm(
-            *("agent", "--sysid", "3", "--vehicle", f"udpout:127.0.0.1:{base + 2}"),
+            *("agent", "--id", "257", "--id", "258", "--id", "259"),
+            *("--vehicle", f"udpout:127.0.0.1:{b}-{b + 2}#net=1"),
             *("--zenoh-connect", zenoh, "--timeout", "180"),
+            log=tmp_path / "agent.log",
         )
         gcs_out, _ = gcs.communicate(timeout=200)
         agent_out, _ = agent.communicate(timeout=60)
@@ -55,15 +69,18 @@ def test_a_standalone_agent_flies_its_vehicle_in_the_gcs_swarm(tmp_path):
         for p in (gcs, agent):
             if p is not None:
                 stop(p)
-        stop(host)
+        stop(host_a)
+        if host_b is not None:
+            stop(host_b)
     assert gcs.returncode == 0, gcs_out
     assert "done (arrived)" in gcs_out
     assert agent.returncode == 0, agent_out
-    assert "agent 3: done (arrived)" in agent_out
+    assert "agent 257,258,259: done (arrived)" in agent_out
     log = read_run(tmp_path / "run.mcap")
-    assert log.trajectory.ids.tolist() == [1, 2]  # the gcs records its own vehicles
-    # ... whose agents heard each other and agent 3, which lives in another process.
-    assert np.all(log.trajectory.n_neighbours[-20:] == 2)
+    assert log.trajectory.ids.tolist() == [1, 2, 3]  # the gcs records its own vehicles
+    # ... whose agents heard each other and the three agents of the other process.
+    assert np.all(log.trajectory.n_neighbours[-20:] == 5)
+    assert "apart (< delta / 2)" not in (tmp_path / "gcs.log").read_text()
 
 
 def test_sigterm_aborts_the_mission_safely_and_finishes_the_log(tmp_path):

@@ -31,6 +31,27 @@ def test_connection_strings_expand_and_reject_nonsense():
             expand(bad)
 
 
+def test_networks_give_vehicles_distinct_ids_beyond_254():
+    """Two SITL hosts both numbered 1..N: sysids collide, agent ids do not."""
+    from gcs.mavlink.links import network_of
+
+    assert expand("udpout:127.0.0.1:14561-14562#net=3") == [
+        "udpout:127.0.0.1:14561#net=3",
+        "udpout:127.0.0.1:14562#net=3",
+    ]
+    assert expand("udpout:127.0.0.1:14561#net=0") == ["udpout:127.0.0.1:14561"]
+    assert network_of("udpout:127.0.0.1:14561#net=3") == 3
+    assert network_of("udpout:127.0.0.1:14561") == 0
+    for bad in ("#net=256", "#net=-1", "#net=", "#net=x", "#port=2", "#"):
+        with pytest.raises(LinkError, match="net=K"):
+            expand("udpout:127.0.0.1:14561" + bad)
+    fleet = FleetRegistry()
+    a = fleet.on_message("udpout:127.0.0.1:14561", _hb(7, 0), 0.0)
+    b = fleet.on_message("udpout:127.0.0.1:14600#net=3", _hb(7, 0), 0.0)
+    assert (a.sysid, a.network, a.agent_id) == (7, 0, 7)
+    assert (b.sysid, b.network, b.agent_id) == (7, 3, 3 * 256 + 7)
+
+
 def test_velocity_packet_byte_for_byte():
     packer = mav.MAVLink(None, srcSystem=255, srcComponent=190)
     msg = packets.velocity_target(7, 12345, packets.velocity_enu_to_ned([1.0, 2.0, 0.5]))

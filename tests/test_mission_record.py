@@ -209,3 +209,25 @@ def test_a_retried_take_off_refused_as_already_flying_is_the_first_one_obeyed(at
         assert "already flying" in m.reason
     else:
         assert "takeoff" in member.steps_done  # waits for the climb, never asks again
+
+
+def test_one_sysid_on_two_networks_is_two_agents_on_one_network_is_refused():
+    s = load_scenario("case2")
+
+    def mission(links):
+        vehicles = [VehicleRecord(link=link, sysid=1, network=net) for link, net in links]
+        return SwarmMission(
+            None,
+            _Mesh(),
+            vehicles,
+            goal=s.goal,
+            params=s.params,
+            obstacles=s.obstacles,
+            mission_home=s.home,
+            altitude_m=10.0,
+        )
+
+    m = mission([("a", 0), ("b#net=1", 1)])
+    assert sorted(m._ids()) == [1, 257]
+    with pytest.raises(MissionError, match=r"agent id 1 \(sysid 1\) is on two links.*#net=K"):
+        mission([("a", 0), ("b", 0)])

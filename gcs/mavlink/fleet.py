@@ -16,6 +16,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from gcs.geo import Home, geodetic_to_enu
+from gcs.mavlink.links import network_of
 from swarm_core import frames
 
 LOST_AFTER_S = 3.0
@@ -61,9 +62,17 @@ class VehicleRecord:
     """STATUSTEXT lines ever received (to tell new ones from old)."""
     _last_seq: int | None = None
 
+    network: int = 0
+    """The MAVLink network its link belongs to (``URL#net=K``; 0 without one)."""
+
     @property
     def key(self) -> tuple[str, int]:
         return (self.link, self.sysid)
+
+    @property
+    def agent_id(self) -> int:
+        """Its name on the mesh, among the agents and in the log: network * 256 + sysid."""
+        return self.network * 256 + self.sysid
 
     @property
     def ready(self) -> bool:
@@ -112,7 +121,7 @@ class FleetRegistry:
                 or msg.autopilot == mav.MAV_AUTOPILOT_INVALID
             ):
                 return None  # a vehicle announces itself with an autopilot HEARTBEAT
-            rec = VehicleRecord(link=link, sysid=sysid, compid=compid)
+            rec = VehicleRecord(link=link, sysid=sysid, compid=compid, network=network_of(link))
             self.vehicles[key] = rec
         if compid != rec.compid:
             return rec  # another component of the same system (a gimbal, a companion)

@@ -56,8 +56,39 @@ def parse_datagram(parser, data: bytes) -> tuple[list, bool]:
     return good, failed or leftover or not msgs or len(good) < len(msgs)
 
 
+MAX_NETWORK = 255
+"""Highest MAVLink network number: agent ids are network * 256 + sysid, within 16 bits."""
+
+
+def split_network(url: str) -> tuple[str, int]:
+    """``udpout:H:P#net=K`` -> (``udpout:H:P``, K); no fragment is network 0.
+
+    One MAVLink network holds at most 254 vehicles (sysids 1-254), so a
+    larger swarm spans several: each is numbered, and a vehicle's agent id
+    (the name the mesh, the agents and the log know it by) is
+    ``network * 256 + sysid``. On network 0 the agent id is the sysid.
+    """
+    base, sep, fragment = url.partition("#")
+    if not sep:
+        return url, 0
+    key, eq, value = fragment.partition("=")
+    if key != "net" or not eq or not value.isdigit() or int(value) > MAX_NETWORK:
+        raise LinkError(f"{url!r}: the fragment must be #net=K with K in 0..{MAX_NETWORK}")
+    return base, int(value)
+
+
+def network_of(link_name: str) -> int:
+    """The network number a link's name carries (see :func:`split_network`)."""
+    return split_network(link_name)[1]
+
+
 def expand(url: str) -> list[str]:
-    """One connection string per link: ``udpout:H:P1-P2`` becomes P2 - P1 + 1 strings."""
+    """One connection string per link: ``udpout:H:P1-P2`` becomes P2 - P1 + 1 strings.
+
+    A ``#net=K`` fragment is kept on each, so every link knows its network.
+    """
+    url, net = split_network(url)
+    suffix = f"#net={net}" if net else ""
     scheme, _, rest = url.partition(":")
     host, _, port = rest.rpartition(":")
     if scheme not in ("udpout", "udpin") or not host:
@@ -68,7 +99,7 @@ def expand(url: str) -> list[str]:
     first, last = int(lo), int(hi) if dash else int(lo)
     if not 1 <= first <= last <= 65535 or (dash and scheme == "udpin"):
         raise LinkError(f"{url!r}: bad port range (ranges only for udpout)")
-    return [f"{scheme}:{host}:{p}" for p in range(first, last + 1)]
+    return [f"{scheme}:{host}:{p}{suffix}" for p in range(first, last + 1)]
 
 
 @dataclass
@@ -157,7 +188,8 @@ def open_link(
     With ``signing_key``, every packet sent is signed and only validly signed
     packets are received (see :mod:`gcs.mavlink.signing`).
     """
-    (url,) = expand(url)
+    (name,) = expand(url)
+    url, _ = split_network(name)
     scheme, _, rest = url.partition(":")
     host, _, port = rest.rpartition(":")
     try:
@@ -178,4 +210,4 @@ def open_link(
     if signing_key is not None:
         sign_outgoing(packer, signing_key)
         verifier = Verifier(signing_key)
-    return Link(name=url, sock=sock, remote=remote, packer=packer, verifier=verifier)
+    return Link(name=name, sock=sock, remote=remote, packer=packer, verifier=verifier)
