@@ -143,12 +143,11 @@ def _gcs(args: argparse.Namespace) -> int:
     import time
     from pathlib import Path
 
-    from gcs import foxglove as fx
     from gcs.errors import GcsError, RecorderError
     from gcs.mavlink.station import GroundStation
     from gcs.mesh import Mesh
     from gcs.mission import SwarmMission
-    from gcs.recorder import TOPIC_MAVLINK_RAW, Recorder
+    from gcs.recorder import Recorder
     from gcs.telemetry import SwarmTelemetry
     from scenarios import load_scenario
     from swarm_cli.signals import Stop
@@ -199,20 +198,7 @@ def _gcs(args: argparse.Namespace) -> int:
                     return  # recording failed (reported once): the mission flies on
                 now = time.time_ns() if m is None else start_ns + round(m.clock_s * 1e9)
                 try:
-                    rec.write(
-                        TOPIC_MAVLINK_RAW,
-                        "swarm.MavlinkPacket",
-                        now,
-                        {
-                            "timestamp": fx.stamp(now),
-                            "direction": direction,
-                            "link": link.name,
-                            "sysid": int(sysid or 0),
-                            "msgid": msg.get_msgId(),
-                            "type": msg.get_type(),
-                            "packet_hex": packet.hex(),
-                        },
-                    )
+                    rec.write_mavlink(now, direction, link.name, sysid, msg, packet)
                 except RecorderError as e:
                     logging.getLogger("gcs").error("recording stopped: %s", e)
                     clock["failed"] = True

@@ -72,6 +72,8 @@ MAX_PREPARE_RESTARTS = 3
 """Times a vehicle that fell back while taking off is prepared again before it is left out."""
 HELD_RADIUS_M = 1.0
 """A vehicle held out of the swarm is avoided as a sphere this size, m."""
+HEALTH_WINDOW_S = 1.0
+"""Mission time over which the control loop's health is judged, s."""
 DIVERGE_S = 5.0
 """The window over which a vehicle's path is compared with its commands, s of mission time."""
 DIVERGE_VMAX_MPS = 5.0
@@ -127,6 +129,8 @@ class Member:
     pending: PendingCommand | None = None
     pending_step: str = ""
     mode_acked_s: float = 0.0
+    takeoff_acked_s: float = math.inf
+    """When the take-off was accepted; a HEARTBEAT older than that says nothing about it."""
     restarts: int = 0
     steps_done: set[str] = field(default_factory=set)
     origin_enu_m: np.ndarray | None = None
@@ -241,6 +245,13 @@ class SwarmMission:
         self._arrived_since: float | None = None
         self.arrived = False
         self._latency = collections.deque(maxlen=LATENCY_SAMPLES)
+        self.loop: dict | None = None
+        """The control loop's health over the last window (see :meth:`_check_health`)."""
+        self._commands_sent = 0
+        self._window: tuple[float, float, int] | None = None
+        self._window_latency: list[float] = []
+        self.degraded = False
+        """The loop could not keep up in the last window (reported; streams were lowered)."""
         self._clock_s = 0.0
         self._offsets: dict[tuple[str, int], float] = {}
         self._last_vehicle_s: dict[tuple[str, int], float] = {}
@@ -416,7 +427,10 @@ class SwarmMission:
         commands = self.agents.step(sysids, self._clock_s, pos)
         for m, command in zip(due, commands, strict=True):
             self.gs.send_velocity(m.vehicle, command)
-            self._latency.append(time.perf_counter() - m.rx_perf_s)
+            late = time.perf_counter() - m.rx_perf_s
+            self._latency.append(late)
+            self._window_latency.append(late)
+        self._commands_sent += len(due)
         vel = frames.ned_to_enu(np.array([m.vehicle.vel_ned_mps for m in due]))
         self.agents.publish(sysids, self._clock_s, pos, vel)
 
@@ -456,17 +470,23 @@ class SwarmMission:
                     return
                 if m.pending_step == "mode":
                     m.mode_acked_s = now_wall
+                elif m.pending_step == "takeoff":
+                    m.takeoff_acked_s = now_wall
             except CommandError as e:
-                retried, m.pending = m.pending.attempts > 1, None
+                attempts, m.pending = m.pending.attempts, None
+                retried = attempts > 1
                 climbing = v.armed and v.pos_ned_m is not None and -v.pos_ned_m[2] > 0.3
                 # A retried take-off whose first ACK was lost is refused ("already flying"):
                 # the first one was obeyed. Success; if it never climbs, the vehicle disarms
                 # on the ground (DISARM_DELAY) and the fell-back rule below starts it again.
                 retry_refused = retried and v.armed and v.mode == packets.GUIDED
                 if not (m.pending_step == "takeoff" and (climbing or retry_refused)):
-                    self._member_failed(m, str(e))
+                    mode = packets.MODE_NAMES.get(v.mode, v.mode)
+                    state = f"{'armed' if v.armed else 'disarmed'}, {mode}"
+                    self._member_failed(m, f"{e} (try {attempts} of {m.pending_step}; {state})")
                     return
                 log.info("vehicle %s: take-off retry refused after the first: ignored", v.key)
+                m.takeoff_acked_s = now_wall
             m.pending = None
         if not v.ready or v.home is None or v.pos_ned_m is None:
             return
@@ -491,15 +511,21 @@ class SwarmMission:
         elif altitude > self.altitude_m - 0.5 or (airborne and "takeoff" not in m.steps_done):
             m.phase = "ready"
             log.info("vehicle %s at %.1f m, ready", v.key, altitude)
-        elif "takeoff" in m.steps_done and (not v.armed or v.mode != packets.GUIDED):
+        elif (
+            "takeoff" in m.steps_done
+            and v.heartbeat_s > m.takeoff_acked_s
+            and (not v.armed or v.mode != packets.GUIDED)
+        ):
             # It took off and fell back (a failsafe landed it, it disarmed): start again,
-            # a bounded number of times, then leave it out.
+            # a bounded number of times, then leave it out. Only a HEARTBEAT newer than the
+            # take-off's ACK can say so: the one before may predate the arming itself
+            # (found by the 100-vehicle soak: restarted, then refused as "already flying").
             m.restarts += 1
             if m.restarts > MAX_PREPARE_RESTARTS:
                 self._member_failed(m, f"fell back {m.restarts - 1} times while taking off")
                 return
             log.warning("vehicle %s fell back while taking off: preparing it again", v.key)
-            m.steps_done = set()
+            m.steps_done, m.takeoff_acked_s = set(), math.inf
 
     def _initial_ready(self) -> bool:
         """Every initial vehicle still heard is ready (the lost ones are not waited for), and
@@ -643,7 +669,7 @@ class SwarmMission:
                 self.heard.forget(v.agent_id)
             elif m.phase == "lost" and not v.lost and self.state in ("preparing", "flying"):
                 log.info("vehicle %s is back: preparing it to rejoin", v.key)
-                m.phase, m.steps_done = "preparing", set()
+                m.phase, m.steps_done, m.takeoff_acked_s = "preparing", set(), math.inf
                 m.endpoint.join()
             elif m.phase == "ready" and self.state == "flying":
                 m.phase = "flying"
@@ -659,6 +685,7 @@ class SwarmMission:
                     log.info("vehicle %s joins the mission", v.key)
                     self._add(v)
         if self.state == "flying":
+            self._check_health(t)
             self._judge(t)
         elif self.state == "aborting" and t >= self._brake_until_s:
             if self._abort_land:
@@ -683,6 +710,62 @@ class SwarmMission:
 
     def _flying(self) -> list[Member]:
         return [m for m in self.members.values() if m.phase == "flying" and not m.vehicle.lost]
+
+    def _check_health(self, t: float) -> None:
+        """Does the loop keep up with the vehicles? Said in /events, acted on, never hidden.
+
+        Over each ``HEALTH_WINDOW_S`` of mission time: ``command_rate_ratio``, the
+        commands sent over those the flying vehicles' reports called for at the
+        control rate (1.0: every report answered); ``overruns``, commands sent
+        later than one control period after their report; ``latency_p99_ms``;
+        ``vehicle_clock_rate``, mission seconds per wall second (the SITL's
+        speedup, or under 1 when this process starves). Falling behind (under 90%
+        of the rate, or over 5% overruns) raises a WARNING event and halves the
+        non-essential telemetry streams (:meth:`GroundStation.lower_streams`);
+        commands are never dropped to catch up.
+        """
+        now = time.monotonic()
+        if self._window is None:
+            self._window, self._window_latency = (t, now, self._commands_sent), []
+            return
+        t0, wall0, sent0 = self._window
+        if t - t0 < HEALTH_WINDOW_S:
+            return
+        asked = len(self._flying()) * (t - t0) / self.period_s
+        ratio = (self._commands_sent - sent0) / asked if asked > 0 else 1.0
+        lat = np.asarray(self._window_latency)
+        overruns = int((lat > self.period_s).sum())
+        self.loop = {
+            "command_rate_ratio": round(float(ratio), 4),
+            "overruns": overruns,
+            "latency_p99_ms": round(float(np.percentile(lat, 99)) * 1e3, 3) if lat.size else None,
+            "vehicle_clock_rate": round((t - t0) / max(now - wall0, 1e-9), 4),
+        }
+        self._window, self._window_latency = (t, now, self._commands_sent), []
+        behind = ratio < 0.9 or overruns > 0.05 * max(lat.size, 1)
+        if behind and not self.degraded:
+            lowered = self.gs.lower_streams(0.5)
+            self._say(
+                t,
+                fx.LOG_WARNING,
+                f"the ground station is not keeping up: commands at {100 * ratio:.0f}% of "
+                f"{1 / self.period_s:g} Hz, {overruns} late, p99 {self.loop['latency_p99_ms']} ms;"
+                f" {len(lowered)} non-essential streams halved",
+            )
+        elif not behind and self.degraded:
+            self._say(t, fx.LOG_INFO, "the ground station keeps up again")
+        self.degraded = behind
+
+    def _say(self, t: float, level: int, text: str) -> None:
+        """An event for the operator: the log, and /events when recording."""
+        (log.warning if level >= fx.LOG_WARNING else log.info)(
+            "mission %s: %s", self.mission_id, text
+        )
+        if self.telemetry is not None:
+            try:
+                self.telemetry.event(t, level, text)
+            except RecorderError as e:
+                self.log_error, self.telemetry = str(e), None
 
     def _check_divergence(self, t: float) -> None:
         """A vehicle that does not follow its commands is taken out of the swarm and held.
@@ -907,6 +990,7 @@ class SwarmMission:
                 quat,
                 stacked,
                 ids=[m.vehicle.agent_id for m in live],
+                loop=self.loop,
             )
         except RecorderError as e:  # the disk, not the flight: fly on, say so once
             log.error("mission %s: recording stopped: %s", self.mission_id, e)

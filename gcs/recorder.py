@@ -134,6 +134,26 @@ class Recorder:
         self.messages_written += 1
         self.maybe_flush()
 
+    def write_mavlink(
+        self, log_time_ns: int, direction: str, link: str, sysid: int | None, msg, packet: bytes
+    ) -> None:
+        """One MAVLink packet, as it went over the wire, on /mavlink/raw (``direction`` in/out)."""
+        t_ns = int(log_time_ns)
+        self.write(
+            TOPIC_MAVLINK_RAW,
+            "swarm.MavlinkPacket",
+            t_ns,
+            {
+                "timestamp": {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000},
+                "direction": direction,
+                "link": link,
+                "sysid": int(sysid or 0),
+                "msgid": msg.get_msgId(),
+                "type": msg.get_type(),
+                "packet_hex": packet.hex(),
+            },
+        )
+
     @contextlib.contextmanager
     def _io(self, what: str):
         """A failing disk (full, gone) becomes one RecorderError naming the file."""

@@ -29,7 +29,6 @@ from pathlib import Path
 
 import numpy as np
 
-from gcs import foxglove as fx
 from gcs.errors import GcsError
 from gcs.geo import Home, geodetic_to_enu
 from gcs.geofence import Geofence
@@ -39,7 +38,7 @@ from gcs.mavlink.fleet import VehicleRecord
 from gcs.mavlink.station import GroundStation
 from gcs.mesh import Mesh
 from gcs.mission import SwarmMission
-from gcs.recorder import TOPIC_MAVLINK_RAW, Recorder
+from gcs.recorder import Recorder
 from gcs.telemetry import SwarmTelemetry
 from swarm_core import Goal, ObstacleSet, SwarmParams, frames
 
@@ -500,29 +499,12 @@ class SwarmService:
             if (link.name, sysid) in live.keys and live.mission.telemetry is not None:
                 t_ns = live.telemetry.start_ns + round(live.mission.clock_s * 1e9)
                 try:
-                    self._write_raw(live, t_ns, direction, link, sysid, msg, packet)
+                    live.recorder.write_mavlink(t_ns, direction, link.name, sysid, msg, packet)
                 except GcsError as e:  # the disk failed: the mission flies on unrecorded
                     log.error("mission %s: recording stopped: %s", live.row_id, e)
                     live.mission.log_error = str(e)
                     live.mission.telemetry = None
                 return
-
-    @staticmethod
-    def _write_raw(live: _Live, t_ns: int, direction: str, link, sysid: int, msg, packet) -> None:
-        live.recorder.write(
-            TOPIC_MAVLINK_RAW,
-            "swarm.MavlinkPacket",
-            t_ns,
-            {
-                "timestamp": fx.stamp(t_ns),
-                "direction": direction,
-                "link": link.name,
-                "sysid": int(sysid),
-                "msgid": msg.get_msgId(),
-                "type": msg.get_type(),
-                "packet_hex": packet.hex(),
-            },
-        )
 
 
 def _reason(reason: str, log_error: str) -> str:

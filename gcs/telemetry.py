@@ -143,8 +143,12 @@ class SwarmTelemetry:
         command: SwarmCommand,
         *,
         ids=None,
+        loop: dict | None = None,
     ) -> None:
         """Record one control tick: state, commands and metrics.
+
+        ``loop``, the control loop's health (rate kept, overruns, latency), goes
+        into /swarm/metrics when given.
 
         Row i is ``ids[i]``; ``ids`` defaults to the mission's vehicles. A live
         mission passes the vehicles present: one missing from the roster gets a
@@ -190,7 +194,7 @@ class SwarmTelemetry:
                     "n_neighbours": int(command.n_neighbours[i]),
                 },
             )
-        links = self._metrics(t_s, t_ns, ids, pos_enu_m, command)
+        links = self._metrics(t_s, t_ns, ids, pos_enu_m, command, loop)
         if t_s + 1e-9 >= self._next_view_s:
             self._next_view_s = t_s + self._view_period_s
             rec.write(
@@ -229,7 +233,13 @@ class SwarmTelemetry:
         self._present = now
 
     def _metrics(
-        self, t_s: float, t_ns: int, ids: np.ndarray, pos: np.ndarray, command: SwarmCommand
+        self,
+        t_s: float,
+        t_ns: int,
+        ids: np.ndarray,
+        pos: np.ndarray,
+        command: SwarmCommand,
+        loop: dict | None = None,
     ) -> np.ndarray:
         """Write /swarm/metrics; return the row pairs within communication range."""
         pot = self.params.potential
@@ -265,6 +275,8 @@ class SwarmTelemetry:
             if comm is not None:
                 j = np.where(d_all <= comm, j, pot.out_of_range_potential)
             message["pair_potential"] = j
+        if loop is not None:
+            message["loop"] = loop
         self._rec.write(TOPIC_METRICS, "swarm.Metrics", t_ns, message)
         self._separation_alarm(t_s, ids, pos, sep)
         if message["distance_to_goal_m"] < ARRIVAL_M and not self._arrived:

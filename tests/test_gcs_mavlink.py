@@ -280,3 +280,35 @@ def test_swarm_ping_waits_for_every_link_and_says_which_did_not_answer():
     assert bad.returncode == 1
     assert "answered" in bad.stdout
     assert f"{base + 2}" not in bad.stdout.split("answered:")[1]
+
+
+def test_lowering_streams_spares_positions_and_home():
+    import socket
+
+    from gcs.mavlink.fleet import VehicleRecord
+
+    port = free_ports(1)
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sink.bind(("127.0.0.1", port))
+    sink.settimeout(5)
+    try:
+        with GroundStation([f"udpout:127.0.0.1:{port}"]) as gs:
+            sink.recv(280)  # the opening heartbeat
+            rec = VehicleRecord(link=gs.urls[0], sysid=4)
+            gs.fleet.vehicles[rec.key] = rec
+            before = dict(gs.streams_hz)
+            changed = gs.lower_streams(0.5)
+            assert mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED not in changed
+            assert mav.MAVLINK_MSG_ID_HOME_POSITION not in changed
+            assert changed[mav.MAVLINK_MSG_ID_ATTITUDE] == before[mav.MAVLINK_MSG_ID_ATTITUDE] / 2
+            assert changed[mav.MAVLINK_MSG_ID_SYS_STATUS] == 0.5
+            asked = {}
+            for _ in changed:
+                m = mav.MAVLink(None).parse_buffer(sink.recv(280))[0]
+                assert (m.get_type(), m.command, m.target_system) == ("COMMAND_LONG", 511, 4)
+                asked[int(m.param1)] = 1e6 / m.param2
+            assert asked == pytest.approx(changed)
+            with pytest.raises(LinkError, match="factor"):
+                gs.lower_streams(1.5)
+    finally:
+        sink.close()

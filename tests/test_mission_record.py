@@ -231,3 +231,55 @@ def test_one_sysid_on_two_networks_is_two_agents_on_one_network_is_refused():
     assert sorted(m._ids()) == [1, 257]
     with pytest.raises(MissionError, match=r"agent id 1 \(sysid 1\) is on two links.*#net=K"):
         mission([("a", 0), ("b", 0)])
+
+
+def test_a_heartbeat_older_than_the_take_off_does_not_count_as_falling_back():
+    """The HEARTBEAT that still says disarmed may predate the arming: only a newer one
+    may restart the sequence (else the restarted take-off is refused: already flying)."""
+    from gcs.geo import Home
+    from gcs.mavlink import packets
+    from gcs.mavlink.fleet import _EKF_POSITION
+
+    m, v = _flying_member(10.0)
+    m.state = "preparing"
+    member = m.members[v.key]
+    member.phase = "preparing"
+    v.gps_fix, v.ekf_flags, v.prearm_ok = 3, _EKF_POSITION, True
+    v.home, v.pos_ned_m = Home(0.0, 0.0, 0.0), np.array([0.0, 0.0, -0.2])  # lifting off
+    v.mode, v.armed = packets.GUIDED, False  # as its last HEARTBEAT said, before the arming
+    member.steps_done, member.takeoff_acked_s = {"mode", "arm", "takeoff"}, 5.0
+    v.heartbeat_s = 4.0
+    m._prepare(member)
+    assert member.steps_done == {"mode", "arm", "takeoff"}  # no restart on stale news
+    v.heartbeat_s = 6.0  # a HEARTBEAT after the take-off, still disarmed: it fell back
+    m._prepare(member)
+    assert member.steps_done == set()
+    assert member.restarts == 1
+
+
+def test_falling_behind_is_reported_and_non_essential_streams_are_lowered(caplog):
+    caplog.set_level("INFO", logger="gcs.mission")
+    m, _ = _flying_member(10.0)
+    lowered = []
+    m.gs.lower_streams = lambda factor: lowered.append(factor) or {30: 2.0}
+    m._check_health(0.0)  # opens the first window
+    m._commands_sent = 5  # one vehicle at 10 Hz called for 10 in this second
+    m._window_latency = [0.002] * 4 + [0.150]  # one answered after the next report
+    m._check_health(1.0)
+    assert m.degraded
+    assert m.loop["command_rate_ratio"] == 0.5
+    assert m.loop["overruns"] == 1
+    assert lowered == [0.5]
+    assert "not keeping up: commands at 50% of 10 Hz" in caplog.text
+    m._commands_sent += 10
+    m._window_latency = [0.002] * 10
+    m._check_health(2.0)
+    assert not m.degraded
+    assert m.loop == {
+        "command_rate_ratio": 1.0,
+        "overruns": 0,
+        "latency_p99_ms": 2.0,
+        "vehicle_clock_rate": m.loop["vehicle_clock_rate"],
+    }
+    assert "keeps up again" in caplog.text
+    assert lowered == [0.5]  # streams are lowered once per episode, never commands

@@ -37,6 +37,8 @@ class VehicleRecord:
     system_status: int = 0
     last_heard_s: float = 0.0
     """Ground-station clock (monotonic) when the vehicle last spoke."""
+    heartbeat_s: float = -1.0
+    """Ground-station clock when its last HEARTBEAT came: mode and armed are that fresh."""
     lost: bool = False
     time_boot_ms: int = 0
     """The vehicle's clock, from LOCAL_POSITION_NED (simulated time on a sped-up SITL)."""
@@ -141,6 +143,8 @@ class FleetRegistry:
         handler = _FOLD.get(kind)
         if handler is not None:
             handler(rec, msg)
+            if kind == "HEARTBEAT":
+                rec.heartbeat_s = now_s
         return rec
 
     def check_lost(self, now_s: float) -> list[VehicleRecord]:

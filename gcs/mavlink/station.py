@@ -200,6 +200,33 @@ class GroundStation:
                 packets.set_message_interval(rec.sysid, msg_id, position_hz), rec.sysid
             )
 
+    ESSENTIAL_STREAMS = frozenset(
+        {mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mav.MAVLINK_MSG_ID_HOME_POSITION}
+    )
+    """What the control loop steps on, and the frame: never slowed down."""
+    LOWEST_STREAM_HZ = 0.25
+
+    def lower_streams(self, factor: float = 0.5) -> dict[int, float]:
+        """Slow every non-essential stream by ``factor`` (not below 0.25 Hz) on every vehicle.
+
+        When the ground station cannot keep up, what it can spare goes first:
+        attitude, GPS, battery and EKF reports; never the positions the agents
+        step on, never a command. Returns the new rates by message id.
+        """
+        if not 0 < factor < 1:
+            raise LinkError(f"factor must be in (0, 1), got {factor}")
+        changed = {}
+        for msg_id, hz in self.streams_hz.items():
+            if msg_id not in self.ESSENTIAL_STREAMS and hz > self.LOWEST_STREAM_HZ:
+                changed[msg_id] = max(self.LOWEST_STREAM_HZ, hz * factor)
+        self.streams_hz.update(changed)
+        for rec in self.vehicles:
+            for msg_id, hz in changed.items():
+                self.links[rec.link].send(
+                    packets.set_message_interval(rec.sysid, msg_id, hz), rec.sysid
+                )
+        return changed
+
     def wait_for(
         self, predicate: Callable[[], bool], *, timeout_s: float, what: str = "condition"
     ) -> None:
