@@ -11,9 +11,27 @@ answer different questions:
   user pays per ``swarm scenario run``. Its fixed start-up (about 0.7 s here)
   dominates short runs.
 
-Cases: the paper's Case I (3 vehicles, 120 s; target >= 200x) and a 100-vehicle
-Case II-like swarm (random start in a 150 m box, goal 150 m away, 60 s; target
->= 20x). Pinned to one core with one BLAS thread, set before numpy loads.
+Cases (``--counts``, default ``3,100,1000``): the paper's Case I (N = 3,
+120 s; target >= 200x), a 100-vehicle Case II-like swarm (random start in a
+150 m box 5-25 m up, goal 150 m beyond its east face, 60 s; target >= 20x) and
+the same at 1000 vehicles. Any other N is built like the 100-vehicle swarm:
+the altitude band stays 5-25 m (a swarm flies in a band, not a cube) and the
+horizontal side grows with sqrt(N / 100), so the vehicles per cubic metre,
+and with them the neighbours each one has, stay those of N = 100; the goal
+stays 150 m beyond the east face, so every swarm has the same way to go. The
+1000-vehicle case flies 20 s of simulated time, not 60 s: with the dense law
+(every pair, 10^6 of them 20 times a second) and 10x the physics it runs
+only a little faster than real time (about 1.6x in a 1 s smoke run here), and
+20 s keeps its three loop repeats and one process run to about a minute while
+still covering 400 control ticks. It has no target: it shows how the runner
+scales, not a requirement.
+
+Pinned to one core with one BLAS thread, set before numpy loads. ``--quick``
+is one repeat and short swarm runs (10 s at N = 100, 5 s otherwise);
+``--duration S`` sets the simulated seconds of every swarm case (not Case I,
+whose length is the scenario's) for a smoke run, e.g. ``--quick --counts
+3,1000 --duration 1``. The machine (``_machine.machine()``) is printed first
+and stored in the JSON.
 """
 
 import os
@@ -26,34 +44,72 @@ os.sched_setaffinity(0, {CPU})
 
 import argparse  # noqa: E402
 import json  # noqa: E402
+import math  # noqa: E402
 import platform  # noqa: E402
 import subprocess  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
+from _machine import print_machine  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from scenarios import load_scenario  # noqa: E402
 from scenarios.runner import fly, make_backend, run_scenario  # noqa: E402
-from swarm_core import Goal, SwarmParams  # noqa: E402
+from swarm_core import Goal, ObstacleSet, SwarmParams  # noqa: E402
 
-CASE_100 = """
-import numpy as np, time, sys
+CASE1_N = 3
+SEED = 7
+BASE_N = 100  # the swarm whose box the others are scaled from
+BASE_HALF_SIDE_M = 75.0  # its box: 150 m wide
+ALT_BAND_M = (5.0, 25.0)
+GOAL_BEYOND_M = 150.0  # goal distance from the box's east face
+GOAL_ALT_M = 15.0
+DURATION_S = {100: 60.0, 1000: 20.0}  # simulated seconds of the swarm cases
+DURATION_OTHER_S = 20.0
+DURATION_QUICK_S = {100: 10.0}
+DURATION_QUICK_OTHER_S = 5.0
+TARGETS = {3: 200.0, 100: 20.0}  # RTF targets; other N have none
+
+CASE_SWARM = """
+import numpy as np
 from scenarios.runner import fly, make_backend
 from swarm_core import Goal, SwarmParams, ObstacleSet
-rng = np.random.default_rng(7)
-pos = rng.uniform([-75, -75, 5], [75, 75, 25], (100, 3))
-fly(make_backend("quad", pos), np.arange(1, 101), Goal([225.0, 0.0, 15.0]), SwarmParams(),
-    ObstacleSet(), duration_s=DURATION)
+rng = np.random.default_rng({seed!r})
+pos = rng.uniform([-{half!r}, -{half!r}, {alt_lo!r}], [{half!r}, {half!r}, {alt_hi!r}], ({n!r}, 3))
+fly(make_backend("quad", pos), np.arange(1, {n!r} + 1), Goal([{goal_x!r}, 0.0, {goal_z!r}]),
+    SwarmParams(), ObstacleSet(), duration_s={duration!r})
 """
 
 
-def _swarm_100():
-    rng = np.random.default_rng(7)
-    return rng.uniform([-75, -75, 5], [75, 75, 25], (100, 3))
+def half_side_m(n: int) -> float:
+    """Half the box side for n vehicles: same density as 100 vehicles in 150 x 150 x 20 m."""
+    return BASE_HALF_SIDE_M * math.sqrt(n / BASE_N)
+
+
+def swarm_start(n: int) -> tuple[np.ndarray, Goal]:
+    """Random start in the scaled box (seed 7: N = 100 is the swarm of earlier runs) and goal."""
+    half = half_side_m(n)
+    rng = np.random.default_rng(SEED)
+    pos = rng.uniform([-half, -half, ALT_BAND_M[0]], [half, half, ALT_BAND_M[1]], (n, 3))
+    return pos, Goal([half + GOAL_BEYOND_M, 0.0, GOAL_ALT_M])
+
+
+def swarm_code(n: int, duration_s: float) -> str:
+    """The child-process program of the swarm case, with the same start as :func:`swarm_start`."""
+    half = half_side_m(n)
+    return CASE_SWARM.format(
+        seed=SEED,
+        half=half,
+        alt_lo=ALT_BAND_M[0],
+        alt_hi=ALT_BAND_M[1],
+        goal_x=half + GOAL_BEYOND_M,
+        goal_z=GOAL_ALT_M,
+        duration=duration_s,
+        n=n,
+    )
 
 
 def _loop_case1(repeats: int) -> tuple[float, float]:
@@ -63,22 +119,21 @@ def _loop_case1(repeats: int) -> tuple[float, float]:
     return s.duration_s, best
 
 
-def _loop_case100(duration_s: float, repeats: int) -> tuple[float, float]:
-    from swarm_core import ObstacleSet
+def _loop_swarm(n: int, duration_s: float, repeats: int) -> tuple[float, float]:
+    pos, goal = swarm_start(n)
 
-    pos = _swarm_100()
-
-    def once():
+    def once(duration: float):
         fly(
             make_backend("quad", pos),
-            np.arange(1, 101),
-            Goal([225.0, 0.0, 15.0]),
+            np.arange(1, n + 1),
+            goal,
             SwarmParams(),
             ObstacleSet(),
-            duration_s=duration_s,
+            duration_s=duration,
         )
 
-    return duration_s, min(_timed(once) for _ in range(repeats))
+    once(0.05)  # load the kernels (a no-op after Case I), untimed
+    return duration_s, min(_timed(lambda: once(duration_s)) for _ in range(repeats))
 
 
 def _timed(fn) -> float:
@@ -94,40 +149,108 @@ def _process(code: str) -> float:
     return time.perf_counter() - t
 
 
+def _counts(text: str) -> list[int]:
+    try:
+        counts = [int(c) for c in text.split(",") if c.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a list of integers: {text!r}") from None
+    if not counts or min(counts) < 1:
+        raise argparse.ArgumentTypeError(f"need vehicle counts >= 1, got {text!r}")
+    return counts
+
+
+def _duration(n: int, quick: bool, override: float | None) -> float:
+    if override is not None:
+        return override
+    if quick:
+        return DURATION_QUICK_S.get(n, DURATION_QUICK_OTHER_S)
+    return DURATION_S.get(n, DURATION_OTHER_S)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", default=str(REPO / "benchmarks/results/bench_runner.json"))
-    ap.add_argument("--quick", action="store_true", help="shorter 100-vehicle run, one repeat")
+    ap.add_argument("--quick", action="store_true", help="shorter swarm runs, one repeat")
+    ap.add_argument(
+        "--counts",
+        type=_counts,
+        default=[CASE1_N, 100, 1000],
+        help="vehicle counts, comma-separated; 3 is Case I (default 3,100,1000)",
+    )
+    ap.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        metavar="S",
+        help="simulated seconds of every swarm case (default 60 at N=100, 20 otherwise)",
+    )
     args = ap.parse_args()
     repeats = 1 if args.quick else 3
-    dur100 = 10.0 if args.quick else 60.0
     print("offline runner benchmark (quad backend)")
-    print(f"  cpu     : {platform.processor() or platform.machine()}, pinned to core {CPU}")
-    print(f"  python  : {platform.python_version()}  numpy {np.__version__}")
+    machine = print_machine()
+    print(f"  pinned  : core {CPU}, one BLAS/numba thread")
     rows = []
-    sim, wall = _loop_case1(repeats)
-    rows.append(("case1 loop", 3, sim, wall, 200.0))
-    wall = _process(
-        "from scenarios import load_scenario\nfrom scenarios.runner import run_scenario\n"
-        "run_scenario(load_scenario('case1'))"
-    )
-    rows.append(("case1 process", 3, sim, wall, 200.0))
-    sim, wall = _loop_case100(dur100, repeats)
-    rows.append(("100 vehicles loop", 100, sim, wall, 20.0))
-    wall = _process(CASE_100.replace("DURATION", repr(dur100)))
-    rows.append(("100 vehicles process", 100, sim, wall, 20.0))
-    print(f"\n{'case':<22}{'N':>5}{'sim s':>8}{'wall s':>9}{'RTF':>9}{'target':>8}  result")
+    for n in args.counts:
+        if n == CASE1_N:
+            sim, wall = _loop_case1(repeats)
+            rows.append(("case1 loop", n, sim, wall, TARGETS[n], {}))
+            wall = _process(
+                "from scenarios import load_scenario\nfrom scenarios.runner import run_scenario\n"
+                "run_scenario(load_scenario('case1'))"
+            )
+            rows.append(("case1 process", n, sim, wall, TARGETS[n], {}))
+            continue
+        dur = _duration(n, args.quick, args.duration)
+        half = half_side_m(n)
+        setup = {
+            "box_m": [2 * half, 2 * half, ALT_BAND_M[1] - ALT_BAND_M[0]],
+            "goal_enu_m": [half + GOAL_BEYOND_M, 0.0, GOAL_ALT_M],
+            "seed": SEED,
+        }
+        print(f"  running {n} vehicles, {dur:g} s simulated ...", flush=True)
+        sim, wall = _loop_swarm(n, dur, repeats)
+        rows.append((f"{n} vehicles loop", n, sim, wall, TARGETS.get(n), setup))
+        wall = _process(swarm_code(n, dur))
+        rows.append((f"{n} vehicles process", n, sim, wall, TARGETS.get(n), setup))
+    print(f"\n{'case':<22}{'N':>6}{'sim s':>8}{'wall s':>9}{'RTF':>9}{'target':>8}  result")
     results = []
-    for name, n, sim_s, wall_s, target in rows:
+    for name, n, sim_s, wall_s, target, setup in rows:
         rtf = sim_s / wall_s
-        verdict = "PASS" if rtf >= target else "MISS"
-        print(f"{name:<22}{n:>5}{sim_s:>8.0f}{wall_s:>9.3f}{rtf:>9.0f}{target:>7.0f}x  {verdict}")
+        if target is None:
+            verdict, target_txt = "", "-"
+        else:
+            verdict, target_txt = ("PASS" if rtf >= target else "MISS"), f"{target:.0f}x"
+        line = f"{name:<22}{n:>6}{sim_s:>8.0f}{wall_s:>9.3f}{rtf:>9.1f}{target_txt:>8}  {verdict}"
+        print(line.rstrip())
         results.append(
-            {"case": name, "n": n, "sim_s": sim_s, "wall_s": wall_s, "rtf": rtf, "target": target}
+            {
+                "case": name,
+                "n": n,
+                "sim_s": sim_s,
+                "wall_s": wall_s,
+                "rtf": rtf,
+                "target": target,
+                **setup,
+            }
         )
+    print("\nRTF by vehicle count (loop / process):")
+    for n in args.counts:
+        got = {r["case"].rsplit(" ", 1)[1]: r["rtf"] for r in results if r["n"] == n}
+        print(f"  N = {n:>5}: {got['loop']:8.1f}x / {got['process']:8.1f}x")
     out = Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"machine": platform.platform(), "results": results}, indent=2))
+    out.write_text(
+        json.dumps(
+            {
+                "machine": machine,
+                "platform": platform.platform(),
+                "quick": args.quick,
+                "repeats": repeats,
+                "results": results,
+            },
+            indent=2,
+        )
+    )
     print(f"\nresults written to {out}")
     return 0
 

@@ -20,6 +20,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +34,7 @@ from mcap.reader import make_reader  # noqa: E402
 from gcs.history import MissionHistory  # noqa: E402
 from gcs.service import MissionRequest, SwarmService  # noqa: E402
 from scenarios import load_scenario  # noqa: E402
+from swarm_core import SaturationParams, SensingParams  # noqa: E402
 
 
 def rss_mb() -> float:
@@ -63,6 +65,17 @@ def main() -> int:
     logging.getLogger().addHandler(errors)
     logging.getLogger().setLevel(logging.WARNING)
     s = load_scenario("case2")
+    # Case II's law, but with the summed command clipped on its norm to 5 m/s (the paper's
+    # recommendation 5, and our default for new missions at 15 m/s): the paper's per-axis
+    # 6 m/s with nothing on the sum asks 100 vehicles for ~170 m/s, which nothing can fly.
+    # And a 25 m communication range (recommendation 4): with everyone hearing everyone,
+    # 99 attractions against a few close repulsions squeeze a 100-agent swarm until
+    # neighbours are closer than delta / 2.
+    params = replace(
+        s.params,
+        saturation=SaturationParams(mode="norm", outer_max_mps=6.0, total_max_mps=5.0),
+        sensing=SensingParams(comm_range_m=25.0),
+    )
     rng = np.random.default_rng(3)
     host = subprocess.Popen(
         [
@@ -91,10 +104,12 @@ def main() -> int:
             if time.monotonic() > deadline:
                 raise RuntimeError("vehicles never ready")
             time.sleep(0.5)
+        if host.poll() is not None:  # its ports were taken: we would be flying someone else's
+            raise RuntimeError(f"the SITL host exited ({host.returncode}); are ports {base}+ free?")
         k = 0
         while sim_s < args.sim_minutes * 60:
-            goal = np.array([45.0, 45.0 + (60.0 if k % 2 else 0.0), 10.0])
-            row = service.submit(MissionRequest(goal_enu_m=goal, params=s.params, name=f"soak{k}"))
+            goal = np.array([45.0, 45.0 + (60.0 if k % 2 else 0.0), 35.0])  # 100 in a ~25 m ball
+            row = service.submit(MissionRequest(goal_enu_m=goal, params=params, name=f"soak{k}"))
             memory.append(rss_mb())
             fly_s = float(rng.uniform(15, 45))
             t0 = time.monotonic()
@@ -110,9 +125,12 @@ def main() -> int:
             sim_s += (time.monotonic() - t0) * args.speedup
             missions.append(m)
             k += 1
+            if len(missions) >= 3 and all(x.state == "failed" for x in missions[-3:]):
+                print(f"  three missions failed in a row, stopping: {m.reason}", flush=True)
+                break
             print(
                 f"  mission {k:3d} {m.state:<8} {sim_s / 60:5.1f} sim min, "
-                f"RSS {memory[-1]:6.1f} MB",
+                f"RSS {memory[-1]:6.1f} MB {m.reason[:100]}",
                 flush=True,
             )
     finally:

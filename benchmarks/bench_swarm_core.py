@@ -14,7 +14,28 @@ otherwise) for N = 10, 100, 1000 and 10000 agents, in two settings:
   markedly so for small N. The dense setting uses the same positions.
 
 plus, for comparison, the decentralised form ``agent_command`` called once for
-each agent of the N = 1000 range swarm (ms per agent call).
+each agent of the N = 1000 range swarm (ms per agent call), and the
+decentralised form batched, ``agents_command``, which is what the ground
+station really runs (``gcs.agent.Agents.step``): one call computes the command
+of every agent due, each row from that agent's own received neighbour set
+(rows of an (R, K, 3) position array with an (R, K) received mask). It is
+timed as ms per tick, one call for all N agents with R = N, for N = 1000 and
+10000 in the range setting and N = 1000 dense, and printed (and stored) next
+to the ``swarm_command`` figure of the same N and setting, because the
+question it answers is "what does computing every agent from its own
+neighbour set cost over the centralised evaluation". The neighbour sets are
+those of the same positions: in the range setting the agents within 20 m
+(found with a k-d tree, both directions of every pair), packed left in K =
+the largest set's size columns and padded with NaN (masked out, as
+``gcs.sensing.Heard`` leaves senders it holds nothing from); dense, all N - 1
+others. Building these arrays (a k-d tree and scatter at N = 10000) is not
+what the ground station pays per tick (``Heard`` keeps them up to date on
+receipt), so only the ``agents_command`` call is timed; the build time is
+reported apart. ``Heard`` itself has a column for every sender (K = N, the
+out-of-range ones masked); that layout costs O(N^2) per call whatever the
+range, so it is measured too, at N = 1000 range only (at N = 10000 it would be
+(N, N, 3) floats, 2.4 GB). Each ``agents_command`` result is checked against
+``swarm_command`` (max |difference|, reported) so the comparison is not void.
 
 Why: the issue sets two targets on ONE core of the 2-core ground station:
 N = 10000 with a range limit in <= 15 ms and N = 1000 dense in <= 10 ms per
@@ -27,8 +48,12 @@ with the target. Dense N = 10000 evaluates 10^8 pairs (about a second per
 call), so it gets one warm-up and only 3 timed calls.
 
 Results are printed as a table and written as JSON (default
-``benchmarks/results/bench_swarm_core.json``). ``--quick`` stops at N = 1000
-with fewer repeats. This is a benchmark, not a test: it never fails on a MISS.
+``benchmarks/results/bench_swarm_core.json``), with the machine of
+``_machine.machine()`` merged into its ``machine`` key, and the agents_command
+vs swarm_command pairs under ``agents_vs_swarm_command``. ``--quick`` stops at
+N = 1000 (so the agents_command rows are N = 1000 dense, range and range in
+the K = N layout) with fewer repeats. This is a benchmark, not a test: it
+never fails on a MISS.
 """
 
 # Thread and core setup must happen BEFORE numpy (and scipy) are imported:
@@ -60,6 +85,8 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 import scipy  # noqa: E402
+from _machine import print_machine  # noqa: E402
+from scipy.spatial import cKDTree  # noqa: E402
 
 # Benchmark the working tree, also when run as `python benchmarks/bench_swarm_core.py`.
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -71,6 +98,7 @@ from swarm_core import (  # noqa: E402
     SwarmParams,
     SwarmState,
     agent_command,
+    agents_command,
     swarm_command,
 )
 
@@ -81,6 +109,14 @@ GOAL_OFFSET_M = np.array([10_000.0, 10_000.0, 0.0])  # "far away": well outside 
 SIZES_FULL = (10, 100, 1000, 10000)
 SIZES_QUICK = (10, 100, 1000)
 AGENT_FORM_N = 1000
+# agents_command cases, (setting, N, layout): "packed" = K columns for the largest
+# neighbour set; "all" = one column per other agent, as gcs.sensing.Heard holds them.
+AGENTS_CASES = (
+    ("dense", 1000, "packed"),
+    ("range", 1000, "packed"),
+    ("range", 1000, "all"),
+    ("range", 10000, "packed"),
+)
 DENSE_BIG_N = 10000  # from here on the dense case gets the small fixed repeat count
 DENSE_BIG_REPEATS = 3
 TARGETS_MS = {("dense", 1000): 10.0, ("range", 10000): 15.0}
@@ -308,11 +344,150 @@ def bench_agent_command(n: int, quick: bool) -> dict:
     }
 
 
+def neighbour_arrays(
+    pos: np.ndarray, comm_range_m: float | None, layout: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """What each agent received, as ``agents_command`` takes it: (N, K, 3) and mask (N, K).
+
+    ``comm_range_m`` None: everybody hears everybody, K = N - 1 (every other agent).
+    Otherwise, layout "packed": agent i's neighbours within range (k-d tree) in
+    its first columns, K = the largest set, the rest NaN and masked out;
+    layout "all": column j is agent j for every row (K = N), received where
+    j != i and within range, as ``gcs.sensing.Heard`` holds it.
+    """
+    n = pos.shape[0]
+    rows = np.arange(n)[:, None]
+    if comm_range_m is None:
+        j = np.arange(n - 1)[None, :]
+        cols = j + (j >= rows)  # every index but the row's own
+        return pos[cols], np.ones(cols.shape, dtype=bool)
+    if layout == "all":
+        others = np.broadcast_to(pos, (n, n, 3)).copy()
+        rel = others - pos[:, None, :]
+        d2 = np.einsum("rkj,rkj->rk", rel, rel)
+        return others, (d2 <= comm_range_m**2) & (np.arange(n)[None, :] != rows)
+    pairs = cKDTree(pos).query_pairs(comm_range_m, output_type="ndarray")
+    src = np.concatenate([pairs[:, 0], pairs[:, 1]])
+    dst = np.concatenate([pairs[:, 1], pairs[:, 0]])
+    order = np.lexsort((dst, src))  # by receiver, then by sender: columns in index order
+    src, dst = src[order], dst[order]
+    counts = np.bincount(src, minlength=n)
+    k = max(int(counts.max(initial=0)), 1)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    slot = np.arange(src.size) - starts[src]
+    others = np.full((n, k, 3), np.nan)
+    mask = np.zeros((n, k), dtype=bool)
+    others[src, slot] = pos[dst]
+    mask[src, slot] = True
+    return others, mask
+
+
+def bench_agents_command(setting: str, n: int, layout: str, quick: bool) -> dict:
+    """agents_command for all N agents at once (R = N), each row its own neighbour set.
+
+    Only the call is timed: the neighbour arrays are built once, before.
+    """
+    state, goal, side = make_swarm(n)
+    comm = None if setting == "dense" else COMM_RANGE_M
+    params = SwarmParams(sensing=SensingParams(comm_range_m=comm))
+    pos = state.pos_enu_m
+    t0 = time.perf_counter()
+    others, received = neighbour_arrays(pos, comm, layout)
+    build_s = time.perf_counter() - t0
+
+    def call():
+        return agents_command(pos, others, received, goal, params)
+
+    cmd = call()  # also a warm-up call
+    central = swarm_command(state, goal, params)
+    max_diff = float(np.max(np.abs(cmd.vel_cmd_enu_mps - central.vel_cmd_enu_mps)))
+    nb = np.asarray(cmd.n_neighbours, dtype=float)
+    times = time_calls(call, 2, 0.2, 5, 500) if quick else time_calls(call, 5, 0.5, 10, 5000)
+    st = stats_ms(times)
+    k = others.shape[1]
+    label = "" if layout == "packed" else " K=N"
+    return {
+        "case": f"agents_command {setting}{label}",
+        "form": "agents_command",
+        "setting": setting,
+        "layout": layout,
+        "n": n,
+        "r": n,
+        "k_columns": k,
+        "comm_range_m": comm,
+        "box_side_m": side,
+        "mean_neighbours": float(nb.mean()),
+        "min_neighbours": int(nb.min()),
+        "max_neighbours": int(nb.max()),
+        "unit": "ms per agents_command call (one tick: all N agents, each from its own set)",
+        **st,
+        "build_arrays_s": build_s,
+        "timed": "the agents_command call only (neighbour arrays built once, before)",
+        "max_abs_diff_vs_swarm_command_mps": max_diff,
+        "target_ms": None,
+        "result": None,
+        "note": f"R={n}, K={k} cols; arrays built in {build_s:.2f} s, untimed",
+    }
+
+
+def compare(results: list[dict]) -> list[dict]:
+    """Each agents_command row next to the swarm_command row of the same N and setting.
+
+    Also writes the centralised figure and the ratio into the agents_command row.
+    """
+    central = {(r["setting"], r["n"]): r for r in results if r["form"] == "swarm_command"}
+    rows = []
+    for r in results:
+        if r["form"] != "agents_command":
+            continue
+        c = central.get((r["setting"], r["n"]))
+        c_ms = None if c is None else c["median_ms"]
+        r["swarm_command_median_ms"] = c_ms
+        r["ratio_vs_swarm_command"] = None if c_ms is None else r["median_ms"] / c_ms
+        rows.append(
+            {
+                "setting": r["setting"],
+                "n": r["n"],
+                "layout": r["layout"],
+                "k_columns": r["k_columns"],
+                "agents_command_median_ms": r["median_ms"],
+                "agents_command_p90_ms": r["p90_ms"],
+                "swarm_command_median_ms": c_ms,
+                "swarm_command_p90_ms": None if c is None else c["p90_ms"],
+                "ratio": r["ratio_vs_swarm_command"],
+                "max_abs_diff_mps": r["max_abs_diff_vs_swarm_command_mps"],
+            }
+        )
+    return rows
+
+
+def print_comparison(rows: list[dict]) -> None:
+    print("decentralised batched (agents_command, each agent from its own neighbour set)")
+    print("vs centralised (swarm_command), ms per tick for all N agents, medians (p90):")
+    print(
+        f"  {'setting':<8}{'N':>7} {'layout':<8}{'K':>6}{'agents_command':>20}"
+        f"{'swarm_command':>20}{'ratio':>8}{'max |diff|':>12}"
+    )
+    for c in rows:
+        a = f"{c['agents_command_median_ms']:.3f} ({c['agents_command_p90_ms']:.3f})"
+        if c["swarm_command_median_ms"] is None:
+            s, ratio = "not run", ""
+        else:
+            s = f"{c['swarm_command_median_ms']:.3f} ({c['swarm_command_p90_ms']:.3f})"
+            ratio = f"{c['ratio']:.2f}x"
+        print(
+            f"  {c['setting']:<8}{c['n']:>7} {c['layout']:<8}{c['k_columns']:>6}{a:>20}"
+            f"{s:>20}{ratio:>8}{c['max_abs_diff_mps']:>12.1e}"
+        )
+    print("  layout: packed = K columns for the largest neighbour set; all = a column per")
+    print("  agent (K = N), as gcs.sensing.Heard holds them. Only the call is timed.")
+
+
 # --- output ----------------------------------------------------------------
 
 
-def print_machine(info: dict) -> None:
-    print("swarm_core benchmark")
+def print_setup(info: dict) -> None:
+    """The run's own setup (pinning, BLAS, thread limits), after the common machine lines."""
     print(f"  cpu      : {info['cpu_model']} ({info['arch']}), {info['cpu_count']} logical cores")
     print(f"  pinned   : cpu {info['pinned_cpu']} (allowed now: {info['allowed_cpus_now']})")
     env = ", ".join(f"{k}={v}" for k, v in info["thread_env"].items() if v is not None)
@@ -359,7 +534,8 @@ def print_table(results: list[dict]) -> None:
     for row in rows:
         print(fmt(row))
     print()
-    print("times in ms per call (agent_command: per agent call); nbrs = measured mean neighbours;")
+    print("times in ms per call (agent_command: per agent call; agents_command: per call for")
+    print("all N agents); nbrs = measured mean neighbours;")
     print("target compared with the median; one core, one BLAS thread.")
 
 
@@ -374,8 +550,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
 
-    info = machine_info()
-    print_machine(info)
+    print("swarm_core benchmark")
+    common = print_machine()  # returns _machine.machine()
+    info = {**machine_info(), **common}  # the old keys stay, the common ones are added
+    print_setup(info)
     sizes = SIZES_QUICK if args.quick else SIZES_FULL
     t_start = time.perf_counter()
     results = []
@@ -385,13 +563,20 @@ def main(argv: list[str] | None = None) -> int:
             r = bench_swarm_command(setting, n, args.quick)
             if r is not None:
                 results.append(r)
+            for a_setting, a_n, layout in AGENTS_CASES:
+                if (a_setting, a_n) == (setting, n):
+                    print(f"  running agents_command {setting} N={n} ({layout}) ...", flush=True)
+                    results.append(bench_agents_command(setting, n, layout, args.quick))
     print(f"  running agent_command range N={AGENT_FORM_N} ...", flush=True)
     agent = bench_agent_command(AGENT_FORM_N, args.quick)
     results.append(agent)
     elapsed = time.perf_counter() - t_start
     peak_rss_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # Linux: KiB
     print()
+    comparison = compare(results)
     print_table(results)
+    print()
+    print_comparison(comparison)
     diff = agent["max_abs_diff_vs_swarm_command_mps"]
     print(f"agent_command vs swarm_command: max |difference| {diff:.1e} m/s")
     print(f"run took {elapsed:.1f} s, peak RSS {peak_rss_mib:.0f} MiB")
@@ -408,6 +593,7 @@ def main(argv: list[str] | None = None) -> int:
         "elapsed_s": elapsed,
         "peak_rss_mib": peak_rss_mib,
         "results": results,
+        "agents_vs_swarm_command": comparison,
     }
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(out, indent=2) + "\n")

@@ -72,6 +72,11 @@ MAX_PREPARE_RESTARTS = 3
 """Times a vehicle that fell back while taking off is prepared again before it is left out."""
 HELD_RADIUS_M = 1.0
 """A vehicle held out of the swarm is avoided as a sphere this size, m."""
+DRAIN_EVERY_S = 0.01
+"""Mesh states are folded into the agents' tables at most this often before a step (and at
+most a tenth of a control period): 400 agents' states one or two at a time cost a sixth of the
+loop; in batches of tens they are one array operation each (sensing.Heard.receive_many). What
+an agent knows of its neighbours is at most this much older; they report every period."""
 HEALTH_WINDOW_S = 1.0
 """Mission time over which the control loop's health is judged, s."""
 DIVERGE_S = 5.0
@@ -250,6 +255,7 @@ class SwarmMission:
         self._commands_sent = 0
         self._window: tuple[float, float, int] | None = None
         self._window_latency: list[float] = []
+        self._drained_at = -math.inf
         self.degraded = False
         """The loop could not keep up in the last window (reported; streams were lowered)."""
         self._clock_s = 0.0
@@ -421,7 +427,8 @@ class SwarmMission:
         due = [m for m, p in zip(due, pos, strict=True) if p is not None]
         if not due:
             return
-        self._drain()
+        if time.perf_counter() - self._drained_at >= min(DRAIN_EVERY_S, 0.1 * self.period_s):
+            self._drain()
         sysids = [m.vehicle.agent_id for m in due]
         pos = [p for p in pos if p is not None]
         commands = self.agents.step(sysids, self._clock_s, pos)
@@ -436,6 +443,7 @@ class SwarmMission:
 
     def _drain(self) -> None:
         """States and liveliness changes heard since the last drain, into the tables."""
+        self._drained_at = time.perf_counter()
         now = self._clock_s
         while True:
             try:
@@ -449,13 +457,15 @@ class SwarmMission:
                 self._elsewhere.discard(sysid)
                 self.heard.forget(sysid)
                 self._remote.pop(sysid, None)
+        states = []
         while True:
             try:
                 state = self._inbox.get_nowait()
             except queue.Empty:
                 break
-            self.heard.receive(state, now)
-            self._remote[state.sysid] = (np.asarray(state.pos_enu_m), now)
+            states.append(state)
+            self._remote[state.sysid] = (state.pos_enu_m, now)
+        self.heard.receive_many(states, now)
         self.heard.advance(now)
 
     # ------------------------------------------------------------ preparation

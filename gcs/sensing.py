@@ -146,6 +146,64 @@ class Heard:
         heapq.heappush(self._pending, (now_s + delay, self._seq, state))
         self._seq += 1
 
+    def receive_many(self, states: list[AgentState], now_s: float) -> None:
+        """States that arrived together, as :meth:`receive` one by one would take them.
+
+        Without latency every state is delivered at once, so a batch is delivered
+        as arrays (receivers x states) in one step: the ground station's mesh
+        traffic grows as N per tick, and one numpy call per state was a sixth of
+        its time at 400 vehicles. The result is the same as one by one, draw for
+        draw of the loss model: a batch is cut into runs without a repeated sender,
+        taken in order.
+        """
+        m = self.model
+        if m.latency_s or m.jitter_s or len(states) < 2:
+            for state in states:
+                self.receive(state, now_s)
+            return
+        start = 0
+        while start < len(states):
+            seen, end = set(), start
+            while end < len(states) and states[end].sysid not in seen:
+                seen.add(states[end].sysid)
+                end += 1
+            self._deliver_run(states[start:end], now_s)
+            start = end
+
+    def _deliver_run(self, states: list[AgentState], now_s: float) -> None:
+        cols = np.array([self._col_of(st.sysid) for st in states], dtype=np.intp)
+        if not len(self._receivers):
+            return
+        sysids = np.array([st.sysid for st in states], dtype=np.int64)
+        p = np.array([st.pos_enu_m for st in states], dtype=float)  # (S, 3)
+        t = np.array([st.t_s for st in states], dtype=float)
+        others = self._receivers[:, None] != sysids[None, :]  # (R, S)
+        if self.comm_range_m is None:
+            near = others
+        else:
+            diff = self._own[:, None, :] - p[None, :, :]
+            d2 = np.einsum("rsk,rsk->rs", diff, diff)
+            near = others & (d2 <= self.comm_range_m**2)  # NaN (own unknown yet) is not near
+            far = others & ~near
+            self.counters.dropped_out_of_range += int(far.sum())
+            # Only what was held is forgotten: most pairs of a big swarm are far, and were.
+            r, k = np.nonzero(far & np.isfinite(self._when[:, cols]))
+            self._when[r, cols[k]] = -np.inf
+        if self.model.loss:
+            # State-major draws, as one receive() after another would make them.
+            kept = (self._rng.random((len(states), len(self._receivers))) >= self.model.loss).T
+            self.counters.dropped_lost += int((near & ~kept).sum())
+            near &= kept
+        r, k = np.nonzero(near)  # a few per state: the rest is done on these pairs only
+        c = cols[k]
+        older = (self._stamp[r, c] > t[k]) & np.isfinite(self._when[r, c])
+        self.counters.dropped_reordered += int(older.sum())
+        r, k, c = r[~older], k[~older], c[~older]
+        self._pos[r, c] = p[k]
+        self._when[r, c] = now_s
+        self._stamp[r, c] = t[k]
+        self.counters.delivered += len(r)
+
     def advance(self, now_s: float) -> None:
         """Deliver every delayed state that is due by ``now_s``."""
         while self._pending and self._pending[0][0] <= now_s:
@@ -153,30 +211,7 @@ class Heard:
             self._deliver(state, due)
 
     def _deliver(self, state: AgentState, now_s: float) -> None:
-        col = self._col_of(state.sysid)
-        if not len(self._receivers):
-            return
-        others = self._receivers != state.sysid
-        p = np.asarray(state.pos_enu_m, dtype=float)
-        if self.comm_range_m is None:
-            near = others
-        else:
-            d = np.linalg.norm(self._own - p, axis=1)
-            near = others & (d <= self.comm_range_m)  # NaN (own unknown yet) is not near
-            far = others & ~near
-            self._when[far, col] = -np.inf
-            self.counters.dropped_out_of_range += int(far.sum())
-        if self.model.loss:
-            kept = self._rng.random(len(near)) >= self.model.loss
-            self.counters.dropped_lost += int((near & ~kept).sum())
-            near &= kept
-        older = near & (self._stamp[:, col] > state.t_s) & np.isfinite(self._when[:, col])
-        self.counters.dropped_reordered += int(older.sum())
-        near &= ~older  # overtaken by a newer state of the same sender: keep the newer
-        self._pos[near, col] = p
-        self._when[near, col] = now_s
-        self._stamp[near, col] = state.t_s
-        self.counters.delivered += int(near.sum())
+        self._deliver_run([state], now_s)
 
     # ------------------------------------------------------------ reading
 

@@ -141,3 +141,69 @@ def test_the_agents_command_from_what_each_heard_only():
     np.testing.assert_allclose(cmd[1], truth5.vel_cmd_enu_mps[0], rtol=1e-12)
     assert a1.command.n_neighbours[0] == 1  # k_nearest = 1, applied by the law
     np.testing.assert_array_equal(a5.command.vel_cmd_enu_mps[0], cmd[1])
+
+
+class _Reference:
+    """Section V on receipt, written out pair by pair: what Heard's arrays must equal."""
+
+    def __init__(self, comm_range_m, loss, seed, own):
+        self.comm, self.loss, self.own = comm_range_m, loss, own
+        self.rng = np.random.default_rng(seed)
+        self.held = {}  # (receiver, sender) -> (pos, when, stamp)
+
+    def receive(self, st, now):
+        draws = self.rng.random(len(self.own)) if self.loss else None
+        for r, own in enumerate(self.own, start=1):
+            if r == st.sysid:
+                continue
+            key = (r, st.sysid)
+            if self.comm is not None and not np.linalg.norm(own - st.pos_enu_m) <= self.comm:
+                self.held.pop(key, None)
+                continue
+            if draws is not None and draws[r - 1] < self.loss:
+                continue
+            if key in self.held and self.held[key][2] > st.t_s:
+                continue  # overtaken: the newer one is kept
+            self.held[key] = (st.pos_enu_m, now, st.t_s)
+
+    def forget(self, sysid):
+        self.held = {k: v for k, v in self.held.items() if k[1] != sysid}
+
+
+@pytest.mark.parametrize("comm_range_m", [None, 15.0])
+@pytest.mark.parametrize("loss", [0.0, 0.3])
+def test_one_by_one_and_in_batches_the_tables_are_the_pair_by_pair_rules(comm_range_m, loss):
+    """receive (one state) and receive_many (the ground station's batches, with repeated and
+    out-of-order senders) both give exactly what the rules give pair by pair, draw for draw."""
+    rng = np.random.default_rng(5)
+    own = rng.uniform(-20, 20, (6, 3))
+    model = LinkModel(loss=loss, seed=11)
+    one = Heard(comm_range_m=comm_range_m, model=model)
+    many = Heard(comm_range_m=comm_range_m, model=model)
+    ref = _Reference(comm_range_m, loss, 11, own)
+    for h in (one, many):
+        for i in range(1, 7):
+            h.add_receiver(i)
+            h.set_own(i, own[i - 1])
+    for tick in range(40):
+        senders = rng.integers(1, 10, rng.integers(0, 12))  # 7-9 live elsewhere; repeats
+        batch = [
+            _state(int(s), rng.uniform(-25, 25, 3), t=tick + float(rng.uniform(-0.5, 0.5)))
+            for s in senders
+        ]
+        for st in batch:
+            one.receive(st, float(tick))
+            ref.receive(st, float(tick))
+        many.receive_many(batch, float(tick))
+        if tick % 13 == 5:
+            for h in (one, many, ref):
+                h.forget(3)
+    assert one.counters == many.counters
+    assert one.counters.delivered > 0
+    for h in (one, many):
+        held = {}
+        for r, row in h._row.items():
+            for s, col in h._col.items():
+                if np.isfinite(h._when[row, col]):
+                    held[(r, s)] = (tuple(h._pos[row, col]), h._when[row, col], h._stamp[row, col])
+        assert held == ref.held
