@@ -7,7 +7,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: all demo test lint format bench fuzz clean
+.PHONY: all demo test lint format bench soak fuzz clean
 
 all: test
 
@@ -42,6 +42,11 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_sitl.py
 	$(BIN)/python benchmarks/bench_gcs.py
 	$(BIN)/python benchmarks/bench_api.py
+	$(BIN)/python benchmarks/bench_fullstack.py
+	$(BIN)/python benchmarks/bench_speedup.py
+
+soak: $(STAMP)
+	$(BIN)/python benchmarks/bench_soak.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .ruff_cache .hypothesis

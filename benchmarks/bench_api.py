@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import socket
 import subprocess
 import sys
@@ -23,6 +22,7 @@ from pathlib import Path
 
 import httpx
 import numpy as np
+from _machine import machine, print_machine
 
 REPO = Path(__file__).resolve().parent.parent
 TOKEN = "bench-token-0123456789abcdef"
@@ -56,8 +56,8 @@ def main() -> int:
     base, port = 25000, _free_tcp_port()
     env = dict(os.environ, PYTHONPATH=str(REPO), SWARM_API_TOKEN=TOKEN)
     print("API benchmark (loopback, uvicorn in its own process, httpx client)")
-    print(f"  machine : {os.cpu_count()} cores, {platform.processor() or platform.machine()}")
-    print(f"  python  : {platform.python_version()}, httpx {httpx.__version__}")
+    print_machine()
+    print(f"  httpx   : {httpx.__version__}")
     procs = [
         subprocess.Popen(
             [
@@ -172,6 +172,7 @@ def main() -> int:
         f" {result['sse_event_bytes']} bytes an event"
     )
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+    result["machine"] = machine()
     Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
     return 0
 

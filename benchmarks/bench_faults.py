@@ -23,6 +23,8 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 os.environ.setdefault("MAVLINK20", "1")
 
+from _machine import machine, print_machine  # noqa: E402
+
 from gcs.faultproxy import FaultModel, FaultProxy  # noqa: E402
 from gcs.mavlink.station import GroundStation  # noqa: E402
 from gcs.mesh import Mesh  # noqa: E402
@@ -103,6 +105,8 @@ def main() -> int:
     ap.add_argument("--loss", default="0.0,0.2,0.5", help="loss rates, comma-separated")
     ap.add_argument("--json", default=str(REPO / "benchmarks/results/bench_faults.json"))
     args = ap.parse_args()
+    print("Fault benchmark (3 vehicles at 2x behind the fault proxy, case II)")
+    print_machine()
     rows = []
     for k, loss in enumerate(float(x) for x in args.loss.split(",")):
         r = measure(loss, 27000 + 10 * k)
@@ -115,7 +119,7 @@ def main() -> int:
             f"{100 * r['loss_seen_by_registry']:.0f}% loss; {r['reason']}"
         )
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")
+    Path(args.json).write_text(json.dumps({"machine": machine(), "rows": rows}, indent=2) + "\n")
     return 0
 
 

@@ -24,7 +24,6 @@ import argparse
 import contextlib
 import json
 import os
-import platform
 import socket
 import subprocess
 import sys
@@ -36,6 +35,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 os.environ.setdefault("MAVLINK20", "1")
+
+from _machine import machine, print_machine  # noqa: E402
 
 from gcs.mavlink.station import GroundStation  # noqa: E402
 from gcs.mesh import Mesh  # noqa: E402
@@ -178,8 +179,7 @@ def main() -> int:
     ap.add_argument("--json", default=str(REPO / "benchmarks/results/bench_gcs.json"))
     args = ap.parse_args()
     print("Ground-station benchmark (real time, 20 Hz control, SITL host in its own process)")
-    print(f"  machine : {os.cpu_count()} cores, {platform.processor() or platform.machine()}")
-    print(f"  python  : {platform.python_version()}, numpy {np.__version__}")
+    print_machine()
     rows = []
     for k, n in enumerate(int(x) for x in args.counts.split(",")):
         r = measure(n, args.seconds, 23000 + 300 * k)  # below the ephemeral range (32768+)
@@ -196,7 +196,7 @@ def main() -> int:
         ok = r["latency_p99_ms"] < 5.0 and r["cpu_per_vehicle_pct"] < 0.5
         print(f"  target at N=100 (p99 < 5 ms, < 0.5%/vehicle): {'PASS' if ok else 'MISS'}")
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")
+    Path(args.json).write_text(json.dumps({"machine": machine(), "rows": rows}, indent=2) + "\n")
     return 0
 
 

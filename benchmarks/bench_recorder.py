@@ -21,7 +21,6 @@ os.sched_setaffinity(0, {CPU})
 
 import argparse  # noqa: E402
 import json  # noqa: E402
-import platform  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -30,6 +29,8 @@ import numpy as np  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
+
+from _machine import machine, print_machine  # noqa: E402
 
 from gcs.geo import Home  # noqa: E402
 from gcs.recorder import Recorder  # noqa: E402
@@ -111,8 +112,8 @@ def main() -> int:
     ap.add_argument("--json", default=str(REPO / "benchmarks/results/bench_recorder.json"))
     args = ap.parse_args()
     print("recorder benchmark")
-    print(f"  cpu     : {platform.processor() or platform.machine()}, pinned to core {CPU}")
-    print(f"  python  : {platform.python_version()}  numpy {np.__version__}")
+    print_machine()
+    print(f"  pinned  : core {CPU}")
     with tempfile.TemporaryDirectory() as d:
         raw = bench_raw(Path(d), 200_000)
         rows = [bench_telemetry(Path(d), n, 30.0) for n in (3, 10, 100)]
@@ -128,7 +129,9 @@ def main() -> int:
         )
     out = Path(args.json)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"raw_msgs_per_s": raw, "telemetry": rows}, indent=2))
+    out.write_text(
+        json.dumps({"machine": machine(), "raw_msgs_per_s": raw, "telemetry": rows}, indent=2)
+    )
     print(f"\nresults written to {out}")
     return 0
 

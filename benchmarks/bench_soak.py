@@ -29,6 +29,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 os.environ.setdefault("MAVLINK20", "1")
 
+from _machine import machine, print_machine  # noqa: E402
 from mcap.reader import make_reader  # noqa: E402
 
 from gcs.history import MissionHistory  # noqa: E402
@@ -61,6 +62,8 @@ def main() -> int:
     ap.add_argument("--json", default=str(REPO / "benchmarks/results/bench_soak.json"))
     args = ap.parse_args()
     n, base = args.vehicles, 24000
+    print(f"Soak ({n} vehicles at {args.speedup:g}x, missions started and aborted)")
+    print_machine()
     errors = Errors()
     logging.getLogger().addHandler(errors)
     logging.getLogger().setLevel(logging.WARNING)
@@ -164,6 +167,7 @@ def main() -> int:
         f"errors logged: {len(errors.records)}"
     )
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+    result["machine"] = machine()
     Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
     return 0
 

@@ -926,11 +926,7 @@ class SwarmMission:
             "formation_residual_mps": residual if own else None,
             "vehicles": len(alive),
         }
-        sep = self.progress["min_separation_m"]
-        if sep is not None and sep < 0.5 * delta and not self._too_close:
-            log.error("mission %s: two vehicles %.2f m apart (< delta / 2)", self.mission_id, sep)
-            self.separation_alarms += 1
-        self._too_close = sep is not None and sep < 0.55 * delta
+        self._separation_check(self.progress["min_separation_m"], delta)
         ok = distance < self.arrive_m and (err < 0.05 * delta or residual <= residual_ok)
         if not ok:
             self._arrived_since = None
@@ -940,6 +936,16 @@ class SwarmMission:
             self.arrived = True
             self._set_state("arrived")
             self._on_arrived()
+
+    def _separation_check(self, sep: float | None, delta: float) -> None:
+        """An ERROR once per episode of two vehicles closer than delta / 2; it re-arms only
+        when they are 10% beyond that again (a swarm squeezing slowly still sets it off)."""
+        if sep is not None and sep < 0.5 * delta and not self._too_close:
+            log.error("mission %s: two vehicles %.2f m apart (< delta / 2)", self.mission_id, sep)
+            self.separation_alarms += 1
+            self._too_close = True
+        elif self._too_close and (sep is None or sep > 0.55 * delta):
+            self._too_close = False
 
     def _on_arrived(self) -> None:
         for m in self._flying():

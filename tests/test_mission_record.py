@@ -283,3 +283,13 @@ def test_falling_behind_is_reported_and_non_essential_streams_are_lowered(caplog
     }
     assert "keeps up again" in caplog.text
     assert lowered == [0.5]  # streams are lowered once per episode, never commands
+
+
+def test_the_separation_alarm_fires_once_per_episode_even_when_the_swarm_squeezes_slowly():
+    """Down through the re-arm band (delta/2 .. 0.55 delta) and on below delta/2: an alarm.
+    (It used to be disarmed on the way down, so a slow squeeze never raised one.)"""
+    m, _ = _flying_member(10.0)
+    delta = 10.0
+    for sep, alarms in [(6.0, 0), (5.2, 0), (4.0, 1), (3.0, 1), (5.2, 1), (6.0, 1), (4.5, 2)]:
+        m._separation_check(sep, delta)
+        assert m.separation_alarms == alarms, sep
