@@ -72,7 +72,7 @@ class Agents:
         command = agents_command(pos, others, received, self.goal, self.params, self.obstacles)
         for r, sysid in enumerate(sysids):
             agent = self.agents[sysid]
-            agent.neighbours = frozenset(senders[received[r]].tolist())
+            agent.neighbours = frozenset(senders[r][received[r]].tolist())
             agent._last = (command, r)
         return command.vel_cmd_enu_mps
 

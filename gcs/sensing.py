@@ -224,8 +224,16 @@ class Heard:
     def received(self, sysids, now_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """For receivers ``sysids`` (R), what each holds fresh, as arrays for the batched law.
 
-        Returns (sender sysids (C,), positions (R, C, 3), received mask (R, C)).
+        Returns (sender ids (R, K), positions (R, K, 3), received mask (R, K)):
+        each row's fresh senders packed into the first columns, in the tables'
+        column order (the law breaks k-nearest ties by column, so the order is
+        kept), K the most any row holds. Packed, the batched law works on the
+        handful each agent hears rather than on every agent of the swarm: with a
+        column per agent it cost 78 ms for 1000 agents in range mode, 1.5 ms packed.
         """
-        rows = [self._row[s] for s in sysids]
-        fresh = now_s - self._when[rows] <= self.model.stale_s
-        return self._senders, self._pos[rows], fresh
+        rows = np.array([self._row[s] for s in sysids], dtype=np.intp)
+        fresh = now_s - self._when[rows] <= self.model.stale_s  # (R, C)
+        k = int(fresh.sum(axis=1).max()) if fresh.size else 0
+        order = np.argsort(~fresh, axis=1, kind="stable")[:, :k]  # fresh first, by column
+        mask = np.take_along_axis(fresh, order, axis=1)
+        return self._senders[order], self._pos[rows[:, None], order], mask

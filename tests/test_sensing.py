@@ -207,3 +207,28 @@ def test_one_by_one_and_in_batches_the_tables_are_the_pair_by_pair_rules(comm_ra
                 if np.isfinite(h._when[row, col]):
                     held[(r, s)] = (tuple(h._pos[row, col]), h._when[row, col], h._stamp[row, col])
         assert held == ref.held
+
+
+def test_packed_neighbours_give_every_agent_its_own_law_in_a_big_batch():
+    """Heard.received packs each row's fresh senders; every row still equals the single-agent
+    law on exactly what that agent heard (range and k-nearest included)."""
+    rng = np.random.default_rng(9)
+    params = SwarmParams(sensing=SensingParams(comm_range_m=20.0, k_nearest=3))
+    goal = Goal(position_enu_m=np.array([80.0, 0.0, 10.0]))
+    heard = Heard(comm_range_m=20.0)
+    group = Agents(goal=goal, params=params, obstacles=ObstacleSet(), heard=heard)
+    ids = list(range(1, 31))
+    own = rng.uniform(0, 60, (30, 3))
+    for i in ids:
+        group.add(i, lambda st: None)
+        heard.set_own(i, own[i - 1])
+    heard.receive_many([_state(i, own[i - 1]) for i in ids], 0.0)
+    cmd = group.step(ids, 0.0, own)
+    sizes = set()
+    for i in ids:
+        near = [j for j in ids if j != i and np.linalg.norm(own[j - 1] - own[i - 1]) <= 20.0]
+        assert group.agents[i].neighbours == set(near)
+        sizes.add(len(near))
+        truth = agent_command(own[i - 1], own[np.array(near, dtype=int) - 1], goal, params)
+        np.testing.assert_allclose(cmd[i - 1], truth.vel_cmd_enu_mps[0], rtol=1e-9, atol=1e-12)
+    assert len(sizes) > 3  # rows of many different lengths were packed together
