@@ -32,27 +32,17 @@ from gcs.history import LIVE, MissionRow
 from gcs.mission import MissionError
 from gcs.service import ConflictError, MissionRequest, NotFoundError, RequestError, SwarmService
 from swarm_core import (
+    PARAM_GROUPS,
     Box,
     Cylinder,
-    GainParams,
-    ObstacleParams,
     ObstacleSet,
-    PotentialParams,
-    SaturationParams,
-    SensingParams,
     Sphere,
     SwarmCoreError,
     SwarmParams,
 )
 
 _bearer = HTTPBearer(auto_error=False)
-_GROUPS = {
-    "potential": PotentialParams,
-    "obstacle": ObstacleParams,
-    "sensing": SensingParams,
-    "gains": GainParams,
-    "saturation": SaturationParams,
-}
+_GROUPS = PARAM_GROUPS
 
 
 def create_app(service: SwarmService, settings: Settings, *, manage_service: bool = True):

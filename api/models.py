@@ -19,6 +19,7 @@ from swarm_core import (
     GainParams,
     ObstacleParams,
     PotentialParams,
+    SafetyParams,
     SaturationParams,
     SensingParams,
 )
@@ -38,6 +39,7 @@ ObstacleParamsIn = _model_of(ObstacleParams, "ObstacleParamsIn")
 SensingIn = _model_of(SensingParams, "SensingIn")
 GainsIn = _model_of(GainParams, "GainsIn")
 SaturationIn = _model_of(SaturationParams, "SaturationIn")
+SafetyIn = _model_of(SafetyParams, "SafetyIn")
 
 
 class ParamsIn(BaseModel):
@@ -49,6 +51,7 @@ class ParamsIn(BaseModel):
     sensing: SensingIn | None = None
     gains: GainsIn | None = None
     saturation: SaturationIn | None = None
+    safety: SafetyIn | None = None
 
 
 class GoalLocal(BaseModel):

@@ -28,15 +28,11 @@ from gcs.geo import Home
 from gcs.recorder import TOPIC_EVENTS, TOPIC_METRICS, TOPIC_MISSION, TOPIC_POSES, topic_fix
 from gcs.trajectory import Trajectory
 from swarm_core import (
+    PARAM_GROUPS,
     Box,
     Cylinder,
-    GainParams,
     Goal,
-    ObstacleParams,
     ObstacleSet,
-    PotentialParams,
-    SaturationParams,
-    SensingParams,
     Sphere,
     SwarmParams,
 )
@@ -44,13 +40,7 @@ from swarm_core import (
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 """The eight bytes every MCAP file starts with (the specification's magic)."""
 
-_PARAM_CLASSES = {
-    "potential": PotentialParams,
-    "obstacle": ObstacleParams,
-    "sensing": SensingParams,
-    "gains": GainParams,
-    "saturation": SaturationParams,
-}
+_PARAM_CLASSES = PARAM_GROUPS
 _SHAPES = {"sphere": Sphere, "cylinder": Cylinder, "box": Box}
 
 

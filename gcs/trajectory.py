@@ -39,6 +39,9 @@ class Trajectory:
     """Swarm gain of eq. 9, (T, N)."""
     n_neighbours: np.ndarray
     """Agents heard, (T, N)."""
+    law_cmd_enu_mps: np.ndarray | None = None
+    """The swarm law's command before the safety filter, (T, N, 3), m/s; None where no
+    filter ran. Where it differs from ``cmd_enu_mps`` the filter changed the command."""
     euler_rad: np.ndarray | None = None
     """Roll, pitch, yaw of the model (quadrotor backend only), (T, N, 3), rad."""
     rotor_n: np.ndarray | None = None

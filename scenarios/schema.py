@@ -44,15 +44,11 @@ from typing import Any
 from gcs.geo import Home
 from scenarios.errors import ScenarioError
 from swarm_core import (
+    PARAM_GROUPS,
     Box,
     Cylinder,
-    GainParams,
     Goal,
-    ObstacleParams,
     ObstacleSet,
-    PotentialParams,
-    SaturationParams,
-    SensingParams,
     Sphere,
     SwarmParams,
     SwarmState,
@@ -64,13 +60,7 @@ SCENARIO_DIR = Path(__file__).resolve().parent
 DEFAULT_DT_S = 0.05
 """Control period of the runners when ``[run]`` omits ``dt_s``, s (20 Hz, a ground station's)."""
 
-_PARAM_TABLES: dict[str, type] = {
-    "potential": PotentialParams,
-    "obstacle": ObstacleParams,
-    "sensing": SensingParams,
-    "gains": GainParams,
-    "saturation": SaturationParams,
-}
+_PARAM_TABLES: dict[str, type] = PARAM_GROUPS
 _SHAPES: dict[str, type] = {"sphere": Sphere, "cylinder": Cylinder, "box": Box}
 _RUN_KEYS = ("duration_s", "dt_s")
 _AGENT_KEYS = ("positions_enu_m", "ids")

@@ -12,10 +12,12 @@ from swarm_core.errors import ParameterError, SwarmCoreError
 from swarm_core.metrics import SwarmMetrics, swarm_metrics
 from swarm_core.obstacles import Box, Cylinder, ObstacleSet, Sphere
 from swarm_core.params import (
+    PARAM_GROUPS,
     GainParams,
     Goal,
     ObstacleParams,
     PotentialParams,
+    SafetyParams,
     SaturationParams,
     SensingParams,
     SwarmParams,
@@ -23,6 +25,7 @@ from swarm_core.params import (
 from swarm_core.state import SwarmState
 
 __all__ = [
+    "PARAM_GROUPS",
     "Box",
     "Cylinder",
     "GainParams",
@@ -31,6 +34,7 @@ __all__ = [
     "ObstacleSet",
     "ParameterError",
     "PotentialParams",
+    "SafetyParams",
     "SaturationParams",
     "SensingParams",
     "Sphere",

@@ -24,6 +24,8 @@ from swarm_core.errors import ParameterError
 
 SaturationMode = Literal["per_axis", "norm"]
 SATURATION_MODES: tuple[str, ...] = ("per_axis", "norm")
+PotentialLaw = Literal["paper", "lattice"]
+POTENTIAL_LAWS: tuple[str, ...] = ("paper", "lattice")
 
 
 @dataclass(frozen=True, slots=True)
@@ -36,12 +38,39 @@ class PotentialParams:
     """Repulsion gain, 1/s; must exceed ``a`` or no equilibrium distance exists (eq. 6)."""
     c: float = 25.0
     """Repulsion region, m^2: repulsion fades over a distance of about sqrt(c)."""
+    law: PotentialLaw = "paper"
+    """Which pair law steers the agents: ``paper`` is eq. 4-5 exactly (the paper's cases
+    say so in their files); ``lattice`` (the default for new missions) is the large-swarm
+    law of :mod:`swarm_core.lattice`: a pair force with a finite range that forms a regular
+    lattice at spacing delta for any number of agents, steered by a consensus estimate of
+    the swarm centre. Both use the same delta, from a, b and c."""
+    lattice_gain_per_s: float = 1.0
+    """Stiffness of the lattice law, 1/s: a pair 10% away from delta is pushed or pulled
+    at about 0.1 * gain * delta m/s. Only for ``law = "lattice"``."""
+    lattice_range: float = 1.5
+    """Interaction range of the lattice law as a multiple of delta (dimensionless, > 1):
+    neighbours beyond it exert no force. Below sqrt(3) = 1.73, the second ring of a
+    hexagonal lattice is out of reach, which is what keeps large swarms from compressing
+    (Olfati-Saber uses 1.2; 1.5 also gathers agents that start up to 1.5 delta apart)."""
 
     def __post_init__(self) -> None:
         own = type(self).__name__
         object.__setattr__(self, "a", v.positive(own, "a", self.a))
         object.__setattr__(self, "b", v.positive(own, "b", self.b))
         object.__setattr__(self, "c", v.positive(own, "c", self.c))
+        if self.law not in POTENTIAL_LAWS:
+            raise ParameterError(
+                f"{own}.law must be one of {', '.join(POTENTIAL_LAWS)}, got {self.law!r}"
+            )
+        object.__setattr__(
+            self,
+            "lattice_gain_per_s",
+            v.positive(own, "lattice_gain_per_s", self.lattice_gain_per_s),
+        )
+        rng = v.finite(own, "lattice_range", self.lattice_range)
+        if not 1.0 < rng <= 3.0:
+            raise ParameterError(f"{own}.lattice_range must lie in (1, 3], got {rng}")
+        object.__setattr__(self, "lattice_range", rng)
         if self.b <= self.a:
             raise ParameterError(
                 f"{own}.b must be greater than a (got b={self.b}, a={self.a}): "
@@ -202,6 +231,55 @@ class SaturationParams:
 
 
 @dataclass(frozen=True, slots=True)
+class SafetyParams:
+    """The safety filter between the swarm law and every vehicle (:mod:`swarm_core.safety`).
+
+    It changes a command only where keeping it could bring two vehicles closer than
+    ``min_separation_m`` or a vehicle closer than ``obstacle_margin_m`` to an obstacle's
+    surface; elsewhere its output is the law's command, bit for bit. The tracking model
+    it assumes (a first-order lag ``tracking_tau_s``) and the inflation for old states
+    (``accel_max_mps2``) are what make the guarantee hold for a real quadrotor."""
+
+    enabled: bool = True
+    """Filter every command (default); off flies the law unguarded."""
+    min_separation_m: float = 2.0
+    """No two vehicles closer than this, centre to centre, m."""
+    obstacle_margin_m: float = 1.0
+    """No vehicle closer than this to an obstacle's surface, m."""
+    tracking_tau_s: float = 0.5
+    """Time constant of the first-order lag with which the filter assumes a vehicle tracks
+    its velocity command, s, measured on the vehicle: our stabilizer settles a velocity step to 5% in ~1.35 s
+    (tau ~ 0.45 s); a larger value is safe for any vehicle at least that quick."""
+    rate_per_s: float = 4.0
+    """Barrier rate gamma, 1/s: a pair may close its lead-point gap by at most this fraction
+    per second (times the control period, capped at 1 per period). Larger reacts later."""
+    accel_max_mps2: float = 5.0
+    """Largest acceleration the filter assumes of any vehicle, m/s^2 (m/s per s): a neighbour's state
+    that is ``age`` seconds old is inflated by its speed times age plus accel * age^2 / 2
+    (a quadrotor tilted 0.5 rad accelerates at g tan 0.5 = 5.4 m/s^2 horizontally)."""
+    max_speed_mps: float = 15.0
+    """Largest command the filter may return, m/s (the vehicles' own speed limit)."""
+
+    def __post_init__(self) -> None:
+        own = type(self).__name__
+        if not isinstance(self.enabled, bool):
+            raise ParameterError(f"{own}.enabled must be true or false")
+        for name in (
+            "min_separation_m",
+            "tracking_tau_s",
+            "rate_per_s",
+            "accel_max_mps2",
+            "max_speed_mps",
+        ):
+            object.__setattr__(self, name, v.positive(own, name, getattr(self, name)))
+        object.__setattr__(
+            self,
+            "obstacle_margin_m",
+            v.non_negative(own, "obstacle_margin_m", self.obstacle_margin_m),
+        )
+
+
+@dataclass(frozen=True, slots=True)
 class Goal:
     """Where the swarm centre should go (the paper's point B) and the path velocity."""
 
@@ -234,14 +312,22 @@ class SwarmParams:
     """Position gains and variable swarm gain (eq. 9-11, 18-19, 15a)."""
     saturation: SaturationParams = field(default_factory=SaturationParams)
     """Velocity limits (13a-15a and recommendation 5)."""
+    safety: SafetyParams = field(default_factory=SafetyParams)
+    """The safety filter on the summed command (minimum separation, obstacle margin)."""
 
     def __post_init__(self) -> None:
-        for name, cls in (
-            ("potential", PotentialParams),
-            ("obstacle", ObstacleParams),
-            ("sensing", SensingParams),
-            ("gains", GainParams),
-            ("saturation", SaturationParams),
-        ):
+        for name, cls in PARAM_GROUPS.items():
             if not isinstance(getattr(self, name), cls):
                 raise ParameterError(f"SwarmParams.{name} must be a {cls.__name__}")
+
+
+PARAM_GROUPS: dict[str, type] = {
+    "potential": PotentialParams,
+    "obstacle": ObstacleParams,
+    "sensing": SensingParams,
+    "gains": GainParams,
+    "saturation": SaturationParams,
+    "safety": SafetyParams,
+}
+"""SwarmParams' groups by field name: the scenario tables, the REST groups and the log's
+record are all built from this one table, so a new group reaches every one of them."""

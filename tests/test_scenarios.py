@@ -5,6 +5,7 @@ whose message names what was wrong, where, and the file.
 """
 
 import dataclasses
+import typing
 import itertools
 from pathlib import Path
 
@@ -20,6 +21,7 @@ from swarm_core import (
     ObstacleParams,
     ParameterError,
     PotentialParams,
+    SafetyParams,
     SaturationParams,
     SensingParams,
     Sphere,
@@ -268,6 +270,7 @@ def _toml_value(value) -> str:
         ("sensing", SensingParams),
         ("gains", GainParams),
         ("saturation", SaturationParams),
+        ("safety", SafetyParams),
         ("goal", Goal),
     ],
 )
@@ -279,11 +282,14 @@ def test_every_dataclass_field_is_a_key(tmp_path, table, cls):
         if isinstance(default, bool):
             values[f.name] = not default
         elif isinstance(default, str):
-            values[f.name] = next(m for m in ("per_axis", "norm") if m != default)
+            options = typing.get_args(typing.get_type_hints(cls)[f.name])
+            values[f.name] = next(m for m in options if m != default)
         elif isinstance(default, np.ndarray):
             values[f.name] = [1.0, 2.0, 3.0]
         elif default is None:
             values[f.name] = 2 if f.name == "k_nearest" else 5.0
+        elif f.name == "lattice_range":
+            values[f.name] = 1.2  # must stay above 1
         else:
             values[f.name] = 0.5 * default  # keeps b > a and epsilon_d in (-1, 1)
         assert not np.array_equal(values[f.name], default)
