@@ -248,15 +248,15 @@ class SafetyParams:
     """No vehicle closer than this to an obstacle's surface, m."""
     tracking_tau_s: float = 0.5
     """Time constant of the first-order lag with which the filter assumes a vehicle tracks
-    its velocity command, s, measured on the vehicle: our stabilizer settles a velocity step to 5% in ~1.35 s
-    (tau ~ 0.45 s); a larger value is safe for any vehicle at least that quick."""
+    its velocity command, s, measured on the vehicle: our stabilizer settles a velocity
+    step to 5% in ~1.35 s (tau ~ 0.45 s)."""
     rate_per_s: float = 4.0
     """Barrier rate gamma, 1/s: a pair may close its lead-point gap by at most this fraction
     per second (times the control period, capped at 1 per period). Larger reacts later."""
     accel_max_mps2: float = 5.0
-    """Largest acceleration the filter assumes of any vehicle, m/s^2 (m/s per s): a neighbour's state
-    that is ``age`` seconds old is inflated by its speed times age plus accel * age^2 / 2
-    (a quadrotor tilted 0.5 rad accelerates at g tan 0.5 = 5.4 m/s^2 horizontally)."""
+    """Largest acceleration the filter assumes of any vehicle, m/s^2 (m/s per s): a
+    neighbour's state that is ``age`` seconds old is inflated by its speed times age plus
+    accel * age^2 / 2 (a quadrotor tilted 0.5 rad: g tan 0.5 = 5.4 m/s^2 horizontally)."""
     max_speed_mps: float = 15.0
     """Largest command the filter may return, m/s (the vehicles' own speed limit)."""
 

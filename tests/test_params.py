@@ -107,7 +107,9 @@ def test_numeric_field_docstrings_carry_a_unit():
     units = ("m/s", "1/s", "m^2", ", m", "m,", "dimensionless", "s,", "m (")
     for cls, fields in _field_docstrings(params_mod).items():
         for name, doc in fields.items():
-            if name in {"hold_peak", "normal_enabled", "variable", "mode", "k_nearest", "law", "enabled"}:
+            flags = {"hold_peak", "normal_enabled", "variable", "mode", "k_nearest"}
+            flags |= {"law", "enabled"}
+            if name in flags:
                 continue
             if cls == "SwarmParams":
                 continue

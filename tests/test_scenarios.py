@@ -5,8 +5,8 @@ whose message names what was wrong, where, and the file.
 """
 
 import dataclasses
-import typing
 import itertools
+import typing
 from pathlib import Path
 
 import numpy as np
