@@ -67,7 +67,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     info.add_argument("file")
     info.add_argument("--json", action="store_true", help="print JSON instead of text")
     info.set_defaults(handler=_info)
-    plot = verbs.add_parser("plot", help="the paper's kinds of figures, as PNG files")
+    plot = verbs.add_parser(
+        "plot",
+        help="the paper's kinds of figures, as PNG files (bands and a colour map for large swarms)",
+    )
     plot.add_argument("file")
     plot.add_argument("-o", "--out", required=True, metavar="DIR")
     plot.set_defaults(handler=_plot)
@@ -329,11 +332,26 @@ def _info(args: argparse.Namespace) -> int:
     if sep:
         v1, v2 = sep["vehicles"]
         print(f"  min separation   {sep['m']:.2f} m, vehicles {v1} and {v2}, at {sep['t_s']:.2f} s")
+    nn = facts["nearest_neighbour"]
+    if nn:
+        spread = "/".join(_fmt(nn[k]) for k in ("p5", "p50", "p95"))
+        print(
+            f"  nearest neighbour p5/p50/p95 {spread} of delta ({nn['delta_m']:.2f} m) at "
+            f"{nn['t_s']:.2f} s, deviation energy {_fmt(nn['deviation_energy_m2'], 'm²', 3)}"
+        )
     print(f"  time to formation {_fmt(facts['time_to_formation_s'], 's', 1)}")
     print(f"  time to goal     {_fmt(facts['time_to_goal_s'], 's', 1)}")
     print("  topics:")
-    for name, t in facts["topics"].items():
-        print(f"    {name:<24} {t['schema']:<26} {t['count']:>7} msgs {t['rate_hz']:>7.2f} Hz")
+    for name, t in facts["topic_groups"].items():
+        line = f"    {name:<24} {t['schema']:<26} {t['count']:>7} msgs {t['rate_hz']:>7.2f} Hz"
+        if "rate_hz_min" in t:  # one topic per vehicle, folded
+            lo, hi = t["rate_hz_min"], t["rate_hz_max"]
+            rates = f"{lo:.2f} Hz" if hi - lo < 0.005 else f"{lo:.2f}-{hi:.2f} Hz"
+            line = (
+                f"    {name:<24} {t['schema']:<26} {t['count']:>7} msgs "
+                f"{t['topics']:>4} topics, {rates} each"
+            )
+        print(line)
     print("  events:")
     for e in facts["events"]:
         print(f"    {e['t_s']:8.2f} s  {e['message']}")
@@ -346,14 +364,15 @@ def _plot(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from gcs.logfile import read_run
-    from gcs.plots import plot_run
+    from gcs.plots import figure_names, plot_run
     from gcs.review import require_flight
 
     log = read_run(args.file)
     require_flight(log)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    with tqdm(total=5, desc="figures", unit="fig", leave=False) as bar:
+    total = len(figure_names(log.trajectory))
+    with tqdm(total=total, desc="figures", unit="fig", leave=False) as bar:
         paths = plot_run(
             log.trajectory,
             out,

@@ -7,7 +7,9 @@ log, so a live run and an offline run are judged by the same definitions.
 from __future__ import annotations
 
 import csv
+import re
 from collections.abc import Callable
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +18,14 @@ from gcs import analysis as an
 from gcs.errors import LogFileError
 from gcs.foxglove import LOG_ERROR
 from gcs.logfile import RunLog
+from gcs.trajectory import Trajectory
+from swarm_core import SwarmParams
+from swarm_core.metrics import nearest_neighbour_distances, nearest_neighbour_stats
+
+PAIR_CELLS = 4_000_000
+"""Most (sample, pair) distances held at once when a figure needs every pair (large swarms
+are taken a few samples at a time)."""
+_PER_VEHICLE = re.compile(r"^/vehicles/(\d+)/(.+)$")
 
 
 def outcome(log: RunLog) -> str:
@@ -42,21 +52,20 @@ def require_flight(log: RunLog) -> None:
 
 
 def info(log: RunLog) -> dict:
-    """The headline facts of a run, JSON-ready (NaN and inf as None)."""
+    """The headline facts of a run, JSON-ready (NaN and inf as None).
+
+    ``topics`` lists every topic; ``topic_groups`` folds the per-vehicle ones
+    (``/vehicles/<id>/command``...) into one entry per kind, ``/vehicles/*/command``.
+    ``nearest_neighbour`` is the spacing at the last sample with two vehicles or more.
+    Every figure is computed a sample (or a few) at a time, so it scales to large swarms.
+    """
     tr = log.trajectory
     goal = log.goal.position_enu_m
     flew = tr.t_s.size > 0
-    d = an.pair_distances(tr)
-    if np.isfinite(d).any():
-        k, p = np.unravel_index(np.nanargmin(d), d.shape)
-        pair = an.pairs(tr.n)[p]
-        min_sep = {
-            "m": float(d[k, p]),
-            "t_s": float(tr.t_s[k]),
-            "vehicles": [int(tr.ids[pair[0]]), int(tr.ids[pair[1]])],
-        }
-    else:
-        min_sep = None
+    topics = {
+        name: {"schema": s.schema, "count": s.count, "rate_hz": round(s.rate_hz, 3)}
+        for name, s in log.topics.items()
+    }
     out = {
         "file": str(log.path),
         "mission": log.mission.get("name", ""),
@@ -65,16 +74,128 @@ def info(log: RunLog) -> dict:
         "vehicles": [int(i) for i in tr.ids],
         "outcome": outcome(log),
         "distance_to_goal_m": (float(np.linalg.norm(tr.centre_enu_m[-1] - goal)) if flew else None),
-        "min_separation": min_sep,
-        "time_to_formation_s": an.time_to_formation(tr, log.params) if flew else None,
+        "min_separation": _min_separation(tr),
+        "nearest_neighbour": _final_spacing(tr, log.params),
+        "time_to_formation_s": time_to_formation(tr, log.params) if flew else None,
         "time_to_goal_s": an.time_to_goal(tr, goal) if flew else None,
-        "topics": {
-            name: {"schema": s.schema, "count": s.count, "rate_hz": round(s.rate_hz, 3)}
-            for name, s in log.topics.items()
-        },
+        "topics": topics,
+        "topic_groups": fold_topics(topics),
         "events": [{"t_s": t, "level": lv, "message": m} for t, lv, m in log.events],
     }
     return an.plain(out)
+
+
+def fold_topics(topics: dict[str, dict]) -> dict[str, dict]:
+    """``topics`` (name -> schema, count, rate_hz) with ``/vehicles/<id>/<kind>`` folded into
+    one ``/vehicles/*/<kind>`` entry each: how many topics, messages in all, and the lowest
+    and highest rate of one topic. Other topics stay as they are (``topics`` 1), in order."""
+    out: dict[str, dict] = {}
+    for name, t in topics.items():
+        m = _PER_VEHICLE.match(name)
+        key = f"/vehicles/*/{m.group(2)}" if m else name
+        g = out.setdefault(
+            key,
+            {"schema": t["schema"], "topics": 0, "count": 0, "rate_hz": t["rate_hz"]}
+            | ({"rate_hz_min": t["rate_hz"], "rate_hz_max": t["rate_hz"]} if m else {}),
+        )
+        g["topics"] += 1
+        g["count"] += t["count"]
+        if m:
+            g["rate_hz_min"] = min(g["rate_hz_min"], t["rate_hz"])
+            g["rate_hz_max"] = max(g["rate_hz_max"], t["rate_hz"])
+            g["rate_hz"] = g["rate_hz_min"]  # the slowest vehicle's: what every one reaches
+    return out
+
+
+@dataclass(frozen=True, slots=True)
+class ClosestPair:
+    """The two vehicles that came closest over the whole run, and when."""
+
+    sample: int
+    """Sample index."""
+    i: int
+    """Row of the first vehicle (the lower row)."""
+    j: int
+    """Row of the second vehicle."""
+    distance_m: float
+    """Their distance, m."""
+    t_s: float
+    """Time since the first sample, s."""
+
+
+def nearest_neighbour_series(tr: Trajectory) -> np.ndarray:
+    """Each vehicle's nearest-neighbour distance at every sample, (T, N), m (NaN if absent)."""
+    if tr.t_s.size == 0:
+        return np.zeros((0, tr.n))
+    return np.stack([nearest_neighbour_distances(p) for p in tr.pos_enu_m])
+
+
+def closest_pair(tr: Trajectory, nn_m: np.ndarray) -> ClosestPair | None:
+    """The closest two vehicles of the run from its nearest-neighbour series (None if never two)."""
+    if not np.isfinite(nn_m).any():
+        return None
+    k, i = np.unravel_index(np.nanargmin(nn_m), nn_m.shape)
+    d = np.linalg.norm(tr.pos_enu_m[k] - tr.pos_enu_m[k, i], axis=1)
+    d[i] = np.inf
+    j = int(np.nanargmin(d))
+    a, b = sorted((int(i), j))
+    return ClosestPair(int(k), a, b, float(d[j]), float(tr.t_s[k] - tr.t_s[0]))
+
+
+def _min_separation(tr: Trajectory) -> dict | None:
+    """The closest two vehicles of the run (m, when, which), from one k-d tree per sample."""
+    c = closest_pair(tr, nearest_neighbour_series(tr))
+    if c is None:
+        return None
+    return {
+        "m": c.distance_m,
+        "t_s": float(tr.t_s[c.sample]),
+        "vehicles": [int(tr.ids[c.i]), int(tr.ids[c.j])],
+    }
+
+
+def _final_spacing(tr: Trajectory, params: SwarmParams) -> dict | None:
+    """Nearest-neighbour spacing (fractions of delta) at the last sample with two vehicles."""
+    present = np.isfinite(tr.pos_enu_m).all(axis=2).sum(axis=1)
+    rows = np.flatnonzero(present >= 2)
+    if rows.size == 0:
+        return None
+    k = int(rows[-1])
+    delta = params.potential.delta_m
+    s = nearest_neighbour_stats(tr.pos_enu_m[k], delta)
+    return {
+        "t_s": float(tr.t_s[k]),
+        "delta_m": delta,
+        "min_m": s.min_m,
+        "p5": s.p5,
+        "p50": s.p50,
+        "p95": s.p95,
+        "deviation_energy_m2": s.deviation_energy_m2,
+        "agents": s.n_agents,
+        "edges": s.n_edges,
+    }
+
+
+def time_to_formation(tr: Trajectory, params: SwarmParams) -> float:
+    """:func:`gcs.analysis.time_to_formation`, a few samples at a time for a large swarm
+    (the pair series is (T, N (N - 1) / 2) and would not fit in memory at once)."""
+    pairs = tr.n * (tr.n - 1) // 2
+    step = max(1, PAIR_CELLS // max(pairs, 1))
+    if tr.t_s.size <= step:
+        return an.time_to_formation(tr, params)
+    err = np.concatenate(
+        [
+            an.formation_error_series(_samples(tr, k, k + step), params)
+            for k in range(0, tr.t_s.size, step)
+        ]
+    )
+    limit = an.FORMATION_TOLERANCE * params.potential.delta_m
+    return an.settled_time(tr.t_s, np.nan_to_num(err, nan=np.inf) < limit)
+
+
+def _samples(tr: Trajectory, lo: int, hi: int) -> Trajectory:
+    """Samples lo..hi - 1 of ``tr`` (the arrays the formation error reads)."""
+    return replace(tr, t_s=tr.t_s[lo:hi], pos_enu_m=tr.pos_enu_m[lo:hi])
 
 
 def summary_metrics(log: RunLog) -> dict:

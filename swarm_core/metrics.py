@@ -116,3 +116,86 @@ def swarm_metrics(state: SwarmState, params: SwarmParams) -> SwarmMetrics:
         velocity_alignment=velocity_alignment(vel) if n else 0.0,
         n_pairs_in_range=in_range,
     )
+
+
+OLFATI_SABER_KAPPA = 1.2
+"""Interaction range of the deviation energy as a multiple of delta (Olfati-Saber 2006)."""
+
+
+def nearest_neighbour_distances(pos_enu_m: np.ndarray) -> np.ndarray:
+    """Distance from each agent to its nearest other agent, (N,), m.
+
+    Rows with a NaN (an absent vehicle) are left out of the search and read NaN;
+    with fewer than two finite rows every entry is NaN. One k-d tree query (k=2),
+    O(N log N).
+    """
+    pos = np.asarray(pos_enu_m, dtype=float)
+    if pos.ndim != 2:
+        raise ValueError(f"pos_enu_m must be (N, D), got shape {pos.shape}")
+    out = np.full(pos.shape[0], np.nan)
+    present = np.isfinite(pos).all(axis=1)
+    if present.sum() < 2:
+        return out
+    d, _ = cKDTree(pos[present]).query(pos[present], k=2)
+    out[present] = d[:, 1]
+    return out
+
+
+@dataclass(frozen=True, slots=True)
+class NearestNeighbourStats:
+    """How evenly a swarm is spaced at one instant, over its finite rows."""
+
+    min_m: float
+    """Smallest nearest-neighbour distance (the minimum separation), m; NaN below two agents."""
+    p5: float
+    """5th percentile of the nearest-neighbour distances, as a fraction of delta."""
+    p50: float
+    """Median nearest-neighbour distance, as a fraction of delta."""
+    p95: float
+    """95th percentile of the nearest-neighbour distances, as a fraction of delta."""
+    deviation_energy_m2: float
+    """Olfati-Saber's deviation energy 1 / (|E| + 1) * sum over E of (d_ij - delta)^2, m^2,
+    E the unordered pairs within kappa * delta; 0 when no pair is that close."""
+    n_agents: int
+    """Finite rows counted."""
+    n_edges: int
+    """|E|: unordered pairs within kappa * delta."""
+
+
+def nearest_neighbour_stats(
+    pos_enu_m: np.ndarray, delta_m: float, *, kappa: float = OLFATI_SABER_KAPPA
+) -> NearestNeighbourStats:
+    """Nearest-neighbour spacing of ``pos_enu_m`` (N, 3) against the lattice distance ``delta_m``.
+
+    The deviation energy is that of Olfati-Saber, "Flocking for multi-agent dynamic
+    systems", IEEE TAC 51(3), 2006 (section VIII): E(q) = 1 / (|E(q)| + 1) *
+    sum over (i, j) in E(q) of (||q_j - q_i|| - d)^2, each unordered pair once, with
+    the proximity graph E(q) of the pairs within r = kappa d (kappa = 1.2 there).
+    A quasi alpha-lattice has E near 0. NaN rows are ignored.
+    """
+    delta = float(delta_m)
+    if not np.isfinite(delta) or delta <= 0.0:
+        raise ValueError(f"delta_m must be a positive finite distance, got {delta_m!r}")
+    if not np.isfinite(kappa) or kappa <= 0.0:
+        raise ValueError(f"kappa must be positive and finite, got {kappa!r}")
+    pos = np.asarray(pos_enu_m, dtype=float)
+    nn = nearest_neighbour_distances(pos)
+    pos = pos[np.isfinite(pos).all(axis=1)]
+    finite = nn[np.isfinite(nn)]
+    if finite.size:
+        p5, p50, p95 = np.percentile(finite, (5.0, 50.0, 95.0)) / delta
+        min_m = float(finite.min())
+    else:
+        p5 = p50 = p95 = min_m = float("nan")
+    edges = range_pairs(pos, kappa * delta)
+    d = np.linalg.norm(pos[edges[:, 0]] - pos[edges[:, 1]], axis=1)
+    energy = float(np.square(d - delta).sum() / (d.size + 1))
+    return NearestNeighbourStats(
+        min_m=min_m,
+        p5=float(p5),
+        p50=float(p50),
+        p95=float(p95),
+        deviation_energy_m2=energy,
+        n_agents=int(pos.shape[0]),
+        n_edges=int(d.size),
+    )
