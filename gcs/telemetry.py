@@ -99,7 +99,15 @@ class SwarmTelemetry:
         self._heard_before: dict[int, bool] | None = None
         self._present = set(self.ids.tolist())
         self._arrived = False
-        self.safety_m = SAFETY_FRACTION * params.potential.delta_m if safety_m is None else safety_m
+        if safety_m is None:
+            # With the safety filter on, the alarm says its guarantee broke; without it,
+            # that the formation has collapsed to half its spacing.
+            safety_m = (
+                params.safety.min_separation_m
+                if params.safety.enabled
+                else SAFETY_FRACTION * params.potential.delta_m
+            )
+        self.safety_m = safety_m
         """Two vehicles closer than this raise a separation alarm in /events, m."""
         self._too_close = False
         self.alarms = 0
@@ -144,8 +152,13 @@ class SwarmTelemetry:
         *,
         ids=None,
         loop: dict | None = None,
+        law_cmd_enu_mps: np.ndarray | None = None,
     ) -> None:
         """Record one control tick: state, commands and metrics.
+
+        ``law_cmd_enu_mps`` (N, 3) is the swarm law's command before the safety
+        filter, when one ran: each vehicle's command record then carries both, and
+        /swarm/metrics says how many commands the filter changed and by how much.
 
         ``loop``, the control loop's health (rate kept, overruns, latency), goes
         into /swarm/metrics when given.
@@ -174,12 +187,14 @@ class SwarmTelemetry:
         cmd = command.vel_cmd_enu_mps
         cmd_ned = enu_to_ned(cmd)
         stamp = fx.stamp(t_ns)
+        law = cmd if law_cmd_enu_mps is None else np.asarray(law_cmd_enu_mps, dtype=float)
         for i, sysid in enumerate(ids):
             rec.write(
                 topic_command(sysid),
                 "swarm.VelocityCommand",
                 t_ns,
                 {
+                    "law_enu_mps": law[i],
                     "timestamp": stamp,
                     "t_s": t_s,
                     "sysid": int(sysid),
@@ -194,7 +209,16 @@ class SwarmTelemetry:
                     "n_neighbours": int(command.n_neighbours[i]),
                 },
             )
-        links = self._metrics(t_s, t_ns, ids, pos_enu_m, command, loop)
+        safety = None
+        if law_cmd_enu_mps is not None:
+            change = np.linalg.norm(cmd - law, axis=1)
+            changed = np.any(cmd != law, axis=1)
+            safety = {
+                "changed": int(changed.sum()),
+                "max_change_mps": float(change.max()) if len(change) else 0.0,
+                "mean_change_mps": float(change[changed].mean()) if changed.any() else 0.0,
+            }
+        links = self._metrics(t_s, t_ns, ids, pos_enu_m, command, loop, safety)
         if t_s + 1e-9 >= self._next_view_s:
             self._next_view_s = t_s + self._view_period_s
             rec.write(
@@ -240,6 +264,7 @@ class SwarmTelemetry:
         pos: np.ndarray,
         command: SwarmCommand,
         loop: dict | None = None,
+        safety: dict | None = None,
     ) -> np.ndarray:
         """Write /swarm/metrics; return the row pairs within communication range."""
         pot = self.params.potential
@@ -277,6 +302,8 @@ class SwarmTelemetry:
             message["pair_potential"] = j
         if loop is not None:
             message["loop"] = loop
+        if safety is not None:
+            message["safety"] = safety
         self._rec.write(TOPIC_METRICS, "swarm.Metrics", t_ns, message)
         self._separation_alarm(t_s, ids, pos, sep)
         if message["distance_to_goal_m"] < ARRIVAL_M and not self._arrived:

@@ -63,12 +63,12 @@ def recorded_run(
             control_rate_hz=1.0 / scenario.dt_s,
         )
 
-        def observe(t_s, pos, vel, quat, command) -> None:
+        def observe(t_s, pos, vel, quat, command, *, law_cmd_enu_mps=None) -> None:
             reason = should_stop()
             if reason:
                 raise Terminated(reason)
             last_t[0] = t_s
-            tel.tick(t_s, pos, vel, quat, command)
+            tel.tick(t_s, pos, vel, quat, command, law_cmd_enu_mps=law_cmd_enu_mps)
 
         try:
             tr = run_scenario(

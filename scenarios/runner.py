@@ -14,6 +14,7 @@ the scenario and the options: the same inputs give the same arrays, bit for bit.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from typing import Protocol
 
@@ -23,8 +24,9 @@ from gcs.trajectory import Trajectory
 from scenarios.errors import ScenarioError
 from scenarios.schema import Scenario
 from sitl_quad import Airframe, Fleet, ModelOptions, StabilizerGains
-from swarm_core import Goal, ObstacleSet, SwarmCommand, SwarmParams, SwarmState, swarm_command
+from swarm_core import Goal, ObstacleSet, SwarmParams, SwarmState, swarm_command
 from swarm_core.frames import quat_enu_flu
+from swarm_core.safety import filter_swarm
 
 BACKENDS = ("quad", "point-mass")
 DEFAULT_CONTROL_RATE_HZ = 20.0
@@ -46,8 +48,10 @@ class Backend(Protocol):
         """Attitude quaternions (N, 4), [w, x, y, z], body FLU in world ENU."""
 
 
-Observer = Callable[[float, np.ndarray, np.ndarray, np.ndarray, SwarmCommand], None]
-"""Called every control tick with (t_s, positions, velocities, attitudes, command)."""
+Observer = Callable[..., None]
+"""Called every control tick with (t_s, positions, velocities, attitudes, command) and the
+keyword ``law_cmd_enu_mps``: the law's command before the safety filter (the command's
+``vel_cmd_enu_mps`` is what was sent)."""
 
 
 class PointMassBackend:
@@ -144,9 +148,16 @@ def fly(
     quad = isinstance(backend, QuadBackend)
     euler = np.zeros(shape3) if quad else None
     rotors = np.zeros((steps + 1, n, 4)) if quad else None
+    law = np.zeros(shape3)
     for k in range(steps + 1):
         pos, vel = backend.read()
         c = swarm_command(SwarmState(ids, pos, vel, valid), goal, params, obstacles)
+        law[k] = c.vel_cmd_enu_mps
+        if params.safety.enabled:
+            safe = filter_swarm(
+                pos, vel, c.vel_cmd_enu_mps, dt_s=dt_s, params=params.safety, obstacles=obstacles
+            )
+            c = dataclasses.replace(c, vel_cmd_enu_mps=safe.vel_cmd_enu_mps)
         rec["pos"][k], rec["vel"][k], rec["cmd"][k] = pos, vel, c.vel_cmd_enu_mps
         rec["outer"][k], rec["r_pot"][k] = c.outer_enu_mps, c.r_pot_enu_mps
         rec["obstacle"][k], rec["normal"][k] = c.obstacle_enu_mps, c.normal_enu_mps
@@ -155,7 +166,7 @@ def fly(
             euler[k] = backend.fleet.euler_rad
             rotors[k] = backend.fleet.forces_n
         if observer is not None:
-            observer(k * dt_s, pos, vel, backend.attitude_wxyz(), c)
+            observer(k * dt_s, pos, vel, backend.attitude_wxyz(), c, law_cmd_enu_mps=law[k])
         if k < steps:
             backend.command(c.vel_cmd_enu_mps)
             backend.fly(dt_s)
@@ -171,6 +182,7 @@ def fly(
         normal_enu_mps=rec["normal"],
         k_pot=k_pot,
         n_neighbours=n_nb,
+        law_cmd_enu_mps=law if params.safety.enabled else None,
         euler_rad=euler,
         rotor_n=rotors,
     )
