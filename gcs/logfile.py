@@ -212,6 +212,8 @@ def _trajectory(
     }
     k_pot = np.full((t_count, n), np.nan)
     n_nb = np.zeros((t_count, n), dtype=np.int64)
+    law = np.full((t_count, n, 3), np.nan)
+    filtered = False  # logs from before the safety filter carry no law_enu_mps
     keys = {
         "vel": "velocity_enu_mps",
         "cmd": "command_enu_mps",
@@ -230,6 +232,9 @@ def _trajectory(
                 arrays[name][k, i] = d[key]
             k_pot[k, i] = d["k_pot"]
             n_nb[k, i] = d["n_neighbours"]
+            if "law_enu_mps" in d:
+                law[k, i] = d["law_enu_mps"]
+                filtered = True
     return Trajectory(
         ids=ids,
         t_s=(times - start_ns) / 1e9,
@@ -242,6 +247,7 @@ def _trajectory(
         normal_enu_mps=arrays["normal"],
         k_pot=k_pot,
         n_neighbours=n_nb,
+        law_cmd_enu_mps=law if filtered else None,
     )
 
 
@@ -259,6 +265,11 @@ def _metrics(messages: list) -> dict[str, np.ndarray]:
     ):
         out[key] = np.array([np.nan if r[key] is None else r[key] for r in rows], dtype=float)
     out["centre_enu_m"] = np.array([r["centre_enu_m"] for r in rows], dtype=float)
+    if any("safety" in r for r in rows):
+        for key in ("changed", "max_change_mps", "mean_change_mps"):
+            out[f"safety_{key}"] = np.array(
+                [r["safety"][key] if "safety" in r else np.nan for r in rows], dtype=float
+            )
     if all("pair_potential" in r for r in rows) and len({len(r["ids"]) for r in rows}) == 1:
         out["pair_potential"] = np.array([r["pair_potential"] for r in rows], dtype=float)
     return out

@@ -189,26 +189,23 @@ class SwarmTelemetry:
         stamp = fx.stamp(t_ns)
         law = cmd if law_cmd_enu_mps is None else np.asarray(law_cmd_enu_mps, dtype=float)
         for i, sysid in enumerate(ids):
-            rec.write(
-                topic_command(sysid),
-                "swarm.VelocityCommand",
-                t_ns,
-                {
-                    "law_enu_mps": law[i],
-                    "timestamp": stamp,
-                    "t_s": t_s,
-                    "sysid": int(sysid),
-                    "command_enu_mps": cmd[i],
-                    "command_ned_mps": cmd_ned[i],
-                    "outer_enu_mps": command.outer_enu_mps[i],
-                    "r_pot_enu_mps": command.r_pot_enu_mps[i],
-                    "k_pot": float(command.k_pot[i]),
-                    "obstacle_enu_mps": command.obstacle_enu_mps[i],
-                    "normal_enu_mps": command.normal_enu_mps[i],
-                    "velocity_enu_mps": vel_enu_mps[i],
-                    "n_neighbours": int(command.n_neighbours[i]),
-                },
-            )
+            message = {
+                "timestamp": stamp,
+                "t_s": t_s,
+                "sysid": int(sysid),
+                "command_enu_mps": cmd[i],
+                "command_ned_mps": cmd_ned[i],
+                "outer_enu_mps": command.outer_enu_mps[i],
+                "r_pot_enu_mps": command.r_pot_enu_mps[i],
+                "k_pot": float(command.k_pot[i]),
+                "obstacle_enu_mps": command.obstacle_enu_mps[i],
+                "normal_enu_mps": command.normal_enu_mps[i],
+                "velocity_enu_mps": vel_enu_mps[i],
+                "n_neighbours": int(command.n_neighbours[i]),
+            }
+            if law_cmd_enu_mps is not None:
+                message["law_enu_mps"] = law[i]
+            rec.write(topic_command(sysid), "swarm.VelocityCommand", t_ns, message)
         safety = None
         if law_cmd_enu_mps is not None:
             change = np.linalg.norm(cmd - law, axis=1)
