@@ -10,6 +10,18 @@ clipped to it (a hard safety bound that leaves smaller commands untouched).
 of its own position and those of the agents it hears) and eq. 15a on its own
 altitude; ``k_pot`` is eq. 9; ``r_pot`` eq. 5; ``r_obs`` and ``r_on`` eq. 7-8.
 
+``PotentialParams.law`` picks the pair law. ``paper`` is the above, exactly.
+``lattice`` is the large-swarm law: ``r_pot`` is the finite-range lattice force
+of :mod:`swarm_core.lattice`, ``k_pot`` is 1 (so k_x = k_x_max: eq. 9 raises the
+gain when the mean neighbour distance is off delta, to fight the paper's bounded
+repulsion; the lattice force has its own stiffness and its unbounded push needs
+no help, and with a finite range the mean distance to all agents heard is not
+delta even in a perfect lattice), and the centre is each agent's consensus
+estimate of the whole swarm's centre (:mod:`swarm_core.consensus`), carried from
+one step to the next by the caller: the previous estimates and positions go in
+as keyword arguments and the new estimates come out in ``centre_enu_m``.
+Without them (the first step) the estimate is the local mean.
+
 Two forms give the same numbers:
 
 - :func:`agent_command`, the decentralised form: one agent, from its own
@@ -28,6 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarm_core import _validate as v
+from swarm_core import consensus, lattice
 from swarm_core.avoidance import obstacle_commands
 from swarm_core.errors import ParameterError
 from swarm_core.gains import position_gains, swarm_gain
@@ -52,13 +65,14 @@ class SwarmCommand:
     r_pot_enu_mps: np.ndarray
     """Aggregation steering of eq. 5 before the gain k_pot, (N, 3), m/s."""
     k_pot: np.ndarray
-    """Swarm gain of eq. 9 (N,), dimensionless; the swarm part is k_pot * r_pot."""
+    """Swarm gain of eq. 9 (N,), dimensionless; the swarm part is k_pot * r_pot (1: lattice)."""
     obstacle_enu_mps: np.ndarray
     """Obstacle repulsion of eq. 7, (N, 3), m/s."""
     normal_enu_mps: np.ndarray
     """Normal evasive term of eq. 8, (N, 3), m/s."""
     centre_enu_m: np.ndarray
-    """Each agent's estimate of the swarm centre, (N, 3), m."""
+    """Each agent's estimate of the swarm centre, (N, 3), m; with the lattice law, the
+    consensus state to pass back at the next step (NaN for invalid rows)."""
     delta_av_m: np.ndarray
     """Mean distance to the neighbours heard (delta if none), (N,), m."""
     n_neighbours: np.ndarray
@@ -87,7 +101,10 @@ def _finish(
     params: SwarmParams,
 ) -> SwarmCommand:
     """The part shared by both forms, once the neighbour sums are known."""
-    k_pot = swarm_gain(params.potential.delta_m, delta_av, params.gains)
+    if params.potential.law == "lattice":
+        k_pot = np.ones(delta_av.shape)
+    else:
+        k_pot = swarm_gain(params.potential.delta_m, delta_av, params.gains)
     k_x, k_y = position_gains(k_pot, params.gains)
     sat = params.saturation
     outer = saturate(
@@ -116,7 +133,26 @@ def _finish(
     )
 
 
-def _batched(pos: np.ndarray, goal: Goal, obstacles: ObstacleSet, params: SwarmParams):
+def _optional_rows(owner: str, name: str, value, shape: tuple[int, ...]) -> np.ndarray | None:
+    """A consensus-state argument: ``None``, or floats of ``shape`` where NaN means unknown."""
+    if value is None:
+        return None
+    arr = np.asarray(value, dtype=float)
+    if arr.size == 0:
+        arr = arr.reshape(shape)
+    if arr.shape != shape:
+        raise ParameterError(f"{owner}: {name} must have shape {shape}, got {arr.shape}")
+    return arr
+
+
+def _batched(
+    pos: np.ndarray,
+    goal: Goal,
+    obstacles: ObstacleSet,
+    params: SwarmParams,
+    centre_prev: np.ndarray | None = None,
+    pos_prev: np.ndarray | None = None,
+):
     """The batched form over valid rows only: dense, symmetric-pair or directed-edge sums."""
     n = pos.shape[0]
     if n == 0:
@@ -132,29 +168,37 @@ def _batched(pos: np.ndarray, goal: Goal, obstacles: ObstacleSet, params: SwarmP
             delta_av_m=none,
             n_neighbours=np.zeros(0, dtype=np.int64),
         )
-    delta = params.potential.delta_m
+    pot = params.potential
+    lat = pot.law == "lattice"
+    delta = pot.delta_m
     s = params.sensing
     if s.comm_range_m is None and s.k_nearest is None:
-        r_pot, dist_sum = dense_command(pos, params.potential)
+        r_pot, dist_sum = (lattice.dense_command if lat else dense_command)(pos, pot)
         n_nb = np.full(n, n - 1)
         delta_av = dist_sum / (n - 1) if n > 1 else np.full(n, delta)
         centre = np.broadcast_to(pos.mean(axis=0), (n, 3)).copy()
+        if lat:
+            centre = consensus.dense_update(centre_prev, pos, pos_prev, centre, pot.consensus_leak)
         return _finish(pos, r_pot, n_nb, delta_av, centre, goal, obstacles, params)
     if s.k_nearest is None:
         # Symmetric hearing: each pair once, credited to both ends.
         pairs = range_pairs(pos, s.comm_range_m)
-        r_pot, d = pair_command(pos, pairs, params.potential)
+        r_pot, d = (lattice.pair_command if lat else pair_command)(pos, pairs, pot)
         src, dst = both_ways(pairs)
         d = np.concatenate([d, d])
     else:
         src, dst = neighbour_edges(pos, s.comm_range_m, s.k_nearest)
-        r_pot, d = edge_command(pos, src, dst, params.potential)
+        r_pot, d = (lattice.edge_command if lat else edge_command)(pos, src, dst, pot)
     n_nb = np.bincount(src, minlength=n)
     heard = n_nb > 0
     delta_av = np.where(
         heard, np.bincount(src, weights=d, minlength=n) / np.maximum(n_nb, 1), delta
     )
     centre = (pos + scatter_rows(src, pos[dst], n)) / (1 + n_nb)[:, None]
+    if lat:
+        centre = consensus.edge_update(
+            centre_prev, pos, pos_prev, src, dst, centre, pot.consensus_leak
+        )
     return _finish(pos, r_pot, n_nb, delta_av, centre, goal, obstacles, params)
 
 
@@ -163,26 +207,47 @@ def swarm_command(
     goal: Goal,
     params: SwarmParams,
     obstacles: ObstacleSet = _NO_OBSTACLES,
+    *,
+    centre_prev_enu_m=None,
+    pos_prev_enu_m=None,
 ) -> SwarmCommand:
     """Commands for all agents of ``state`` at once.
 
     Invalid rows neither hear nor are heard and get a zero command (and zero
     in every part). Equal to calling :func:`agent_command` for each valid agent
     with the positions of all other valid agents.
+
+    With the lattice law, ``centre_prev_enu_m`` (N, 3) is the ``centre_enu_m``
+    of the previous call and ``pos_prev_enu_m`` (N, 3) the positions then (NaN
+    rows: unknown, e.g. an agent that just joined; ``None``: the first step).
+    The new estimates come back in ``centre_enu_m``, NaN for invalid rows so an
+    agent that leaves starts afresh when it comes back. The paper law ignores both.
     """
     if not isinstance(state, SwarmState):
         raise ParameterError(
             f"swarm_command: state must be a SwarmState, got {type(state).__name__}"
         )
     _check_inputs(goal, params, obstacles)
+    shape = (state.n, 3)
+    centre_prev = _optional_rows("swarm_command", "centre_prev_enu_m", centre_prev_enu_m, shape)
+    pos_prev = _optional_rows("swarm_command", "pos_prev_enu_m", pos_prev_enu_m, shape)
     idx = np.flatnonzero(state.valid)
-    part = _batched(state.pos_enu_m[idx], goal, obstacles, params)
+    part = _batched(
+        state.pos_enu_m[idx],
+        goal,
+        obstacles,
+        params,
+        None if centre_prev is None else centre_prev[idx],
+        None if pos_prev is None else pos_prev[idx],
+    )
     if idx.size == state.n:
         return part
     fields = {}
     for name in SwarmCommand.__slots__:
         arr = getattr(part, name)
         full = np.zeros((state.n, *arr.shape[1:]), dtype=arr.dtype)
+        if name == "centre_enu_m" and params.potential.law == "lattice":
+            full[:] = np.nan
         full[idx] = arr
         fields[name] = full
     return SwarmCommand(**fields)
@@ -194,6 +259,10 @@ def agent_command(
     goal: Goal,
     params: SwarmParams,
     obstacles: ObstacleSet = _NO_OBSTACLES,
+    *,
+    own_centre_prev_enu_m=None,
+    own_pos_prev_enu_m=None,
+    others_centre_enu_m=None,
 ) -> SwarmCommand:
     """One agent's command from its own position and the positions it received.
 
@@ -201,6 +270,12 @@ def agent_command(
     for, at any distance: the communication range and the k-nearest filter
     are applied here. Returns a :class:`SwarmCommand` with one row. Ties in
     distance under ``k_nearest`` are broken by order in ``others_pos_enu_m``.
+
+    With the lattice law: ``own_centre_prev_enu_m`` (3,) is the agent's
+    previous ``centre_enu_m``, ``own_pos_prev_enu_m`` (3,) its position then,
+    and ``others_centre_enu_m`` (K, 3) the centre estimates the others published
+    (NaN: none; they count with their position). ``None`` or NaN: not known yet.
+    The paper law ignores all three.
     """
     _check_inputs(goal, params, obstacles)
     own = v.vector3("agent_command", "own_pos_enu_m", own_pos_enu_m)
@@ -208,7 +283,13 @@ def agent_command(
     if others.size == 0:
         others = others.reshape(0, 3)
     others = v.points("agent_command.others_pos_enu_m", others)
+    own_c = _optional_rows("agent_command", "own_centre_prev_enu_m", own_centre_prev_enu_m, (3,))
+    own_p = _optional_rows("agent_command", "own_pos_prev_enu_m", own_pos_prev_enu_m, (3,))
+    others_c = _optional_rows(
+        "agent_command", "others_centre_enu_m", others_centre_enu_m, others.shape
+    )
     s = params.sensing
+    pot = params.potential
     rel = others - own
     d = np.linalg.norm(rel, axis=1)
     heard = np.ones(d.shape, dtype=bool) if s.comm_range_m is None else d <= s.comm_range_m
@@ -218,11 +299,22 @@ def agent_command(
         keep[order] = True
         heard &= keep
     rel_h, d_h = rel[heard], d[heard]
-    w = pair_weight(d_h * d_h, params.potential)
+    w = lattice.pair_weight(d_h, pot) if pot.law == "lattice" else pair_weight(d_h * d_h, pot)
     r_pot = (rel_h * w[:, None]).sum(axis=0)  # -(own - other) w
     count = int(heard.sum())
-    delta_av = d_h.mean() if count else params.potential.delta_m
+    delta_av = d_h.mean() if count else pot.delta_m
     centre = (own + others[heard].sum(axis=0)) / (1 + count)
+    if pot.law == "lattice":
+        centre = consensus.masked_update(
+            None if own_c is None else own_c[None, :],
+            own[None, :],
+            None if own_p is None else own_p[None, :],
+            None if others_c is None else others_c[heard][None],
+            others[heard][None],
+            np.ones((1, count), dtype=bool),
+            centre[None, :],
+            pot.consensus_leak,
+        )[0]
     return _finish(
         own[None, :],
         r_pot[None, :],
@@ -242,6 +334,10 @@ def agents_command(
     goal: Goal,
     params: SwarmParams,
     obstacles: ObstacleSet = _NO_OBSTACLES,
+    *,
+    own_centre_prev_enu_m=None,
+    own_pos_prev_enu_m=None,
+    others_centre_enu_m=None,
 ) -> SwarmCommand:
     """Many agents' decentralised commands at once, each from what it received only.
 
@@ -251,6 +347,10 @@ def agents_command(
     :func:`agent_command` of agent r with ``others_pos_enu_m[r][received[r]]``
     (to rounding: the sums run over K terms with zeros for the unreceived),
     including the range and k-nearest filters and their tie-breaking by column.
+
+    The lattice law's consensus state, row by row as in :func:`agent_command`:
+    ``own_centre_prev_enu_m`` (R, 3), ``own_pos_prev_enu_m`` (R, 3) and the
+    neighbours' published estimates ``others_centre_enu_m`` (R, K, 3).
     """
     _check_inputs(goal, params, obstacles)
     own = v.points("agents_command.own_pos_enu_m", own_pos_enu_m)
@@ -270,7 +370,13 @@ def agents_command(
         )
     if not np.isfinite(others[mask]).all():
         raise ParameterError("agents_command: received positions must be finite")
+    own_c = _optional_rows("agents_command", "own_centre_prev_enu_m", own_centre_prev_enu_m, (r, 3))
+    own_p = _optional_rows("agents_command", "own_pos_prev_enu_m", own_pos_prev_enu_m, (r, 3))
+    others_c = _optional_rows(
+        "agents_command", "others_centre_enu_m", others_centre_enu_m, others.shape
+    )
     s = params.sensing
+    pot = params.potential
     rel = np.where(mask[..., None], others - own[:, None, :], 0.0)
     d2 = np.einsum("rkj,rkj->rk", rel, rel)
     d = np.sqrt(d2)
@@ -280,10 +386,17 @@ def agents_command(
         keep = np.zeros_like(heard)
         np.put_along_axis(keep, order[:, : s.k_nearest], True, axis=1)
         heard &= keep
-    w = np.where(heard, pair_weight(d2, params.potential), 0.0)
-    r_pot = np.einsum("rk,rkj->rj", w, rel)
+    if pot.law == "lattice":
+        r_pot = lattice.masked_command(rel, d, heard, pot)
+    else:
+        w = np.where(heard, pair_weight(d2, pot), 0.0)
+        r_pot = np.einsum("rk,rkj->rj", w, rel)
     count = heard.sum(axis=1)
     d_sum = np.where(heard, d, 0.0).sum(axis=1)
-    delta_av = np.where(count > 0, d_sum / np.maximum(count, 1), params.potential.delta_m)
+    delta_av = np.where(count > 0, d_sum / np.maximum(count, 1), pot.delta_m)
     centre = (own + np.where(heard[..., None], others, 0.0).sum(axis=1)) / (1 + count)[:, None]
+    if pot.law == "lattice":
+        centre = consensus.masked_update(
+            own_c, own, own_p, others_c, others, heard, centre, pot.consensus_leak
+        )
     return _finish(own, r_pot, count, delta_av, centre, goal, obstacles, params)

@@ -44,14 +44,26 @@ class PotentialParams:
     law of :mod:`swarm_core.lattice`: a pair force with a finite range that forms a regular
     lattice at spacing delta for any number of agents, steered by a consensus estimate of
     the swarm centre. Both use the same delta, from a, b and c."""
-    lattice_gain_per_s: float = 1.0
+    lattice_gain_per_s: float = 0.5
     """Stiffness of the lattice law, 1/s: a pair 10% away from delta is pushed or pulled
-    at about 0.1 * gain * delta m/s. Only for ``law = "lattice"``."""
-    lattice_range: float = 1.5
+    at about 0.1 * gain * delta m/s. Only for ``law = "lattice"``. 0.5 measured best on
+    the quadrotor model (benchmarks/bench_lattice.py, N = 100 and 250): 2 already rings
+    with the vehicles' 0.45 s velocity lag, 1 forms the same lattice with less margin."""
+    lattice_range: float = 1.4
     """Interaction range of the lattice law as a multiple of delta (dimensionless, > 1):
     neighbours beyond it exert no force. Below sqrt(3) = 1.73, the second ring of a
     hexagonal lattice is out of reach, which is what keeps large swarms from compressing
-    (Olfati-Saber uses 1.2; 1.5 also gathers agents that start up to 1.5 delta apart)."""
+    (Olfati-Saber uses 1.2). 1.4 still gathers agents that start up to 1.4 delta apart
+    (a 12 m grid); at 1.5 the taper's pull on agents near 1.3 delta held their nearer
+    neighbours at 0.85 delta (nn p5 0.85 against 1.00 at 1.4, 100-250 point masses)."""
+    consensus_leak: float = 1e-4
+    """Leak of the lattice law's swarm-centre estimate toward the agent's local mean, a
+    fraction per control step in [0, 1) (dimensionless): 0 is pure dynamic average
+    consensus (a common error, e.g. from agents that left, persists for ever); larger
+    values bound the drift but bring back the local mean's inward bias, which acts as a
+    spring to the goal and compresses large swarms (point masses, 120 s): 0.02 ended 250
+    agents at nn p5 / p50 0.52 / 0.57 delta, 3e-4 at 0.90 / 0.95, 1e-4 at 0.95 / 0.99
+    (a time constant of 10,000 steps, 500 s at 20 Hz). Only for ``law = "lattice"``."""
 
     def __post_init__(self) -> None:
         own = type(self).__name__
@@ -71,6 +83,10 @@ class PotentialParams:
         if not 1.0 < rng <= 3.0:
             raise ParameterError(f"{own}.lattice_range must lie in (1, 3], got {rng}")
         object.__setattr__(self, "lattice_range", rng)
+        leak = v.finite(own, "consensus_leak", self.consensus_leak)
+        if not 0.0 <= leak < 1.0:
+            raise ParameterError(f"{own}.consensus_leak must lie in [0, 1), got {leak}")
+        object.__setattr__(self, "consensus_leak", leak)
         if self.b <= self.a:
             raise ParameterError(
                 f"{own}.b must be greater than a (got b={self.b}, a={self.a}): "
