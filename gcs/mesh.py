@@ -3,8 +3,11 @@
 Key expressions (``<swarm>`` is the swarm id):
 
 - ``swarm/<swarm>/agents/<sysid>/state``: an agent's state at the control rate,
-  a fixed binary layout (:data:`STATE_LAYOUT`: sysid, time, position and
-  velocity in the mission frame ENU), 58 bytes rather than JSON;
+  a fixed binary layout (:data:`STATE_LAYOUT`: sysid, time, position,
+  velocity and the sender's estimate of the swarm centre in the mission frame
+  ENU), 82 bytes rather than JSON; the older 58-byte layout without the centre
+  (:data:`STATE_LAYOUT_V1`) is still accepted, with the centre unknown (NaN), so
+  a swarm of mixed versions does not drop each other's states;
 - ``swarm/<swarm>/agents/<sysid>``: the agent's liveliness token (PUT alive,
   DELETE gone: within milliseconds for a killed process, after the lease for
   a frozen one);
@@ -16,7 +19,8 @@ connect, or all connect to a router (``--zenoh-connect tcp/HOST:7447``).
 
 What an agent accepts is decided here, once: a payload that does not decode,
 whose sysid differs from the one in its key, or whose numbers are not finite
-is dropped and counted, never used.
+is dropped and counted, never used. The centre estimate may be unknown (all
+three NaN: the sender has none yet); any other non-finite centre is dropped too.
 """
 
 from __future__ import annotations
@@ -33,8 +37,13 @@ import zenoh
 
 from gcs.errors import GcsError
 
-STATE_LAYOUT = struct.Struct("<Hd3d3d")
-"""sysid (uint16), mission time (s), position ENU (m, x3), velocity ENU (m/s, x3), little-endian."""
+STATE_LAYOUT = struct.Struct("<Hd3d3d3d")
+"""sysid (uint16), mission time (s), position ENU (m, x3), velocity ENU (m/s, x3), centre
+estimate ENU (m, x3, NaN if none), little-endian: 82 bytes."""
+STATE_LAYOUT_V1 = struct.Struct("<Hd3d3d")
+"""The layout before the centre estimate (58 bytes), still decoded: its centre is unknown."""
+NO_CENTRE: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+"""The centre of a sender that has no estimate (or speaks the 58-byte layout)."""
 
 
 class MeshError(GcsError, ValueError):
@@ -49,22 +58,41 @@ class AgentState:
     t_s: float
     """Mission time of the state, s."""
     pos_enu_m: tuple[float, float, float]
+    """Position in the mission frame ENU, m."""
     vel_enu_mps: tuple[float, float, float]
+    """Velocity in the mission frame ENU, m/s."""
+    centre_enu_m: tuple[float, float, float] = NO_CENTRE
+    """The sender's estimate of the swarm centre (the lattice law's consensus state), ENU, m;
+    :data:`NO_CENTRE` (NaN) if it has none."""
 
 
 def encode_state(state: AgentState) -> bytes:
-    """The 58-byte payload of a state."""
-    return STATE_LAYOUT.pack(state.sysid, state.t_s, *state.pos_enu_m, *state.vel_enu_mps)
+    """The 82-byte payload of a state."""
+    return STATE_LAYOUT.pack(
+        state.sysid, state.t_s, *state.pos_enu_m, *state.vel_enu_mps, *state.centre_enu_m
+    )
 
 
 def decode_state(payload: bytes, key_sysid: int) -> AgentState | None:
-    """A state from a payload, or None if it must not be trusted (size, key, non-finite)."""
-    if len(payload) != STATE_LAYOUT.size:
+    """A state from a payload, or None if it must not be trusted (size, key, non-finite).
+
+    Takes the 82-byte layout and the older 58-byte one (centre :data:`NO_CENTRE`).
+    """
+    if len(payload) == STATE_LAYOUT.size:
+        sysid, t, *rest = STATE_LAYOUT.unpack(payload)
+        centre = tuple(rest[6:])
+        if all(math.isnan(x) for x in centre):
+            centre = NO_CENTRE
+        elif not all(math.isfinite(x) for x in centre):
+            return None
+    elif len(payload) == STATE_LAYOUT_V1.size:
+        sysid, t, *rest = STATE_LAYOUT_V1.unpack(payload)
+        centre = NO_CENTRE
+    else:
         return None
-    sysid, t, *rest = STATE_LAYOUT.unpack(payload)
-    if sysid != key_sysid or not all(math.isfinite(x) for x in (t, *rest)):
+    if sysid != key_sysid or not all(math.isfinite(x) for x in (t, *rest[:6])):
         return None
-    return AgentState(sysid, t, tuple(rest[:3]), tuple(rest[3:]))
+    return AgentState(sysid, t, tuple(rest[:3]), tuple(rest[3:6]), centre)
 
 
 def _sysid_from_key(key: str) -> int | None:

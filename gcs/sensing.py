@@ -78,6 +78,29 @@ class SensingCounters:
     """(state, receiver) pairs older than the state already held (overtaken in transit)."""
 
 
+@dataclass(frozen=True, slots=True)
+class Received:
+    """What R receivers hold fresh, packed as :meth:`Heard.received` packs it.
+
+    Row r is receiver r; its fresh senders fill the first columns, in the
+    tables' column order, up to K (the most any row holds). Entries where
+    ``mask`` is False are padding: ignore them (they may hold old values or NaN).
+    """
+
+    senders: np.ndarray
+    """Sender sysids, (R, K), int."""
+    pos_enu_m: np.ndarray
+    """Each sender's position, mission frame ENU, (R, K, 3), m."""
+    vel_enu_mps: np.ndarray
+    """Each sender's velocity, mission frame ENU, (R, K, 3), m/s."""
+    centre_enu_m: np.ndarray
+    """Each sender's estimate of the swarm centre, ENU, (R, K, 3), m; NaN if it sent none."""
+    age_s: np.ndarray
+    """Age of each state, ``now_s`` minus the sender's stamp (its own mission time), (R, K), s."""
+    mask: np.ndarray
+    """Which entries hold a fresh state, (R, K), bool."""
+
+
 class Heard:
     """The neighbour tables of every local agent, as arrays."""
 
@@ -94,6 +117,8 @@ class Heard:
         self._receivers = np.zeros(0, dtype=np.int64)
         self._own = np.zeros((0, 3))
         self._pos = np.zeros((0, 0, 3))
+        self._vel = np.zeros((0, 0, 3))
+        self._centre = np.zeros((0, 0, 3))
         self._when = np.zeros((0, 0))
         self._stamp = np.zeros((0, 0))
         self._pending: list[tuple[float, int, AgentState]] = []
@@ -110,6 +135,8 @@ class Heard:
         self._own = np.vstack([self._own, np.full((1, 3), np.nan)])
         cols = self._pos.shape[1]
         self._pos = np.concatenate([self._pos, np.full((1, cols, 3), np.nan)])
+        self._vel = np.concatenate([self._vel, np.full((1, cols, 3), np.nan)])
+        self._centre = np.concatenate([self._centre, np.full((1, cols, 3), np.nan)])
         self._when = np.concatenate([self._when, np.full((1, cols), -np.inf)])
         self._stamp = np.concatenate([self._stamp, np.full((1, cols), -np.inf)])
 
@@ -120,6 +147,8 @@ class Heard:
             self._senders = np.append(self._senders, sysid)
             rows = self._pos.shape[0]
             self._pos = np.concatenate([self._pos, np.full((rows, 1, 3), np.nan)], axis=1)
+            self._vel = np.concatenate([self._vel, np.full((rows, 1, 3), np.nan)], axis=1)
+            self._centre = np.concatenate([self._centre, np.full((rows, 1, 3), np.nan)], axis=1)
             self._when = np.concatenate([self._when, np.full((rows, 1), -np.inf)], axis=1)
             self._stamp = np.concatenate([self._stamp, np.full((rows, 1), -np.inf)], axis=1)
         return col
@@ -200,6 +229,8 @@ class Heard:
         self.counters.dropped_reordered += int(older.sum())
         r, k, c = r[~older], k[~older], c[~older]
         self._pos[r, c] = p[k]
+        self._vel[r, c] = np.array([st.vel_enu_mps for st in states], dtype=float)[k]
+        self._centre[r, c] = np.array([st.centre_enu_m for st in states], dtype=float)[k]
         self._when[r, c] = now_s
         self._stamp[r, c] = t[k]
         self.counters.delivered += len(r)
@@ -237,3 +268,24 @@ class Heard:
         order = np.argsort(~fresh, axis=1, kind="stable")[:, :k]  # fresh first, by column
         mask = np.take_along_axis(fresh, order, axis=1)
         return self._senders[order], self._pos[rows[:, None], order], mask
+
+    def received_states(self, sysids, now_s: float) -> Received:
+        """As :meth:`received`, with each sender's velocity, centre estimate and age beside.
+
+        The same packing (same senders, same columns, same mask) as
+        :meth:`received`; ``age_s`` is ``now_s`` minus the sender's own stamp,
+        so it includes the latency and the sender's clock offset.
+        """
+        rows = np.array([self._row[s] for s in sysids], dtype=np.intp)
+        fresh = now_s - self._when[rows] <= self.model.stale_s  # (R, C)
+        k = int(fresh.sum(axis=1).max()) if fresh.size else 0
+        order = np.argsort(~fresh, axis=1, kind="stable")[:, :k]  # fresh first, by column
+        at = (rows[:, None], order)
+        return Received(
+            senders=self._senders[order],
+            pos_enu_m=self._pos[at],
+            vel_enu_mps=self._vel[at],
+            centre_enu_m=self._centre[at],
+            age_s=now_s - self._stamp[at],
+            mask=np.take_along_axis(fresh, order, axis=1),
+        )

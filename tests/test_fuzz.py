@@ -20,7 +20,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from gcs.mavlink.fleet import FleetRegistry
 from gcs.mavlink.links import new_parser, parse_datagram
 from gcs.mavlink.signing import Verifier, sign_outgoing
-from gcs.mesh import STATE_LAYOUT, decode_state
+from gcs.mesh import STATE_LAYOUT, STATE_LAYOUT_V1, decode_state
 from scenarios.errors import ScenarioError
 from scenarios.schema import load_scenario
 from sitl_quad.mavlink.host import SitlHost
@@ -161,13 +161,22 @@ def test_the_signing_check_never_fails_and_accepts_no_forgery(data):
 
 
 @FUZZ
-@given(payload=st.one_of(st.binary(max_size=80), st.binary(min_size=58, max_size=58)), key=u16)
+@given(
+    payload=st.one_of(
+        st.binary(max_size=100),
+        st.binary(min_size=58, max_size=58),
+        st.binary(min_size=82, max_size=82),
+    ),
+    key=u16,
+)
 def test_mesh_payloads_decode_to_trusted_states_or_nothing(payload, key):
     state = decode_state(payload, key)
     if state is not None:
-        assert len(payload) == STATE_LAYOUT.size
+        assert len(payload) in (STATE_LAYOUT.size, STATE_LAYOUT_V1.size)
         assert state.sysid == key
         assert all(math.isfinite(x) for x in (state.t_s, *state.pos_enu_m, *state.vel_enu_mps))
+        centre = state.centre_enu_m
+        assert all(map(math.isfinite, centre)) or all(map(math.isnan, centre))
 
 
 toml_values = st.one_of(

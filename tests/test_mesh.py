@@ -7,7 +7,15 @@ import time
 
 import pytest
 
-from gcs.mesh import AgentState, Mesh, MeshError, decode_state, encode_state
+from gcs.mesh import (
+    NO_CENTRE,
+    STATE_LAYOUT_V1,
+    AgentState,
+    Mesh,
+    MeshError,
+    decode_state,
+    encode_state,
+)
 
 WAIT_S = 10.0
 
@@ -57,13 +65,27 @@ def meshes():
 def test_state_layout_round_trips_and_refuses_what_it_must():
     s = AgentState(7, 12.5, (1.0, 2.0, 3.0), (0.1, -0.2, 0.3))
     payload = encode_state(s)
-    assert len(payload) == 58
+    assert len(payload) == 82
     assert decode_state(payload, 7) == s
+    assert decode_state(payload, 7).centre_enu_m is NO_CENTRE  # sent without an estimate
     assert decode_state(payload, 8) is None  # the key says another agent
     assert decode_state(payload[:-1], 7) is None
     assert decode_state(encode_state(AgentState(7, 1.0, (math.nan, 0, 0), (0, 0, 0))), 7) is None
     with pytest.raises(MeshError):
         Mesh("a/b")
+
+
+def test_state_carries_the_centre_estimate_and_the_old_layout_still_decodes():
+    s = AgentState(7, 12.5, (1.0, 2.0, 3.0), (0.1, -0.2, 0.3), (150.0, -30.0, 10.0))
+    assert decode_state(encode_state(s), 7) == s
+    old = STATE_LAYOUT_V1.pack(7, 12.5, 1.0, 2.0, 3.0, 0.1, -0.2, 0.3)  # a 58-byte sender
+    assert len(old) == 58
+    back = decode_state(old, 7)
+    assert back == AgentState(7, 12.5, (1.0, 2.0, 3.0), (0.1, -0.2, 0.3))
+    assert back.centre_enu_m is NO_CENTRE
+    assert decode_state(old, 8) is None
+    for bad in ((math.nan, 0.0, 0.0), (math.inf, 0.0, 0.0), (0.0, 0.0, -math.inf)):
+        assert decode_state(encode_state(AgentState(7, 1.0, (0, 0, 0), (0, 0, 0), bad)), 7) is None
 
 
 def test_states_and_liveliness_cross_the_mesh(meshes):
