@@ -13,6 +13,7 @@ cost.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 
 import numpy as np
@@ -20,6 +21,7 @@ import numpy as np
 from gcs.mesh import AgentState
 from gcs.sensing import Heard
 from swarm_core import Goal, ObstacleSet, SwarmCommand, SwarmParams, agents_command
+from swarm_core.safety import SafetyResult, filter_agents
 
 
 class Agent:
@@ -29,8 +31,18 @@ class Agent:
         self.sysid = sysid
         self.publish = publish
         self._last: tuple[SwarmCommand, int] | None = None
+        self._law: np.ndarray | None = None
+        self.centre_enu_m = np.full(3, np.nan)
+        """The agent's estimate of the swarm centre (the lattice law's consensus state)."""
+        self.pos_prev_enu_m = np.full(3, np.nan)
+        """Its position when it made that estimate (NaN: none yet, start afresh)."""
         self.neighbours: frozenset[int] = frozenset()
         """The sysids the last command was computed from (before range and k-nearest)."""
+
+    @property
+    def law_command(self) -> np.ndarray | None:
+        """The swarm law's last command before the safety filter, (1, 3) ENU m/s."""
+        return self._law
 
     @property
     def command(self) -> SwarmCommand | None:
@@ -47,33 +59,81 @@ class Agents:
     """The agents of this process, sharing one :class:`Heard` (one row each)."""
 
     def __init__(
-        self, *, goal: Goal, params: SwarmParams, obstacles: ObstacleSet, heard: Heard
+        self,
+        *,
+        goal: Goal,
+        params: SwarmParams,
+        obstacles: ObstacleSet,
+        heard: Heard,
+        dt_s: float = 0.1,
     ) -> None:
         self.goal, self.params, self.obstacles = goal, params, obstacles
         self.heard = heard
+        self.dt_s = dt_s
+        """The control period a command is held for, s (what the safety filter plans over)."""
         self.agents: dict[int, Agent] = {}
+        self.last_safety: SafetyResult | None = None
+        """What the safety filter did at the last step (None with the filter off)."""
 
     def add(self, sysid: int, publish: Callable[[AgentState], None]) -> Agent:
         self.heard.add_receiver(sysid)
         agent = self.agents[sysid] = Agent(sysid, publish)
         return agent
 
-    def step(self, sysids: list[int], t_s: float, pos_enu_m) -> np.ndarray:
+    def step(self, sysids: list[int], t_s: float, pos_enu_m, vel_enu_mps=None) -> np.ndarray:
         """Commands (R, 3), ENU m/s, of agents ``sysids`` at mission time ``t_s``.
 
-        ``pos_enu_m`` (R, 3) are the agents' own positions. Call :meth:`publish`
-        with the same rows after sending the commands: an agent's own state does
-        not enter its own command, so the mesh can wait until the vehicles have theirs.
+        ``pos_enu_m`` and ``vel_enu_mps`` (R, 3) are the agents' own positions and
+        velocities (the velocities only matter to the safety filter; None is at rest).
+        The law's commands pass through the safety filter (params.safety), which
+        sees every neighbour heard with the age of its state, whatever the law's
+        range and k-nearest keep. Call :meth:`publish` with the same rows after
+        sending the commands: an agent's own state does not enter its own command,
+        so the mesh can wait until the vehicles have theirs.
         """
         pos = np.asarray(pos_enu_m, dtype=float).reshape(-1, 3)
+        vel = np.zeros_like(pos) if vel_enu_mps is None else np.asarray(vel_enu_mps, float)
+        vel = vel.reshape(-1, 3)
         for sysid, p in zip(sysids, pos, strict=True):
             self.heard.set_own(sysid, p)
-        senders, others, received = self.heard.received(sysids, t_s)
-        command = agents_command(pos, others, received, self.goal, self.params, self.obstacles)
-        for r, sysid in enumerate(sysids):
-            agent = self.agents[sysid]
+        heard = self.heard.received_states(sysids, t_s)
+        senders, received = heard.senders, heard.mask
+        agents = [self.agents[sysid] for sysid in sysids]
+        command = agents_command(
+            pos,
+            heard.pos_enu_m,
+            received,
+            self.goal,
+            self.params,
+            self.obstacles,
+            own_centre_prev_enu_m=np.array([a.centre_enu_m for a in agents]),
+            own_pos_prev_enu_m=np.array([a.pos_prev_enu_m for a in agents]),
+            others_centre_enu_m=heard.centre_enu_m,
+        )
+        law = command.vel_cmd_enu_mps
+        self.last_safety = None
+        if self.params.safety.enabled:
+            self.last_safety = filter_agents(
+                pos,
+                vel,
+                law,
+                heard.pos_enu_m,
+                np.where(received[..., None], heard.vel_enu_mps, 0.0),
+                np.where(received, np.maximum(heard.age_s, 0.0), 0.0),  # clocks may differ
+                received,
+                dt_s=self.dt_s,
+                params=self.params.safety,
+                obstacles=self.obstacles,
+            )
+            command = dataclasses.replace(command, vel_cmd_enu_mps=self.last_safety.vel_cmd_enu_mps)
+        lattice = self.params.potential.law == "lattice"
+        for r, agent in enumerate(agents):
             agent.neighbours = frozenset(senders[r][received[r]].tolist())
             agent._last = (command, r)
+            agent._law = law[r : r + 1]
+            if lattice:
+                agent.centre_enu_m = command.centre_enu_m[r].copy()
+                agent.pos_prev_enu_m = pos[r].copy()
         return command.vel_cmd_enu_mps
 
     def publish(self, sysids: list[int], t_s: float, pos_enu_m, vel_enu_mps) -> None:
@@ -81,4 +141,6 @@ class Agents:
         pos = np.asarray(pos_enu_m, dtype=float).reshape(-1, 3).tolist()
         vel = np.asarray(vel_enu_mps, dtype=float).reshape(-1, 3).tolist()
         for sysid, p, u in zip(sysids, pos, vel, strict=True):
-            self.agents[sysid].publish(AgentState(sysid, t_s, tuple(p), tuple(u)))
+            agent = self.agents[sysid]
+            c = tuple(agent.centre_enu_m.tolist())
+            agent.publish(AgentState(sysid, t_s, tuple(p), tuple(u), c))

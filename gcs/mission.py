@@ -225,7 +225,9 @@ class SwarmMission:
         self.state = "pending"
         self.reason = ""
         self.heard = Heard(comm_range_m=params.sensing.comm_range_m, model=link_model)
-        self.agents = Agents(goal=goal, params=params, obstacles=obstacles, heard=self.heard)
+        self.agents = Agents(
+            goal=goal, params=params, obstacles=obstacles, heard=self.heard, dt_s=self.period_s
+        )
         self._due: list[Member] = []
         self.members: dict[tuple[str, int], Member] = {}
         self._initial = [v.key for v in vehicles]
@@ -431,14 +433,14 @@ class SwarmMission:
             self._drain()
         sysids = [m.vehicle.agent_id for m in due]
         pos = [p for p in pos if p is not None]
-        commands = self.agents.step(sysids, self._clock_s, pos)
+        vel = frames.ned_to_enu(np.array([m.vehicle.vel_ned_mps for m in due]))
+        commands = self.agents.step(sysids, self._clock_s, pos, vel)
         for m, command in zip(due, commands, strict=True):
             self.gs.send_velocity(m.vehicle, command)
             late = time.perf_counter() - m.rx_perf_s
             self._latency.append(late)
             self._window_latency.append(late)
         self._commands_sent += len(due)
-        vel = frames.ned_to_enu(np.array([m.vehicle.vel_ned_mps for m in due]))
         self.agents.publish(sysids, self._clock_s, pos, vel)
 
     def _drain(self) -> None:
@@ -857,7 +859,10 @@ class SwarmMission:
             if m.phase == "done" and v.armed and not v.lost and self.state == "flying":
                 pos = m.pos_enu_m(self.home)
                 if pos is not None:
-                    held.append(Sphere(pos, HELD_RADIUS_M))
+                    # Kept at the separation limit by the safety filter's obstacle margin.
+                    safety = self.params.safety
+                    radius = max(HELD_RADIUS_M, safety.min_separation_m - safety.obstacle_margin_m)
+                    held.append(Sphere(pos, radius))
         self.agents.obstacles = ObstacleSet(self.obstacles.shapes + tuple(held))
 
     def _judge(self, t: float) -> None:
@@ -996,6 +1001,9 @@ class SwarmMission:
                 for name in SwarmCommand.__slots__
             }
         )
+        law = None
+        if self.params.safety.enabled:
+            law = np.concatenate([m.agent.law_command for m in live])
         quat = np.zeros((len(live), 4))
         quat[:, 0] = 1.0  # attitude is not in the registry: identity, nose east
         try:
@@ -1007,6 +1015,7 @@ class SwarmMission:
                 stacked,
                 ids=[m.vehicle.agent_id for m in live],
                 loop=self.loop,
+                law_cmd_enu_mps=law,
             )
         except RecorderError as e:  # the disk, not the flight: fly on, say so once
             log.error("mission %s: recording stopped: %s", self.mission_id, e)

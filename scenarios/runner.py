@@ -149,9 +149,18 @@ def fly(
     euler = np.zeros(shape3) if quad else None
     rotors = np.zeros((steps + 1, n, 4)) if quad else None
     law = np.zeros(shape3)
+    centre_prev = pos_prev = None  # the lattice law's consensus on the swarm centre
     for k in range(steps + 1):
         pos, vel = backend.read()
-        c = swarm_command(SwarmState(ids, pos, vel, valid), goal, params, obstacles)
+        c = swarm_command(
+            SwarmState(ids, pos, vel, valid),
+            goal,
+            params,
+            obstacles,
+            centre_prev_enu_m=centre_prev,
+            pos_prev_enu_m=pos_prev,
+        )
+        centre_prev, pos_prev = c.centre_enu_m, pos.copy()
         law[k] = c.vel_cmd_enu_mps
         if params.safety.enabled:
             safe = filter_swarm(

@@ -31,14 +31,28 @@ assumed to hold its velocity, and the agent takes the whole constraint.
 Obstacles are convex, so the plane tangent at the nearest surface point
 bounds the distance the same way, with the agent taking all of it.
 
+Any lag up to tau. The rows above are exact for a lag of exactly tau; a
+vehicle that tracks faster (down to a point mass, tau = 0) breaks them when
+it is separating (its lead point promises separation it can cancel at once).
+Each row's bound is affine in tau, so asking it for both tau and 0 asks it
+for every lag in between: every neighbour and obstacle gives two rows, and
+the filter is sound for any first-order lag from 0 to ``tracking_tau_s``.
+
 Old and uncertain states. A neighbour's state heard ``age`` seconds ago is
 moved forward by its velocity times its age; since no vehicle accelerates
 faster than ``accel_max_mps2``, its true position then lies within
 a age^2 / 2 and its velocity within a age, so the limit D grows by
 a age^2 / 2 + tau a age, plus the position uncertainty each vehicle reports
-(one sigma, its GPS eph). Where the constraints of one agent cannot all be
-met (boxed in, or starting inside the limit), it takes the command that
-violates them least and the result says so.
+(one sigma, its GPS eph).
+
+Where the halves meet. Each agent of a pair meets the other half way from
+the pair's mean velocity along n, which both compute alike, so a pair that
+flies together at any speed is never slowed (splitting at zero velocity, as
+the certificates do, would brake every pair cruising in line closer than
+2 speed / rate). The price: a jammed agent's rows can conflict (they always
+admit u = 0 when split at zero). It then takes the command that violates them
+least (DAQP's soft constraints) and the result says so (``infeasible``); in
+every closed-loop test and benchmark run the distance still held.
 
 Solving. Most agents have no binding constraint and are returned at once.
 An agent with one binding constraint that the projection onto it satisfies
@@ -96,15 +110,21 @@ class _Rows:
 
 
 def _rate(params: SafetyParams, dt_s: float) -> float:
-    """lam / T: the barrier's allowed decay per second, capped at one period's worth."""
-    return min(params.rate_per_s, 1.0 / dt_s)
+    """lam / T: the barrier's allowed decay per second.
+
+    Capped at 1 / (T + tau): faster, a vehicle that tracks quicker than tau (a point
+    mass at the extreme) would leave the lead-point row's safe set in one period
+    (its gap next period is d + U (T + tau), which the zero-lag row alone allows to
+    fall below the limit when rate (T + tau) > 1).
+    """
+    return min(params.rate_per_s, 1.0 / (dt_s + params.tracking_tau_s))
 
 
 def _pair_rows(
     own_pos, own_vel, own_sigma, others_pos, others_vel, others_age, others_sigma, mask,
-    reciprocal, params: SafetyParams, dt_s: float,
+    reciprocal, params: SafetyParams, dt_s: float, tau: float,
 ) -> _Rows:  # fmt: skip
-    tau, acc = params.tracking_tau_s, params.accel_max_mps2
+    acc = params.accel_max_mps2
     age = np.where(mask, np.maximum(others_age, 0.0), 0.0)
     pos_j = np.where(mask[..., None], others_pos + others_vel * age[..., None], 0.0)
     vel_j = np.where(mask[..., None], others_vel, 0.0)
@@ -131,20 +151,25 @@ def _pair_rows(
     limit = params.min_separation_m + err_m + tau * acc * age + skew_m
     gap = dist + lead - limit
     own_share = np.where(reciprocal, 0.5, 1.0)
-    # The neighbour's own part of n . (u_i - u_j): half the constraint if it runs the
-    # filter too (and nothing is assumed of its command), else it holds its velocity.
-    other_part = np.where(reciprocal, 0.0, np.einsum("rkj,rkj->rk", n, vel_j))
-    b = -rate * gap * own_share + other_part
+    # Where the pair's commands must split: a neighbour that runs the filter too meets
+    # the agent half way from the pair's mean velocity along n (both compute the same
+    # mean, to the velocity error of an old state, a * age, which each covers for its
+    # own view), so a pair that flies together is never slowed; one that does not run
+    # it holds its velocity (to within a * age) and the agent takes the whole row.
+    n_vi = np.einsum("rj,rkj->rk", own_vel, n)
+    n_vj = np.einsum("rkj,rkj->rk", n, vel_j)
+    split = np.where(reciprocal, 0.5 * (n_vi + n_vj) + 0.5 * acc * age, n_vj + acc * age)
+    b = -rate * gap * own_share + split
     return _Rows(a=n, b=np.where(mask, b, -np.inf), gap=np.where(mask, gap, np.inf), mask=mask)
 
 
-def _obstacle_rows(own_pos, own_vel, own_sigma, obstacles, params, dt_s) -> _Rows:
+def _obstacle_rows(own_pos, own_vel, own_sigma, obstacles, params, dt_s, tau) -> _Rows:
     r = own_pos.shape[0]
     if len(obstacles) == 0:
         empty = np.zeros((r, 0))
         return _Rows(a=np.zeros((r, 0, 3)), b=empty, gap=empty, mask=empty.astype(bool))
     dist, away = surface_geometry(own_pos, obstacles)
-    lead = np.einsum("rmj,rj->rm", away, own_vel) * params.tracking_tau_s
+    lead = np.einsum("rmj,rj->rm", away, own_vel) * tau
     gap = dist + lead - params.obstacle_margin_m - own_sigma[:, None]
     b = -_rate(params, dt_s) * gap
     return _Rows(a=away, b=b, gap=gap, mask=np.ones(dist.shape, dtype=bool))
@@ -283,13 +308,17 @@ def filter_agents(
     if not params.enabled:
         z = np.zeros(r)
         return SafetyResult(nominal.copy(), z.astype(bool), z, z.astype(int), z.astype(bool), z)
-    pair = _pair_rows(own, vel, own_sig, o_pos, o_vel, o_age, o_sig, mask, recip, params, dt_s)
-    obs = _obstacle_rows(own, vel, own_sig, obstacles, params, dt_s)
+    parts = []
+    for tau in (params.tracking_tau_s, 0.0):
+        pair = _pair_rows(
+            own, vel, own_sig, o_pos, o_vel, o_age, o_sig, mask, recip, params, dt_s, tau
+        )
+        parts += [pair, _obstacle_rows(own, vel, own_sig, obstacles, params, dt_s, tau)]
     rows = _Rows(
-        a=np.concatenate([pair.a, obs.a], axis=1),
-        b=np.concatenate([pair.b, obs.b], axis=1),
-        gap=np.concatenate([pair.gap, obs.gap], axis=1),
-        mask=np.concatenate([pair.mask, obs.mask], axis=1),
+        **{
+            name: np.concatenate([getattr(p, name) for p in parts], axis=1)
+            for name in ("a", "b", "gap", "mask")
+        }
     )
     filtered, binding, infeasible = _solve(nominal, rows, params.max_speed_mps)
     return _result(nominal, filtered, binding, infeasible, rows.gap)

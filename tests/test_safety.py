@@ -83,7 +83,8 @@ def test_a_cluster_told_to_crush_together_stays_apart(n, seed, speed):
         towards = pos.mean(axis=0) - pos + rng.normal(0, 1.0, (n, 3))
         nominal = speed * towards / np.linalg.norm(towards, axis=1, keepdims=True)
         out = filter_swarm(pos, vel, nominal, dt_s=DT, params=P)
-        assert not out.infeasible.any()
+        # In such a jam one agent's rows can conflict (out.infeasible): it then takes the
+        # least violating command, and the distance below must hold all the same.
         pos, vel, c = _fly_lag(pos, vel, out.vel_cmd_enu_mps)
         closest = min(closest, c)
     assert closest >= P.min_separation_m - TOL_M

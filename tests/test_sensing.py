@@ -6,7 +6,7 @@ import pytest
 from gcs.agent import Agents
 from gcs.mesh import AgentState
 from gcs.sensing import Heard, LinkModel, SensingError
-from swarm_core import Goal, ObstacleSet, SwarmParams, agent_command
+from swarm_core import Goal, ObstacleSet, SafetyParams, SwarmParams, agent_command
 from swarm_core.params import SensingParams
 
 
@@ -116,7 +116,11 @@ def test_bad_link_model_settings_are_named(kwargs):
 
 
 def test_the_agents_command_from_what_each_heard_only():
-    params = SwarmParams(sensing=SensingParams(comm_range_m=20.0, k_nearest=1))
+    # The law alone: agent 5 starts 2 m from sender 4, where the safety filter acts
+    # (tested below).
+    params = SwarmParams(
+        sensing=SensingParams(comm_range_m=20.0, k_nearest=1), safety=SafetyParams(enabled=False)
+    )
     goal = Goal(position_enu_m=np.array([50.0, 0.0, 10.0]))
     heard = Heard(comm_range_m=20.0)
     group = Agents(goal=goal, params=params, obstacles=ObstacleSet(), heard=heard)
@@ -230,5 +234,27 @@ def test_packed_neighbours_give_every_agent_its_own_law_in_a_big_batch():
         assert group.agents[i].neighbours == set(near)
         sizes.add(len(near))
         truth = agent_command(own[i - 1], own[np.array(near, dtype=int) - 1], goal, params)
-        np.testing.assert_allclose(cmd[i - 1], truth.vel_cmd_enu_mps[0], rtol=1e-9, atol=1e-12)
+        law = group.agents[i].law_command[0]  # before the safety filter (random starts)
+        np.testing.assert_allclose(law, truth.vel_cmd_enu_mps[0], rtol=1e-9, atol=1e-12)
+        if not group.last_safety.changed[i - 1]:
+            np.testing.assert_array_equal(cmd[i - 1], law)
     assert len(sizes) > 3  # rows of many different lengths were packed together
+
+
+def test_the_agents_commands_pass_the_safety_filter_with_every_neighbour_heard():
+    """k_nearest = 1 hides sender 3 from the law, not from the filter: safety needs all."""
+    params = SwarmParams(sensing=SensingParams(comm_range_m=20.0, k_nearest=1))
+    goal = Goal(position_enu_m=np.array([50.0, 0.0, 10.0]))
+    heard = Heard(comm_range_m=20.0)
+    group = Agents(goal=goal, params=params, obstacles=ObstacleSet(), heard=heard, dt_s=0.05)
+    agent = group.add(1, lambda _state: None)
+    own = np.array([[0.0, 0.0, 10.0]])
+    heard.set_own(1, own[0])
+    heard.receive(_state(2, (-9.0, 0.0, 10.0)), 0.0)  # nearest: the law hears only it
+    heard.receive(_state(3, (2.5, 0.0, 10.0)), 0.0)  # in the way, 2.5 m east
+    cmd = group.step([1], 0.0, own, np.array([[4.0, 0.0, 0.0]]))
+    law = agent.law_command[0]
+    assert law[0] > 0  # the law flies east, into sender 3
+    assert group.last_safety.changed[0]
+    assert cmd[0, 0] < law[0]  # the filter slows the approach
+    np.testing.assert_array_equal(agent.command.vel_cmd_enu_mps[0], cmd[0])
