@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from sitl_quad.cli import add_wind_args
+
 _BACKENDS = ("quad", "point-mass")
 
 
@@ -19,7 +21,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="fly a scenario offline and print its figures",
         description="Fly a scenario offline in closed loop: the swarm laws at the "
         "scenario's control rate (20 Hz) over the nonlinear quadrotor model at 400 Hz, "
-        "or over ideal point masses. Deterministic: no randomness anywhere.",
+        "or over ideal point masses. Deterministic: gusts, if any, are seeded.",
     )
     run.add_argument("scenario", help="name (case2) or path to a .toml file")
     run.add_argument("--backend", choices=_BACKENDS, default="quad", help="default: quad")
@@ -35,6 +37,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     run.add_argument(
         "--saturation", choices=("per_axis", "norm"), help="override the file's saturation mode"
     )
+    add_wind_args(run)
     run.set_defaults(handler=_run)
     verbs.add_parser(
         "reproduce",
@@ -86,9 +89,18 @@ def _run(args: argparse.Namespace) -> int:
 
     from gcs.analysis import summary
     from scenarios import load_scenario
+    from scenarios.errors import ScenarioError
     from scenarios.record import recorded_run
     from scenarios.runner import run_scenario
+    from sitl_quad import ModelOptions
+    from sitl_quad.cli import wind_from_args
 
+    wind = wind_from_args(args)
+    if wind is not None and args.backend != "quad":
+        raise ScenarioError("wind needs the quad backend (point masses feel no force)")
+    if wind is not None and args.out:
+        raise ScenarioError("wind with --out is not supported yet: the recorder takes no options")
+    options = None if wind is None else ModelOptions(wind=wind)
     s = load_scenario(args.scenario)
     params = s.params
     if args.saturation:
@@ -101,7 +113,9 @@ def _run(args: argparse.Namespace) -> int:
         out.mkdir(parents=True, exist_ok=True)  # fail before flying, not after
     start = time.perf_counter()
     if out is None:
-        tr = run_scenario(s, backend=args.backend, params=params, duration_s=duration_s)
+        tr = run_scenario(
+            s, backend=args.backend, params=params, duration_s=duration_s, options=options
+        )
     else:
         import signal
 
@@ -126,6 +140,11 @@ def _run(args: argparse.Namespace) -> int:
     fig.update(scenario=s.name, backend=args.backend, saturation=params.saturation.mode)
     fig["wall_s"] = wall_s
     print(f"{s.name}: {s.state.n} agents, {args.backend} backend, {duration_s:g} s simulated")
+    if wind is not None:
+        print(
+            f"  wind                  {wind.speed_mps:g} m/s from {wind.from_deg:g} deg, "
+            f"gusts {wind.gust_mps:g} m/s (tau {wind.gust_tau_s:g} s, seed {wind.seed})"
+        )
     print(f"  real-time factor      {duration_s / wall_s:.0f}x ({wall_s:.2f} s wall)")
     print(f"  centre at the end     {_fmt(fig['centre_final_enu_m'], 'm')}")
     print(f"  goal                  {_fmt(s.goal.position_enu_m.tolist(), 'm')}")

@@ -21,12 +21,13 @@ import numpy as np
 from numba import njit
 
 # Packed airframe + model options (see model.pack_model).
-M, L, IXX, IYY, IZZ, CYAW, FMIN, FMAX, G, TAU, SAT, DRAG, GROUND = range(13)
+M, L, IXX, IYY, IZZ, CYAW, FMIN, FMAX, G, TAU, SAT, DRAG, GROUND, WIND = range(14)
 # Packed stabilizer gains (see controller.pack_gains).
 (K_POS, K_ALT, VMAX, K_VEL, K_ATT, K_RATE, TILT, K_W, AZMAX, K_YAW, K_YAWRATE) = range(11)
 MODE_VELOCITY = 0
 MODE_HOLD = 1
 MODE_OFF = 2
+MODE_DESCEND = 3
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -39,8 +40,12 @@ def _actual(x, f_cmd, par, k):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _rhs_one(x, f_cmd, par, dx):
-    """Eq. 12a-12l for one vehicle, plus the rotor lag; writes dx."""
+def _rhs_one(x, f_cmd, par, wind, dx):
+    """Eq. 12a-12l for one vehicle, plus the rotor lag; writes dx.
+
+    ``wind`` (3,) is the wind velocity at the vehicle, world ENU, m/s; it is read
+    only when par[WIND] is set, so still air is the paper's model bit for bit.
+    """
     p, q, r = x[0], x[1], x[2]
     phi, theta, psi = x[3], x[4], x[5]
     u, v, w = x[6], x[7], x[8]
@@ -63,9 +68,15 @@ def _rhs_one(x, f_cmd, par, dx):
     dx[4] = q * cf - r * sf
     dx[5] = (sf * q + cf * r) / ct
     drag = par[DRAG]
-    dx[6] = st * g + r * v - q * w - drag * u
-    dx[7] = -ct * sf * g + p * w - u * r - drag * v
-    dx[8] = -ct * cf * g + q * u - p * v + (f0 + f1 + f2 + f3) / m - drag * w
+    ua, va, wa = u, v, w  # air-relative body velocities
+    if par[WIND] > 0.0:  # minus the wind in the body frame: R^T wind (R of 12j-12l)
+        ex, ny, up = wind[0], wind[1], wind[2]
+        ua = u - (cp * ct * ex + sp * ct * ny - st * up)
+        va = v - ((cp * st * sf - sp * cf) * ex + (sp * st * sf + cp * cf) * ny + ct * sf * up)
+        wa = w - ((cp * st * cf + sp * sf) * ex + (sp * st * cf - cp * sf) * ny + ct * cf * up)
+    dx[6] = st * g + r * v - q * w - drag * ua
+    dx[7] = -ct * sf * g + p * w - u * r - drag * va
+    dx[8] = -ct * cf * g + q * u - p * v + (f0 + f1 + f2 + f3) / m - drag * wa
     dx[9] = cp * ct * u + (cp * st * sf - sp * cf) * v + (cp * st * cf + sp * sf) * w
     dx[10] = sp * ct * u + (sp * st * sf + cp * cf) * v + (sp * st * cf - cp * sf) * w
     dx[11] = -st * u + ct * sf * v + ct * cf * w
@@ -80,10 +91,10 @@ def _rhs_one(x, f_cmd, par, dx):
 
 
 @njit(cache=True, error_model="numpy")
-def rhs(x, f_cmd, par, out):
-    """Derivatives of every vehicle's state, (N, 16)."""
+def rhs(x, f_cmd, par, wind, out):
+    """Derivatives of every vehicle's state, (N, 16), in the wind (N, 3) ENU, m/s."""
     for i in range(x.shape[0]):
-        _rhs_one(x[i], f_cmd[i], par, out[i])
+        _rhs_one(x[i], f_cmd[i], par, wind[i], out[i])
 
 
 @njit(cache=True, error_model="numpy")
@@ -150,11 +161,13 @@ def _stabilize_one(x, mode, vel_sp, pos_sp, yaw_sp, par, gains, f, att_sp):
     vy = sp * ct * u + (sp * st * sf + cp * cf) * v + (sp * st * cf - cp * sf) * w
     vz = -st * u + ct * sf * v + ct * cf * w
     # Velocity setpoint: given (eq. 17 adds r_pot to it upstream), or 13a-15a on position.
+    # MODE_DESCEND holds the horizontal position and tracks the vertical speed (LAND).
     sx, sy, sz = vel_sp[0], vel_sp[1], vel_sp[2]
-    if mode == 1:
+    if mode == 1 or mode == MODE_DESCEND:
         vmax = gains[VMAX]
         sx = vmax * math.tanh(-gains[K_POS] * (x[9] - pos_sp[0]) / vmax)
         sy = vmax * math.tanh(-gains[K_POS] * (x[10] - pos_sp[1]) / vmax)
+    if mode == 1:
         sz = vmax * math.tanh(-gains[K_ALT] * (x[11] - pos_sp[2]) / vmax)
     # Horizontal loops in the heading frame, so they hold at any yaw.
     uh = cp * vx + sp * vy
@@ -215,8 +228,12 @@ def _touch_ground(xi, impact_out, i):
 
 
 @njit(cache=True, error_model="numpy")
-def advance(x, mode, vel_sp, pos_sp, yaw_sp, par, gains, dt, n_steps, f_out, att_out, impact_out):
+def advance(
+    x, mode, vel_sp, pos_sp, yaw_sp, par, gains, wind, dt, n_steps, f_out, att_out, impact_out
+):
     """n_steps of (stabilizer, then RK4 with the forces held) for every vehicle, in place.
+
+    wind (N, 3) is each vehicle's wind velocity (ENU, m/s), held over the n_steps.
 
     f_out and att_out receive the forces and attitude commands of the last step;
     impact_out[i] keeps the fastest descent speed at which vehicle i touched the
@@ -235,16 +252,17 @@ def advance(x, mode, vel_sp, pos_sp, yaw_sp, par, gains, dt, n_steps, f_out, att
                 xi, mode[i], vel_sp[i], pos_sp[i], yaw_sp[i], par, gains[i], f_out[i], att_out[i]
             )
             fi = f_out[i]
-            _rhs_one(xi, fi, par, k1)
+            wi = wind[i]
+            _rhs_one(xi, fi, par, wi, k1)
             for k in range(16):
                 tmp[k] = xi[k] + 0.5 * dt * k1[k]
-            _rhs_one(tmp, fi, par, k2)
+            _rhs_one(tmp, fi, par, wi, k2)
             for k in range(16):
                 tmp[k] = xi[k] + 0.5 * dt * k2[k]
-            _rhs_one(tmp, fi, par, k3)
+            _rhs_one(tmp, fi, par, wi, k3)
             for k in range(16):
                 tmp[k] = xi[k] + dt * k3[k]
-            _rhs_one(tmp, fi, par, k4)
+            _rhs_one(tmp, fi, par, wi, k4)
             for k in range(16):
                 xi[k] += dt / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
             if par[TAU] <= 0.0:

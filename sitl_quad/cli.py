@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 
 
@@ -46,7 +47,114 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="NAME=VALUE",
         help="start every vehicle with this parameter (repeatable; e.g. FS_GCS_TIMEOUT=30)",
     )
+    add_wind_args(p)
+    g = p.add_argument_group("GPS noise (all 0 by default: exact positions)")
+    g.add_argument(
+        "--gps-sigma-h-m", type=float, default=0.0, help="white noise per horizontal axis, m"
+    )
+    g.add_argument("--gps-sigma-v-m", type=float, default=0.0, help="white noise vertically, m")
+    g.add_argument(
+        "--gps-walk-m",
+        type=float,
+        default=0.0,
+        help="std of the slowly wandering bias per horizontal axis, m",
+    )
+    g.add_argument(
+        "--gps-walk-v-m",
+        type=float,
+        default=None,
+        help="std of the wandering bias vertically, m (default: --gps-walk-m)",
+    )
+    g.add_argument(
+        "--gps-walk-tau-s", type=float, default=60.0, help="correlation time of the bias, s"
+    )
     p.set_defaults(handler=run)
+
+
+def add_wind_args(p: argparse.ArgumentParser) -> None:
+    """``--wind-mps``, ``--wind-from-deg``, ``--gust-mps``, ``--gust-tau-s``, ``--seed``.
+
+    Shared with ``swarm scenario run``; :func:`wind_from_args` turns them into a Wind.
+    """
+    g = p.add_argument_group("wind (off by default: still air, the paper's model)")
+    g.add_argument("--wind-mps", type=float, default=0.0, help="steady wind speed, m/s")
+    g.add_argument(
+        "--wind-from-deg",
+        type=float,
+        default=0.0,
+        help="direction the wind blows FROM, deg clockwise from north (0 = north wind)",
+    )
+    g.add_argument("--gust-mps", type=float, default=0.0, help="gust std per horizontal axis")
+    g.add_argument("--gust-tau-s", type=float, default=3.0, help="gust correlation time, s")
+    g.add_argument(
+        "--wind-drag-per-s",
+        type=float,
+        default=None,
+        help="linear drag on the airspeed, 1/s (default 0.3: 0.98 N at 5 m/s for 0.65 kg)",
+    )
+    g.add_argument("--seed", type=int, default=0, help="seed of the gusts and the GPS noise")
+
+
+def wind_from_args(args: argparse.Namespace):
+    """The Wind the flags describe, or None when they describe still air (the default)."""
+    from sitl_quad.params import Wind
+
+    drag = {} if args.wind_drag_per_s is None else {"drag_per_s": args.wind_drag_per_s}
+    with _flags_named(_WIND_FLAGS):
+        wind = Wind(
+            speed_mps=args.wind_mps,
+            from_deg=args.wind_from_deg,
+            gust_mps=args.gust_mps,
+            gust_tau_s=args.gust_tau_s,
+            seed=args.seed,
+            **drag,
+        )
+    still = wind.speed_mps == 0.0 and wind.gust_mps == 0.0 and args.wind_drag_per_s is None
+    return None if still else wind
+
+
+_WIND_FLAGS = {
+    "Wind.speed_mps": "--wind-mps",
+    "Wind.from_deg": "--wind-from-deg",
+    "Wind.gust_mps": "--gust-mps",
+    "Wind.gust_tau_s": "--gust-tau-s",
+    "Wind.drag_per_s": "--wind-drag-per-s",
+    "Wind.seed": "--seed",
+}
+_GPS_FLAGS = {
+    "GpsNoiseParams.sigma_h_m": "--gps-sigma-h-m",
+    "GpsNoiseParams.sigma_v_m": "--gps-sigma-v-m",
+    "GpsNoiseParams.walk_h_m": "--gps-walk-m",
+    "GpsNoiseParams.walk_v_m": "--gps-walk-v-m",
+    "GpsNoiseParams.walk_tau_s": "--gps-walk-tau-s",
+}
+
+
+@contextlib.contextmanager
+def _flags_named(flags: dict[str, str]):
+    """A bad value's error names the flag the user typed, then the field."""
+    from sitl_quad.errors import AirframeError, SitlError
+
+    try:
+        yield
+    except AirframeError as e:
+        flag = next((f for name, f in flags.items() if str(e).startswith(name + " ")), None)
+        if flag is None:
+            raise
+        raise SitlError(f"{flag}: {e}") from None
+
+
+def _gps_from_args(args: argparse.Namespace):
+    from sitl_quad.gps import GpsNoiseParams
+
+    with _flags_named(_GPS_FLAGS):
+        return GpsNoiseParams(
+            sigma_h_m=args.gps_sigma_h_m,
+            sigma_v_m=args.gps_sigma_v_m,
+            walk_h_m=args.gps_walk_m,
+            walk_v_m=args.gps_walk_m if args.gps_walk_v_m is None else args.gps_walk_v_m,
+            walk_tau_s=args.gps_walk_tau_s,
+        )
 
 
 def _parse_params(items: list[str]) -> dict[str, float]:
@@ -141,6 +249,9 @@ def run(args: argparse.Namespace) -> int:
         signing_key=None if args.signing_key is None else _load_key(args.signing_key),
         gcs_sysids=tuple(args.gcs_sysid or (255,)),
         params=_parse_params(args.param),
+        wind=wind_from_args(args),
+        gps=_gps_from_args(args),
+        seed=args.seed,
     )
     stop = []
     signal.signal(signal.SIGTERM, lambda *_: stop.append("SIGTERM"))

@@ -42,6 +42,9 @@ MODE_HOLD = k.MODE_HOLD
 """Fly to and hold the given position (13a-15a): take-off, hold, landing."""
 MODE_OFF = k.MODE_OFF
 """Motors off (disarmed): the rotors give their minimum thrust."""
+MODE_DESCEND = k.MODE_DESCEND
+"""Hold the horizontal position (13a, 14a) and track the vertical speed setpoint: LAND,
+which must not drift with the wind on the way down."""
 
 
 def pack_gains(gains: StabilizerGains) -> np.ndarray:

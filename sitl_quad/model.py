@@ -9,7 +9,8 @@ kinematics 12f is read as (sin(phi) q + cos(phi) r) / cos(theta).
 Options (the paper's recommendation 1, all off by default, see
 :class:`~sitl_quad.params.ModelOptions`): a first-order lag from commanded to
 actual rotor thrust (the state's last four entries), clipping of the actual
-thrust to the rotor limits, and linear drag on the body velocities.
+thrust to the rotor limits, linear drag on the body velocities, and wind: the
+same linear drag on the velocity relative to the air (:class:`~sitl_quad.params.Wind`).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from sitl_quad.state import STATE_DIM
 
 def pack_model(airframe: Airframe, options: ModelOptions) -> np.ndarray:
     """The airframe and options as the flat float array the kernels read."""
-    par = np.empty(13)
+    par = np.empty(14)
     par[k.M] = airframe.mass_kg
     par[k.L] = airframe.arm_m
     par[k.IXX] = airframe.ixx_kgm2
@@ -35,8 +36,9 @@ def pack_model(airframe: Airframe, options: ModelOptions) -> np.ndarray:
     par[k.G] = airframe.g_mps2
     par[k.TAU] = options.rotor_tau_s
     par[k.SAT] = 1.0 if options.thrust_saturation else 0.0
-    par[k.DRAG] = options.drag_per_s
+    par[k.DRAG] = options.drag_per_s if options.wind is None else options.wind.drag_per_s
     par[k.GROUND] = 1.0 if options.ground else 0.0
+    par[k.WIND] = 0.0 if options.wind is None else 1.0
     return par
 
 
@@ -45,14 +47,25 @@ def derivatives(
     f_cmd_n: np.ndarray,
     airframe: Airframe | None = None,
     options: ModelOptions | None = None,
+    wind_enu_mps: np.ndarray | None = None,
 ) -> np.ndarray:
-    """dx/dt, (N, 16), for states ``x`` (N, 16) and commanded rotor thrusts (N, 4), N."""
+    """dx/dt, (N, 16), for states ``x`` (N, 16) and commanded rotor thrusts (N, 4), N.
+
+    ``wind_enu_mps`` (N, 3) or (3,) is the wind at each vehicle; by default the
+    steady wind of ``options.wind`` (gusts are a process in time: see
+    :class:`~sitl_quad.wind.WindField`), or still air.
+    """
     x = np.ascontiguousarray(x, dtype=float)
     f = np.ascontiguousarray(f_cmd_n, dtype=float)
     if x.ndim != 2 or x.shape[1] != STATE_DIM:
         raise ValueError(f"x must have shape (N, {STATE_DIM}), got {x.shape}")
     if f.shape != (x.shape[0], 4):
         raise ValueError(f"f_cmd_n must have shape ({x.shape[0]}, 4), got {f.shape}")
+    options = options or ModelOptions()
+    if wind_enu_mps is None:
+        steady = (0.0, 0.0, 0.0) if options.wind is None else options.wind.steady_enu_mps
+        wind_enu_mps = steady
+    wind = np.ascontiguousarray(np.broadcast_to(wind_enu_mps, (x.shape[0], 3)), dtype=float)
     out = np.empty_like(x)
-    k.rhs(x, f, pack_model(airframe or Airframe(), options or ModelOptions()), out)
+    k.rhs(x, f, pack_model(airframe or Airframe(), options), wind, out)
     return out

@@ -16,6 +16,7 @@ and overshoot bounds of the issue.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields
 
 from sitl_quad.errors import AirframeError
@@ -81,6 +82,83 @@ class Airframe:
         return self.mass_kg * self.g_mps2
 
 
+def _finite(owner: object, *names: str) -> None:
+    for name in names:
+        value = getattr(owner, name)
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, int | float)
+            or not math.isfinite(value)
+        ):
+            raise AirframeError(
+                f"{type(owner).__name__}.{name} must be a finite number, got {value!r}"
+            )
+        object.__setattr__(owner, name, float(value))
+
+
+def _seed(owner: object, name: str = "seed") -> None:
+    value = getattr(owner, name)
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise AirframeError(f"{type(owner).__name__}.{name} must be an integer >= 0, got {value!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class Wind:
+    """Steady horizontal wind plus gusts, acting through linear drag on the air-relative velocity.
+
+    The force on each vehicle is F = -m drag_per_s (v - v_wind), world frame, so
+    a hovering vehicle feels m drag_per_s |v_wind|, and one left alone drifts
+    with the wind at its speed. Linear drag is what dominates a small
+    quadrotor's aerodynamics at these speeds (rotor "H-force" and induced drag
+    grow with airspeed times rotor speed, and rotor speed barely changes in
+    hover), and it is the form already used by :attr:`ModelOptions.drag_per_s`.
+    The default 0.3 1/s is of the order of the linear drag coefficients
+    reported for small quadrotors (a few tenths per second): in a 5 m/s wind
+    the OS4 airframe (0.65 kg) feels 0.98 N, an acceleration of 1.5 m/s^2 that
+    it cancels with a tilt of 8.7 degrees, well inside the stabilizer's 0.5 rad
+    limit.
+
+    Gusts are a first-order Gauss-Markov process per horizontal axis (the
+    lowest-order form of the Dryden spectrum): stationary, zero mean, standard
+    deviation ``gust_mps``, correlation time ``gust_tau_s``, independent per
+    vehicle (at swarm spacings of metres, what matters for separation is how
+    the vehicles are pushed relative to each other; identical gusts would
+    cancel out of every distance). Seeded, so a run is a pure function of its
+    inputs. No vertical wind.
+    """
+
+    speed_mps: float = 0.0
+    """Steady wind speed, m/s (horizontal)."""
+    from_deg: float = 0.0
+    """Direction the wind blows FROM, degrees clockwise from north (meteorological: 0 = from the
+    north, pushing vehicles south (-y); 90 = from the east, pushing them west (-x)); 0..360."""
+    gust_mps: float = 0.0
+    """Standard deviation of the gusts on each horizontal axis (east, north), m/s; 0 is none."""
+    gust_tau_s: float = 3.0
+    """Correlation time of the gusts, s. Dryden's is L/V: at 10 m, L is about 75 m, some 15 s
+    in a 5 m/s wind; the shorter default gives faster gusts, which the stabilizer follows
+    less well, so it is the harder test."""
+    drag_per_s: float = 0.3
+    """Linear drag coefficient on the air-relative velocity: acceleration -drag_per_s (v - v_wind),
+    1/s. The force per unit airspeed is mass_kg x drag_per_s (0.195 N s/m for the OS4)."""
+    seed: int = 0
+    """Seed of the gusts (numpy's default Generator): the same seed gives the same gusts."""
+
+    def __post_init__(self) -> None:
+        _non_negative(self, "speed_mps", "gust_mps", "drag_per_s")
+        _positive(self, "gust_tau_s")
+        _finite(self, "speed_mps", "from_deg", "gust_mps", "gust_tau_s", "drag_per_s")
+        if not 0.0 <= self.from_deg <= 360.0:
+            raise AirframeError(f"Wind.from_deg must be in 0..360, got {self.from_deg!r}")
+        _seed(self)
+
+    @property
+    def steady_enu_mps(self) -> tuple[float, float, float]:
+        """The steady wind velocity, ENU, m/s: blowing towards from_deg + 180."""
+        a = math.radians(self.from_deg)
+        return (-self.speed_mps * math.sin(a), -self.speed_mps * math.cos(a), 0.0)
+
+
 @dataclass(frozen=True, slots=True)
 class ModelOptions:
     """Effects beyond the paper's equations 12 (its recommendation 1), all off by default."""
@@ -93,16 +171,29 @@ class ModelOptions:
     thrust_saturation: bool = False
     """Clip the actual rotor thrusts to the airframe's limits inside the model."""
     drag_per_s: float = 0.0
-    """Linear aerodynamic drag on body velocities: acceleration -drag_per_s * velocity, 1/s."""
+    """Linear aerodynamic drag on body velocities in still air: acceleration -drag_per_s *
+    velocity, 1/s. With ``wind`` set this must stay 0: the drag is then the wind's
+    (:attr:`Wind.drag_per_s`), on the air-relative velocity, so it is not counted twice."""
     ground: bool = False
     """A ground at z = 0 that vehicles cannot fall through (the live SITL turns it on; the
     paper's scenarios fly through z = 0 freely, as the paper's model does)."""
+    wind: Wind | None = None
+    """Steady wind and gusts (see :class:`Wind`); None, the default, is still air and the
+    paper's model bit for bit."""
 
     def __post_init__(self) -> None:
         _non_negative(self, "rotor_tau_s", "drag_per_s")
         for name in ("thrust_saturation", "ground"):
             if not isinstance(getattr(self, name), bool):
                 raise AirframeError(f"ModelOptions.{name} must be true or false")
+        if self.wind is not None:
+            if not isinstance(self.wind, Wind):
+                raise AirframeError(f"ModelOptions.wind must be a Wind or None, got {self.wind!r}")
+            if self.drag_per_s > 0.0:
+                raise AirframeError(
+                    "ModelOptions.drag_per_s must be 0 when wind is set: the wind acts through "
+                    "Wind.drag_per_s on the air-relative velocity (set the drag there)"
+                )
 
 
 @dataclass(frozen=True, slots=True)

@@ -7,6 +7,12 @@ with those forces held over the step. Setpoints (velocity or position hold,
 and yaw) are set from outside and held until changed, the way a vehicle holds
 the last command of a ground station. Used alike by the offline scenario
 runner and, behind UDP, by the MAVLink SITL.
+
+Two disturbances, both off by default: wind (``ModelOptions.wind``: a
+:class:`~sitl_quad.wind.WindField` advanced every ``GUST_STEP_S`` on a fixed
+grid of physics steps, so chunking ``step`` differently gives the same
+result), and a navigation error (:attr:`Fleet.nav_error_enu_m`, the GPS/EKF
+error that the position-hold loop flies on, set by the MAVLink SITL).
 """
 
 from __future__ import annotations
@@ -14,11 +20,12 @@ from __future__ import annotations
 import numpy as np
 
 from sitl_quad import _kernels as k
-from sitl_quad.controller import MODE_HOLD, MODE_OFF, MODE_VELOCITY, pack_gains
+from sitl_quad.controller import MODE_DESCEND, MODE_HOLD, MODE_OFF, MODE_VELOCITY, pack_gains
 from sitl_quad.errors import SitlError
 from sitl_quad.model import pack_model
 from sitl_quad.params import Airframe, ModelOptions, StabilizerGains
 from sitl_quad.state import EULER, POS, ROTORS, STATE_DIM, hover_states
+from sitl_quad.wind import GUST_STEP_S, WindField
 
 DEFAULT_RATE_HZ = 400.0
 
@@ -67,6 +74,18 @@ class Fleet:
         self.att_sp_rad = np.zeros((n, 2))
         self.impact_mps = np.zeros(n)
         """Fastest descent speed at ground contact since last reset, per vehicle, m/s."""
+        self.nav_error_enu_m: np.ndarray | None = None
+        """Error of each vehicle's own position estimate, (N, 3), ENU, m, or None (exact).
+
+        Position hold (13a-15a) then holds the *estimate* x + error on its
+        setpoint, as an autopilot flying on its EKF does; the physics is not
+        touched. Velocities stay exact."""
+        self.wind = None if self.options.wind is None else WindField(n, self.options.wind)
+        """The wind each vehicle feels (None: still air, the paper's model). Setting it to None
+        in flight stills the air; the drag of ``options.wind`` stays."""
+        self._still_air = np.zeros((n, 3))
+        self._gust_every = max(1, round(GUST_STEP_S / self.dt_s))
+        self._steps = 0
 
     @property
     def n(self) -> int:
@@ -91,6 +110,18 @@ class Fleet:
         self.pos_sp_enu_m[rows] = pos
         self.mode[rows] = MODE_HOLD
 
+    def command_descend(self, pos_enu_m, climb_mps, rows=None) -> None:
+        """Hold these horizontal positions (N, 3; z unused) at vertical speed ``climb_mps``."""
+        rows = slice(None) if rows is None else rows
+        pos = np.asarray(pos_enu_m, dtype=float)
+        climb = np.asarray(climb_mps, dtype=float)
+        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(climb))):
+            raise SitlError("descent setpoint must be finite")
+        self.pos_sp_enu_m[rows] = pos
+        self.vel_sp_enu_mps[rows] = 0.0
+        self.vel_sp_enu_mps[rows, 2] = climb
+        self.mode[rows] = MODE_DESCEND
+
     def set_gains(self, gains: StabilizerGains, rows=None) -> None:
         """Use these stabilizer gains for the given vehicles from now on."""
         rows = slice(None) if rows is None else rows
@@ -113,20 +144,34 @@ class Fleet:
         """Advance every vehicle by ``n_steps`` physics steps."""
         if n_steps < 0:
             raise SitlError(f"n_steps must be >= 0, got {n_steps}")
-        k.advance(
-            self.x,
-            self.mode,
-            self.vel_sp_enu_mps,
-            self.pos_sp_enu_m,
-            self.yaw_sp_rad,
-            self._par,
-            self._gains,
-            self.dt_s,
-            int(n_steps),
-            self.forces_n,
-            self.att_sp_rad,
-            self.impact_mps,
-        )
+        pos_sp = self.pos_sp_enu_m
+        if self.nav_error_enu_m is not None:
+            # Holding x + e on x_d is holding x on x_d - e (13a-15a read x only there).
+            pos_sp = np.ascontiguousarray(pos_sp - self.nav_error_enu_m)
+        left = int(n_steps)
+        while left > 0:
+            chunk = left
+            if self.wind is not None:  # the wind changes only on its own grid of steps
+                chunk = min(left, self._gust_every - self._steps % self._gust_every)
+            k.advance(
+                self.x,
+                self.mode,
+                self.vel_sp_enu_mps,
+                pos_sp,
+                self.yaw_sp_rad,
+                self._par,
+                self._gains,
+                self._still_air if self.wind is None else self.wind.velocity_enu_mps,
+                self.dt_s,
+                chunk,
+                self.forces_n,
+                self.att_sp_rad,
+                self.impact_mps,
+            )
+            left -= chunk
+            self._steps += chunk
+            if self.wind is not None and self._steps % self._gust_every == 0:
+                self.wind.advance(self._gust_every * self.dt_s)
         self.t_s += n_steps * self.dt_s
 
     def advance_to(self, t_s: float) -> None:

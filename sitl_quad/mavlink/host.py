@@ -15,6 +15,15 @@ skipping physics steps, and :attr:`SitlHost.real_time_factor` says so.
 
 A vehicle answers whoever talked to it last (as ArduPilot's UDP server does)
 and, with ``out``, also streams to that address (QGC's 14550 convention).
+
+Disturbances, off by default: ``wind`` (steady wind and gusts in the physics,
+:class:`~sitl_quad.params.Wind`) and ``gps`` (each vehicle's position error,
+:class:`~sitl_quad.gps.GpsNoise`, advanced once per logic tick). With GPS
+noise, the vehicle logic, every reported position and the position-hold loop
+all see the noisy position, as an autopilot flying on its EKF does; the
+velocities stay true (GPS Doppler velocity is good to about 0.1 m/s), and the
+land detector senses real ground contact (ArduCopter's uses thrust and
+acceleration, not the GPS).
 """
 
 from __future__ import annotations
@@ -34,9 +43,10 @@ from gcs.mavlink.links import new_parser, parse_datagram
 from gcs.mavlink.signing import Verifier, sign_outgoing
 from sitl_quad import _kernels as k
 from sitl_quad.errors import SitlError
+from sitl_quad.gps import GpsNoise, GpsNoiseParams
 from sitl_quad.mavlink.params import GAIN_PARAMS, ParamError
 from sitl_quad.mavlink.vehicle import SimVehicle, VehicleView
-from sitl_quad.params import Airframe, ModelOptions, StabilizerGains
+from sitl_quad.params import Airframe, ModelOptions, StabilizerGains, Wind
 from sitl_quad.sim import Fleet
 from sitl_quad.state import EULER, POS, RATES
 
@@ -115,6 +125,9 @@ class SitlHost:
         signing_key: bytes | None = None,
         gcs_sysids: tuple[int, ...] | None = (255,),
         params: dict[str, float] | None = None,
+        wind: Wind | None = None,
+        gps: GpsNoiseParams | None = None,
+        seed: int = 0,
     ) -> None:
         spawn = np.atleast_2d(np.asarray(spawn_enu_m, dtype=float))
         n = spawn.shape[0]
@@ -135,11 +148,16 @@ class SitlHost:
         self.fleet = Fleet(
             spawn,
             airframe=self.airframe,
-            options=ModelOptions(ground=True),
+            options=ModelOptions(ground=True, wind=wind),
             gains=self.gains,
             rate_hz=physics_rate_hz,
         )
         self.fleet.command_off()
+        self.gps = GpsNoise(n, gps, seed) if gps is not None and gps.enabled else None
+        """Each vehicle's GPS error (None: exact positions)."""
+        self._nav_m = np.zeros((n, 3)) if self.gps is None else self.gps.offsets_enu_m
+        if self.gps is not None:
+            self.fleet.nav_error_enu_m = self._nav_m
         self.vehicles = [
             SimVehicle(
                 sysid_of(sysid_start, i),
@@ -148,6 +166,7 @@ class SitlHost:
                 gains=self.gains,
                 settle_s=settle_s,
                 mass_kg=self.airframe.mass_kg,
+                gps=None if self.gps is None else self.gps.params,
             )
             for i in range(n)
         ]
@@ -295,20 +314,28 @@ class SitlHost:
         k.world_velocity(self.fleet.x[i : i + 1], out)
         return out
 
+    def _agl_m(self, i: int) -> float | None:
+        """True height above home, for the land detector (None: judge from the position)."""
+        if self.gps is None:
+            return None
+        return float(self.fleet.x[i, POS.start + 2] - self.vehicles[i].spawn_enu_m[2])
+
     def _one_view(self, i: int) -> VehicleView:
         x = self.fleet.x[i]
         return VehicleView(
-            pos_enu_m=x[POS],
+            pos_enu_m=x[POS] if self.gps is None else x[POS] + self._nav_m[i],
+            agl_m=self._agl_m(i),
             vel_enu_mps=self._vel_one(i)[0],
             euler_rad=x[EULER],
             rates_flu_rps=x[RATES],
             thrust_n=float(self.fleet.forces_n[i].sum()),
         )
 
-    def _view(self, i: int, vel: np.ndarray, geo=None) -> VehicleView:
+    def _view(self, i: int, vel: np.ndarray, geo=None, pos=None) -> VehicleView:
         x = self.fleet.x[i]
         return VehicleView(
-            pos_enu_m=x[POS],
+            pos_enu_m=x[POS] if pos is None else pos[i],
+            agl_m=self._agl_m(i),
             vel_enu_mps=vel[i],
             euler_rad=x[EULER],
             rates_flu_rps=x[RATES],
@@ -326,6 +353,10 @@ class SitlHost:
         elif sp.kind == "hold":
             f.mode[i] = 1
             f.pos_sp_enu_m[i] = sp.pos_enu_m
+        elif sp.kind == "descend":
+            f.mode[i] = 3
+            f.pos_sp_enu_m[i] = sp.pos_enu_m
+            f.vel_sp_enu_mps[i] = sp.vel_enu_mps
         else:
             f.mode[i] = 0
             f.vel_sp_enu_mps[i] = sp.vel_enu_mps
@@ -341,10 +372,15 @@ class SitlHost:
         vel = self.fleet.vel_enu_mps
         impacts = self.fleet.impact_mps.copy()
         self.fleet.impact_mps[:] = 0.0
+        pos = None
+        if self.gps is not None:  # a new GPS sample: what the vehicle believes from now on
+            self._nav_m = self.gps.step(self.tick_s)
+            self.fleet.nav_error_enu_m = self._nav_m
+            pos = self.fleet.x[:, POS] + self._nav_m
         # Geodesy once for the whole fleet (pymap3d is iterative and costly per call).
-        geo = enu_to_geodetic(self.fleet.x[:, POS], self.home)
+        geo = enu_to_geodetic(self.fleet.x[:, POS] if pos is None else pos, self.home)
         for i, v in enumerate(self.vehicles):
-            view = self._view(i, vel, geo)
+            view = self._view(i, vel, geo, pos)
             link = self._links[i]
             try:
                 for m in v.update(now, self.tick_s, view, float(impacts[i])):

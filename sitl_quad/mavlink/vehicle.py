@@ -20,6 +20,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from gcs.geo import Home, enu_to_geodetic, geodetic_to_enu
+from sitl_quad.gps import GpsNoiseParams
 from sitl_quad.mavlink import ardupilot as ap
 from sitl_quad.mavlink.params import GAIN_PARAMS, ParamError, ParamTable
 from sitl_quad.params import StabilizerGains
@@ -33,6 +34,17 @@ TAKEOFF_DONE_M = 0.5
 """Take-off is complete within this distance of its altitude, m."""
 BRAKED_MPS = 0.2
 """After a GUIDED velocity timeout the vehicle brakes to below this speed, then holds there."""
+BRAKE_MAX_S = 3.0
+"""...or holds where it is after braking this long (in wind a zero-velocity setpoint settles
+at a drift: a vehicle braking from 6 m/s is below BRAKED_MPS within 2 s in still air)."""
+EKF_POSNE_NOISE_M = 0.5
+"""ArduPilot's EK3_POSNE_M_NSE default: the GPS horizontal noise its EKF assumes, m."""
+EKF_ALT_NOISE_M = 2.0
+"""ArduPilot's EK3_ALT_M_NSE default: the height noise its EKF assumes, m."""
+EKF_GATE_SIGMAS = 5.0
+"""ArduPilot's EK3_POS_I_GATE and EK3_HGT_I_GATE defaults (500: five standard deviations)."""
+EKF_QUIET_RATIO = 0.05
+"""The innovation test ratio reported when nothing disturbs the estimate."""
 
 # Default stream intervals, s. ArduPilot's defaults on a GCS link are a few Hz;
 # these keep 1000 vehicles in one host affordable and are what QGC and MAVProxy show smoothly.
@@ -98,6 +110,9 @@ class VehicleView:
     thrust_n: float
     geodetic: tuple[float, float, float] | None = None
     """Latitude, longitude (deg), altitude (m), when the host computed them for all at once."""
+    agl_m: float | None = None
+    """True height above home, m, for the land detector (which senses ground contact through
+    thrust and acceleration, not the GPS); None: judged from ``pos_enu_m``."""
 
 
 @dataclass
@@ -105,7 +120,8 @@ class Setpoint:
     """What the stabilizer should do for this vehicle."""
 
     kind: str
-    """``off`` (motors at minimum), ``hold`` (position), or ``vel`` (velocity)."""
+    """``off`` (motors at minimum), ``hold`` (position), ``vel`` (velocity), or ``descend``
+    (hold the horizontal position, vertical speed from ``vel_enu_mps``: LAND)."""
     pos_enu_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
     vel_enu_mps: np.ndarray = field(default_factory=lambda: np.zeros(3))
     yaw_rad: float = 0.0
@@ -140,6 +156,7 @@ class SimVehicle:
         gains: StabilizerGains,
         settle_s: float = 3.0,
         mass_kg: float = 0.65,
+        gps: GpsNoiseParams | None = None,
     ) -> None:
         self.sysid = int(sysid)
         self.spawn_enu_m = np.asarray(spawn_enu_m, dtype=float).copy()
@@ -163,7 +180,9 @@ class SimVehicle:
         self._yaw_rad: float | None = None
         self._yaw_rate_rps = 0.0
         self._rtl_phase = ""
+        self._brake_s = 0.0
         self._mass_kg = mass_kg
+        self._gps = gps if gps is not None and gps.enabled else None
         self._mask = 0
         self._frame = mav.MAV_FRAME_LOCAL_NED
         self.gains_changed = False
@@ -199,6 +218,8 @@ class SimVehicle:
         if mode == ap.RTL:
             self._rtl_phase = "climb"
             self._hold_enu_m = view.pos_enu_m.copy()
+        if mode == ap.LAND:
+            self._hold_enu_m = view.pos_enu_m.copy()  # LAND holds this spot on the way down
         self.mode = mode
         return True, ""
 
@@ -518,9 +539,11 @@ class SimVehicle:
     def update(self, now_s: float, dt_s: float, view: VehicleView, impact_mps: float) -> list:
         """Advance the mode logic; returns any STATUSTEXT to send."""
         out = []
-        on_ground = (
-            view.pos_enu_m[2] <= self.spawn_enu_m[2] + 0.05 and abs(view.vel_enu_mps[2]) < 0.2
-        )
+        if view.agl_m is None:
+            low = view.pos_enu_m[2] <= self.spawn_enu_m[2] + 0.05
+        else:
+            low = view.agl_m <= 0.05
+        on_ground = low and abs(view.vel_enu_mps[2]) < 0.2
         if impact_mps > HARD_LANDING_MPS:
             self.crashed = True  # CRITICAL until the next arming, as a failsafe state
             out.append(
@@ -536,8 +559,11 @@ class SimVehicle:
         if self.mode == ap.GUIDED and self._target == "vel":
             if now_s - self._last_setpoint_s > self.params["GUID_TIMEOUT"]:
                 self._target = "brake"  # stop where it is, then hover there, still GUIDED
+                self._brake_s = now_s
                 self._yaw_rate_rps = 0.0
-        if self._target == "brake" and np.linalg.norm(view.vel_enu_mps) < BRAKED_MPS:
+        if self._target == "brake" and (
+            np.linalg.norm(view.vel_enu_mps) < BRAKED_MPS or now_s - self._brake_s > BRAKE_MAX_S
+        ):
             self._hold_enu_m = view.pos_enu_m.copy()
             self._target = "hold"
         if (
@@ -614,7 +640,9 @@ class SimVehicle:
         landing = self.mode == ap.LAND or (self.mode == ap.RTL and self._rtl_phase == "land")
         if landing:
             v = np.array([0.0, 0.0, -self.params["LAND_SPEED"] / 100.0])
-            return Setpoint("vel", vel_enu_mps=v, yaw_rad=yaw)
+            return Setpoint(
+                "descend", pos_enu_m=self._hold_enu_m.copy(), vel_enu_mps=v, yaw_rad=yaw
+            )
         if self.mode == ap.GUIDED and self._target == "vel":
             return Setpoint("vel", vel_enu_mps=self._vel_enu_mps.copy(), yaw_rad=yaw)
         if self._target == "brake":
@@ -714,21 +742,31 @@ class SimVehicle:
             )
         if msg_id == mav.MAVLINK_MSG_ID_GPS_RAW_INT:
             speed = float(np.linalg.norm(view.vel_enu_mps[:2]))
+            eph, epv, h_acc, v_acc = 80, 120, 0, 0
+            if self._gps is not None:
+                eph, epv, h_acc, v_acc = gps_accuracy(self._gps)
             return mav.MAVLink_gps_raw_int_message(
                 int(now_s * 1e6),
                 3 if ready else 1,
                 round(float(lat) * 1e7),
                 round(float(lon) * 1e7),
                 round(float(alt) * 1000),
-                80 if ready else 9999,
-                120 if ready else 9999,
+                eph if ready else 9999,
+                epv if ready else 9999,
                 int(speed * 100),
                 heading_cdeg,
                 12 if ready else 3,
+                h_acc=h_acc,
+                v_acc=v_acc,
             )
         if msg_id == mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT:
             flags = ap.EKF_READY if ready else ap.EKF_SETTLING
-            return mav.MAVLink_ekf_status_report_message(flags, 0.05, 0.05, 0.05, 0.05, 0.0)
+            horiz, vert = EKF_QUIET_RATIO, EKF_QUIET_RATIO
+            if self._gps is not None:
+                horiz, vert = ekf_test_ratios(self._gps)
+            return mav.MAVLink_ekf_status_report_message(
+                flags, EKF_QUIET_RATIO, horiz, vert, EKF_QUIET_RATIO, 0.0
+            )
         if msg_id == mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
             landed = mav.MAV_LANDED_STATE_IN_AIR if self.in_air else mav.MAV_LANDED_STATE_ON_GROUND
             if self.in_air and (
@@ -792,6 +830,40 @@ class SimVehicle:
         if msg_id == mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             return self._autopilot_version()
         return None
+
+
+def gps_accuracy(gps: GpsNoiseParams) -> tuple[int, int, int, int]:
+    """GPS_RAW_INT's eph, epv (cm) and h_acc, v_acc (mm) for the configured GPS error.
+
+    h_acc and v_acc are the 1-sigma error per axis, sqrt(sigma^2 + walk^2), in
+    mm, as MAVLink defines them. eph and epv are DOPs x 100 in MAVLink; like
+    ArduPilot's drivers that fill them from the receiver's accuracy, they are
+    here the same 1-sigma error in cm (a DOP for a range error of 1 m), so a
+    ground station showing "HDOP" shows the configured noise.
+    """
+
+    def cm(m: float) -> int:
+        return min(max(round(m * 100), 1), 65534)
+
+    def mm(m: float) -> int:
+        return min(max(round(m * 1000), 1), 0xFFFFFFFE)
+
+    return cm(gps.h_acc_m), cm(gps.v_acc_m), mm(gps.h_acc_m), mm(gps.v_acc_m)
+
+
+def ekf_test_ratios(gps: GpsNoiseParams) -> tuple[float, float]:
+    """EKF_STATUS_REPORT's pos_horiz_variance and pos_vert_variance for the configured noise.
+
+    ArduPilot reports there the square root of its innovation test ratio,
+    |innovation| / (gate x expected innovation); with its default noise
+    assumptions (EK3_POSNE_M_NSE 0.5 m, EK3_ALT_M_NSE 2 m, gates of 5 sigma)
+    a white GPS noise sigma gives about sigma / 2.5 horizontally and sigma / 10
+    vertically (ground stations warn at 0.5 and fail at 0.8-1). The slow bias
+    does not show: the EKF follows it, which is why it is dangerous.
+    """
+    horiz = gps.sigma_h_m / (EKF_GATE_SIGMAS * EKF_POSNE_NOISE_M)
+    vert = gps.sigma_v_m / (EKF_GATE_SIGMAS * EKF_ALT_NOISE_M)
+    return max(EKF_QUIET_RATIO, horiz), max(EKF_QUIET_RATIO, vert)
 
 
 def _rotate_heading(ned: np.ndarray, psi_enu_rad: float) -> np.ndarray:
