@@ -38,7 +38,7 @@ class PotentialParams:
     """Repulsion gain, 1/s; must exceed ``a`` or no equilibrium distance exists (eq. 6)."""
     c: float = 25.0
     """Repulsion region, m^2: repulsion fades over a distance of about sqrt(c)."""
-    law: PotentialLaw = "paper"
+    law: PotentialLaw = "lattice"
     """Which pair law steers the agents: ``paper`` is eq. 4-5 exactly (the paper's cases
     say so in their files); ``lattice`` (the default for new missions) is the large-swarm
     law of :mod:`swarm_core.lattice`: a pair force with a finite range that forms a regular
@@ -266,13 +266,18 @@ class SafetyParams:
     """Time constant of the first-order lag with which the filter assumes a vehicle tracks
     its velocity command, s, measured on the vehicle: our stabilizer settles a velocity
     step to 5% in ~1.35 s (tau ~ 0.45 s)."""
-    rate_per_s: float = 4.0
+    rate_per_s: float = 2.0
     """Barrier rate gamma, 1/s: a pair may close its lead-point gap by at most this fraction
     per second (times the control period, capped at 1 per period). Larger reacts later."""
     accel_max_mps2: float = 5.0
     """Largest acceleration the filter assumes of any vehicle, m/s^2 (m/s per s): a
     neighbour's state that is ``age`` seconds old is inflated by its speed times age plus
     accel * age^2 / 2 (a quadrotor tilted 0.5 rad: g tan 0.5 = 5.4 m/s^2 horizontally)."""
+    brake_mps2: float = 3.0
+    """Deceleration the filter counts on from each vehicle along the line to a neighbour or
+    an obstacle, m/s^2: kept below what the vehicle can do (our SITL tilts to 5.4 m/s^2)
+    because the law's other commands share its acceleration; set it to the autopilot's
+    limit where that is lower (ArduCopter's WPNAV_ACCEL defaults to 2.5 m/s^2)."""
     max_speed_mps: float = 15.0
     """Largest command the filter may return, m/s (the vehicles' own speed limit)."""
 
@@ -285,6 +290,7 @@ class SafetyParams:
             "tracking_tau_s",
             "rate_per_s",
             "accel_max_mps2",
+            "brake_mps2",
             "max_speed_mps",
         ):
             object.__setattr__(self, name, v.positive(own, name, getattr(self, name)))

@@ -45,14 +45,18 @@ a age^2 / 2 and its velocity within a age, so the limit D grows by
 a age^2 / 2 + tau a age, plus the position uncertainty each vehicle reports
 (one sigma, its GPS eph).
 
-Where the halves meet. Each agent of a pair meets the other half way from
-the pair's mean velocity along n, which both compute alike, so a pair that
-flies together at any speed is never slowed (splitting at zero velocity, as
-the certificates do, would brake every pair cruising in line closer than
-2 speed / rate). The price: a jammed agent's rows can conflict (they always
-admit u = 0 when split at zero). It then takes the command that violates them
-least (DAQP's soft constraints) and the result says so (``infeasible``); in
-every closed-loop test and benchmark run the distance still held.
+Where the halves meet. The certificates split each pair's row at zero
+velocity, so that u = 0 meets every row of every agent (the filter's problem
+is then never empty), but that brakes every pair cruising in line closer than
+2 speed / rate. Here a pair whose present velocities meet its row splits at
+its mean velocity along n, so that keeping those velocities meets both
+halves and a pair flying together is left alone; any other pair splits at
+that mean clipped to +-beta / 2, so that u = 0 meets both halves. Both agents
+compute the same split (it is antisymmetric in n), so the halves add up.
+Should an agent's rows conflict all the same (pairs of both kinds, a gap
+already negative, a neighbour that does not cooperate), it takes the command
+that violates them least (DAQP's soft constraints) and says so
+(``infeasible``).
 
 Solving. Most agents have no binding constraint and are returned at once.
 An agent with one binding constraint that the projection onto it satisfies
@@ -107,17 +111,17 @@ class _Rows:
     b: np.ndarray  # (R, K) m/s
     gap: np.ndarray  # (R, K) lead-point gap above the limit, m
     mask: np.ndarray  # (R, K) bool
+    hard: bool = False  # position rows: the last to give way when rows conflict
 
 
 def _rate(params: SafetyParams, dt_s: float) -> float:
-    """lam / T: the barrier's allowed decay per second.
+    """lam / T: the barrier's allowed decay per second, capped at one period's worth.
 
-    Capped at 1 / (T + tau): faster, a vehicle that tracks quicker than tau (a point
-    mass at the extreme) would leave the lead-point row's safe set in one period
-    (its gap next period is d + U (T + tau), which the zero-lag row alone allows to
-    fall below the limit when rate (T + tau) > 1).
+    A vehicle that tracks faster than tau (a point mass at the extreme) can leave the
+    lead-point row's safe set when rate (T + tau) > 1; the position row, exact for it,
+    then holds the distance, and the lead rows give way first (:func:`_qp`).
     """
-    return min(params.rate_per_s, 1.0 / (dt_s + params.tracking_tau_s))
+    return min(params.rate_per_s, 1.0 / dt_s)
 
 
 def _pair_rows(
@@ -135,7 +139,6 @@ def _pair_rows(
         (dist > 0.0)[..., None], diff / np.where(dist > 0.0, dist, 1.0)[..., None], [0, 0, 1.0]
     )
     rel_vel = own_vel[:, None, :] - vel_j
-    lead = np.einsum("rkj,rkj->rk", n, rel_vel) * tau
     rate = _rate(params, dt_s)
     # Where the neighbour truly is: within err_m of the estimate (an old state, GPS).
     err_m = 0.5 * acc * age * age + own_sigma[:, None] + others_sigma
@@ -149,17 +152,25 @@ def _pair_rows(
         tau * (rel_speed + acc * age) + 2.0 * np.sqrt(3.0) * params.max_speed_mps / rate
     )
     limit = params.min_separation_m + err_m + tau * acc * age + skew_m
-    gap = dist + lead - limit
+    closing = -np.einsum("rkj,rkj->rk", n, rel_vel)
+    # Two agents braking: twice the deceleration each is counted on for.
+    reserve, beta_of = _braking(closing, tau, 2.0 * params.brake_mps2)
+    gap = dist - limit - reserve
+    beta = beta_of(_decay(gap, rate, dt_s))  # the pair's row: n . (u_i - u_j) >= beta
     own_share = np.where(reciprocal, 0.5, 1.0)
-    # Where the pair's commands must split: a neighbour that runs the filter too meets
-    # the agent half way from the pair's mean velocity along n (both compute the same
-    # mean, to the velocity error of an old state, a * age, which each covers for its
-    # own view), so a pair that flies together is never slowed; one that does not run
-    # it holds its velocity (to within a * age) and the agent takes the whole row.
+    # Where the pair's commands split (see the module docstring): at the pair's mean
+    # velocity along n, clipped so that zero velocity meets the row whenever the gap is
+    # non-negative. Both agents compute it alike (antisymmetric in n), to the velocity
+    # error of an old state, a * age, which each covers for its own view. A neighbour
+    # that does not run the filter holds its velocity (to within a * age): the whole row.
     n_vi = np.einsum("rj,rkj->rk", own_vel, n)
     n_vj = np.einsum("rkj,rkj->rk", n, vel_j)
-    split = np.where(reciprocal, 0.5 * (n_vi + n_vj) + 0.5 * acc * age, n_vj + acc * age)
-    b = -rate * gap * own_share + split
+    half = np.maximum(-0.5 * beta, 0.0)
+    mean = 0.5 * (n_vi + n_vj)
+    keep = (n_vi - n_vj) >= beta  # their velocities meet the row: split at the mean
+    mean = np.where(keep, mean, np.clip(mean, -half, half))
+    split = np.where(reciprocal, mean + 0.5 * acc * age, n_vj + acc * age)
+    b = beta * own_share + split
     return _Rows(a=n, b=np.where(mask, b, -np.inf), gap=np.where(mask, gap, np.inf), mask=mask)
 
 
@@ -169,13 +180,59 @@ def _obstacle_rows(own_pos, own_vel, own_sigma, obstacles, params, dt_s, tau) ->
         empty = np.zeros((r, 0))
         return _Rows(a=np.zeros((r, 0, 3)), b=empty, gap=empty, mask=empty.astype(bool))
     dist, away = surface_geometry(own_pos, obstacles)
-    lead = np.einsum("rmj,rj->rm", away, own_vel) * tau
-    gap = dist + lead - params.obstacle_margin_m - own_sigma[:, None]
-    b = -_rate(params, dt_s) * gap
+    closing = -np.einsum("rmj,rj->rm", away, own_vel)
+    reserve, beta_of = _braking(closing, tau, params.brake_mps2)  # the agent alone brakes
+    gap = dist - params.obstacle_margin_m - own_sigma[:, None] - reserve
+    b = beta_of(_decay(gap, _rate(params, dt_s), dt_s))
     return _Rows(a=away, b=b, gap=gap, mask=np.ones(dist.shape, dtype=bool))
 
 
-def _solve(nominal: np.ndarray, rows: _Rows, vmax: float):
+FAR_M = 2.0
+"""Gap above its limit at which the barrier's allowed decay is twice ``rate`` times the gap, m.
+
+The decay alpha(h) = rate h (1 + h / FAR_M) is the class-K function of the barrier: near
+the limit it is the linear rate that the vehicles can follow, while pairs and obstacles
+many metres clear of their limit are left alone (a linear decay would start braking
+them early, and would change the paper's Case V-b, where the law turns agents sharply
+10 m from one another)."""
+
+
+def _decay(gap_m: np.ndarray, rate: float, dt_s: float) -> np.ndarray:
+    """alpha(h), m/s: at most h / T, one period's worth (the lead row's exactness)."""
+    g = np.asarray(gap_m, dtype=float)
+    pos = np.maximum(g, 0.0)
+    return np.where(g > 0.0, np.minimum(rate * g * (1.0 + pos / FAR_M), g / dt_s), rate * g)
+
+
+def _braking(closing_mps: np.ndarray, tau: float, decel_mps2: float):
+    """The braking reserve B(c) of a closing speed, and the row's bound beta(gap, rate).
+
+    B(c) = tau c for c <= 0 (the lead point: a separating pair's lag carries it further
+    apart) and tau c + c^2 / (2 decel) for c > 0: the lag's coast plus braking at
+    ``decel``. With h = d - limit - B(c), asking dh/dt >= -alpha(h) of a vehicle that
+    tracks its command with the lag tau gives, on the commands' difference along n,
+
+        n . (u_i - u_j) >= beta = tau (c - alpha(h)) / B'(c) - c
+
+    (the centripetal part of the distance's curvature, which only helps, is left out).
+    For c <= 0 that is -alpha(h): the lead-point row, exact over a held period. With
+    tau = 0 (the position row) B = 0 and beta = -alpha(h). beta <= 0 whenever h >= 0.
+    The returned ``beta`` takes alpha(h) (:func:`_decay`).
+    """
+    c = np.asarray(closing_mps, dtype=float)
+    if tau == 0.0:
+        return np.zeros_like(c), lambda decay: -decay
+    pos = np.maximum(c, 0.0)
+    reserve = tau * c + pos * pos / (2.0 * decel_mps2)
+    slope = tau + pos / decel_mps2
+
+    def beta(decay):
+        return tau * (c - decay) / slope - c
+
+    return reserve, beta
+
+
+def _solve(nominal: np.ndarray, rows: _Rows, vmax: float, hard: np.ndarray):
     """The least-squares command under the rows, per agent; see the module docstring."""
     a, b, mask = rows.a, rows.b, rows.mask
     r = nominal.shape[0]
@@ -196,12 +253,18 @@ def _solve(nominal: np.ndarray, rows: _Rows, vmax: float):
     ) & np.all(np.abs(cand) <= vmax, axis=1)
     out[todo[ok]] = cand[ok]
     for i in todo[~ok]:
-        out[i], infeasible[i] = _qp(nominal[i], a[i][mask[i]], b[i][mask[i]], vmax)
+        m = mask[i]
+        out[i], infeasible[i] = _qp(nominal[i], a[i][m], b[i][m], vmax, hard[i][m])
     return out, binding, infeasible
 
 
-def _qp(nominal: np.ndarray, a: np.ndarray, b: np.ndarray, vmax: float):
-    """min |u - nominal|^2 s.t. a u >= b, |u_k| <= vmax; soft rows when that is empty."""
+def _qp(nominal: np.ndarray, a: np.ndarray, b: np.ndarray, vmax: float, hard: np.ndarray):
+    """min |u - nominal|^2 s.t. a u >= b, |u_k| <= vmax.
+
+    When the rows conflict, the lead-point rows give way first (a negative lead gap says
+    the vehicle did not track as modelled; the position rows still hold the distance),
+    then, if even the position rows conflict, every row (DAQP's soft constraints).
+    """
     h = np.eye(3)
     f = -np.asarray(nominal, dtype=float)
     k = a.shape[0]
@@ -211,12 +274,13 @@ def _qp(nominal: np.ndarray, a: np.ndarray, b: np.ndarray, vmax: float):
     x, _, flag, _ = daqp.solve(h, f, a, upper, lower)
     if flag in _DAQP_OPTIMAL and np.all(a @ x >= b - 1e-6):
         return np.asarray(x), False
-    sense = np.concatenate([np.zeros(3), np.full(k, 8)]).astype(np.int32)
-    x, _, flag, _ = daqp.solve(h, f, a, upper, lower, sense)
-    if flag not in _DAQP_OPTIMAL:
-        # Nothing better is known: brake (zero velocity is inside the box).
-        return np.zeros(3), True
-    return np.asarray(x), True
+    for soft in (~hard, np.ones(k, dtype=bool)):
+        sense = np.concatenate([np.zeros(3), np.where(soft, 8, 0)]).astype(np.int32)
+        x, _, flag, _ = daqp.solve(h, f, a, upper, lower, sense)
+        if flag in _DAQP_OPTIMAL and np.all((a @ x >= b - 1e-6) | soft):
+            return np.asarray(x), True
+    # Nothing better is known: brake (zero velocity is inside the box).
+    return np.zeros(3), True
 
 
 def _result(nominal, filtered, binding, infeasible, gaps) -> SafetyResult:
@@ -308,8 +372,9 @@ def filter_agents(
     if not params.enabled:
         z = np.zeros(r)
         return SafetyResult(nominal.copy(), z.astype(bool), z, z.astype(int), z.astype(bool), z)
-    parts = []
+    parts, taus = [], []
     for tau in (params.tracking_tau_s, 0.0):
+        taus += [tau, tau]
         pair = _pair_rows(
             own, vel, own_sig, o_pos, o_vel, o_age, o_sig, mask, recip, params, dt_s, tau
         )
@@ -320,7 +385,9 @@ def filter_agents(
             for name in ("a", "b", "gap", "mask")
         }
     )
-    filtered, binding, infeasible = _solve(nominal, rows, params.max_speed_mps)
+    pairs = zip(parts, taus, strict=True)
+    hard = np.concatenate([np.full(p.b.shape, tau == 0.0) for p, tau in pairs], axis=1)
+    filtered, binding, infeasible = _solve(nominal, rows, params.max_speed_mps, hard)
     return _result(nominal, filtered, binding, infeasible, rows.gap)
 
 

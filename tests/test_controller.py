@@ -14,6 +14,7 @@ from swarm_core import (
     ObstacleParams,
     ObstacleSet,
     ParameterError,
+    PotentialParams,
     SaturationParams,
     SensingParams,
     Sphere,
@@ -24,6 +25,8 @@ from swarm_core import (
     swarm_command,
 )
 from swarm_core.gains import swarm_gain
+
+PAPER = PotentialParams(law="paper")  # these tests check the paper's own law
 
 OBSTACLES = ObstacleSet(
     (
@@ -52,7 +55,11 @@ saturation = st.sampled_from(
 @given(positions(1, 10), sensing, gains, saturation, st.booleans())
 def test_decentralised_equals_batched(pos, sens, gain, sat, normal):
     params = SwarmParams(
-        sensing=sens, gains=gain, saturation=sat, obstacle=ObstacleParams(normal_enabled=normal)
+        potential=PAPER,
+        sensing=sens,
+        gains=gain,
+        saturation=sat,
+        obstacle=ObstacleParams(normal_enabled=normal),
     )
     goal = Goal([150.0, -30.0, 50.0])
     batched = swarm_command(SwarmState.from_positions(pos), goal, params, OBSTACLES)
@@ -70,7 +77,11 @@ def test_decentralised_equals_batched(pos, sens, gain, sat, normal):
 def test_many_agents_batched_equal_each_agent_alone(pos, sens, gain, sat, normal, seed):
     """agents_command over random received sets (NaN where not received) = agent_command."""
     params = SwarmParams(
-        sensing=sens, gains=gain, saturation=sat, obstacle=ObstacleParams(normal_enabled=normal)
+        potential=PAPER,
+        sensing=sens,
+        gains=gain,
+        saturation=sat,
+        obstacle=ObstacleParams(normal_enabled=normal),
     )
     goal = Goal([150.0, -30.0, 50.0])
     rng = np.random.default_rng(seed)
@@ -92,18 +103,27 @@ def test_many_agents_batched_equal_each_agent_alone(pos, sens, gain, sat, normal
 def test_agents_command_checks_its_inputs():
     own = np.zeros((2, 3))
     with pytest.raises(ParameterError, match="others_pos_enu_m"):
-        agents_command(own, np.zeros((3, 1, 3)), np.ones((3, 1)), Goal(), SwarmParams())
+        agents_command(
+            own, np.zeros((3, 1, 3)), np.ones((3, 1)), Goal(), SwarmParams(potential=PAPER)
+        )
     with pytest.raises(ParameterError, match="received"):
-        agents_command(own, np.zeros((2, 1, 3)), np.ones((2, 2)), Goal(), SwarmParams())
+        agents_command(
+            own, np.zeros((2, 1, 3)), np.ones((2, 2)), Goal(), SwarmParams(potential=PAPER)
+        )
     with pytest.raises(ParameterError, match="finite"):
-        agents_command(own, np.full((2, 1, 3), np.nan), np.ones((2, 1)), Goal(), SwarmParams())
-    none = agents_command(own, np.zeros((2, 0, 3)), np.zeros((2, 0)), Goal(), SwarmParams())
+        agents_command(
+            own, np.full((2, 1, 3), np.nan), np.ones((2, 1)), Goal(), SwarmParams(potential=PAPER)
+        )
+    none = agents_command(
+        own, np.zeros((2, 0, 3)), np.zeros((2, 0)), Goal(), SwarmParams(potential=PAPER)
+    )
     assert none.n_neighbours.tolist() == [0, 0]
 
 
 def test_command_is_the_sum_of_its_parts():
     pos = np.array([[0.0, 0, 10], [30.0, 5, 12], [10.0, -20, 8]])
     params = SwarmParams(
+        potential=PAPER,
         obstacle=ObstacleParams(normal_enabled=True),
         saturation=SaturationParams(total_max_mps=None),
     )
@@ -115,7 +135,7 @@ def test_command_is_the_sum_of_its_parts():
 
 def test_total_limit_applies_to_the_sum():
     pos = np.array([[0.0, 0, 0], [100.0, 0, 0]])
-    params = SwarmParams(saturation=SaturationParams("norm", total_max_mps=2.0))
+    params = SwarmParams(potential=PAPER, saturation=SaturationParams("norm", total_max_mps=2.0))
     c = swarm_command(SwarmState.from_positions(pos), Goal([1000.0, 0, 0]), params)
     assert np.all(np.linalg.norm(c.vel_cmd_enu_mps, axis=1) <= 2.0 + 1e-12)
 
@@ -123,6 +143,7 @@ def test_total_limit_applies_to_the_sum():
 def test_outer_loop_uses_centre_horizontally_and_own_altitude_vertically():
     pos = np.array([[-5.0, 0.0, 0.0], [5.0, 0.0, 20.0]])
     params = SwarmParams(
+        potential=PAPER,
         gains=GainParams(k_x_max=0.5, k_y_max=0.5, k_z=0.25, variable=False, k_pot_fixed=1.0),
         saturation=SaturationParams("per_axis", outer_max_mps=1000.0),
     )
@@ -137,7 +158,9 @@ def test_outer_loop_uses_centre_horizontally_and_own_altitude_vertically():
 
 def test_goal_velocity_is_fed_forward():
     params = SwarmParams(
-        gains=GainParams(k_x_max=0.0, k_y_max=0.0, k_z=0.0), saturation=SaturationParams("per_axis")
+        potential=PAPER,
+        gains=GainParams(k_x_max=0.0, k_y_max=0.0, k_z=0.0),
+        saturation=SaturationParams("per_axis"),
     )
     goal = Goal([0.0, 0.0, 0.0], velocity_enu_mps=[1.0, -2.0, 0.5])
     c = swarm_command(SwarmState.from_positions([[3.0, 4.0, 5.0]]), goal, params)
@@ -151,14 +174,16 @@ def test_variable_gain_range_and_position_gains():
     assert k[1] == pytest.approx(3 * np.tanh(np.e / 3))
     assert k[2] == pytest.approx(3.0)
     pos = np.array([[0.0, 0, 0], [40.0, 0, 0]])
-    c = swarm_command(SwarmState.from_positions(pos), Goal([100.0, 0, 0]), SwarmParams(gains=g))
+    c = swarm_command(
+        SwarmState.from_positions(pos), Goal([100.0, 0, 0]), SwarmParams(potential=PAPER, gains=g)
+    )
     delta_av = 40.0
     assert c.delta_av_m == pytest.approx([delta_av, delta_av])
     assert c.k_pot[0] == pytest.approx(3 * np.tanh(np.exp(abs(9.3629 - 40.0) / 10) / 3), rel=1e-4)
 
 
 def test_lone_agent_flies_at_full_position_gain():
-    params = SwarmParams(sensing=SensingParams(comm_range_m=40.0))
+    params = SwarmParams(potential=PAPER, sensing=SensingParams(comm_range_m=40.0))
     pos = np.array([[0.0, 0, 0], [10.0, 0, 0], [200.0, 0, 0]])
     c = swarm_command(SwarmState.from_positions(pos), Goal([150.0, 0, 0]), params)
     assert c.n_neighbours.tolist() == [1, 1, 0]
@@ -170,7 +195,7 @@ def test_lone_agent_flies_at_full_position_gain():
 def test_invalid_rows_are_neither_heard_nor_commanded():
     pos = np.array([[0.0, 0, 0], [15.0, 0, 0], [0.0, 15.0, 0]])
     valid = np.array([True, False, True])
-    params = SwarmParams()
+    params = SwarmParams(potential=PAPER)
     goal = Goal([50.0, 0, 0])
     full = swarm_command(SwarmState.from_positions(pos, valid=valid), goal, params)
     only = swarm_command(SwarmState.from_positions(pos[valid]), goal, params)
@@ -186,7 +211,7 @@ def test_state_rejects_bad_arrays():
     with pytest.raises(ParameterError, match="ids"):
         SwarmState.from_positions(np.zeros((2, 3)), ids=[4, 4])
     with pytest.raises(ParameterError, match="own_pos_enu_m"):
-        agent_command([0.0, 0.0], np.zeros((0, 3)), Goal(), SwarmParams())
+        agent_command([0.0, 0.0], np.zeros((0, 3)), Goal(), SwarmParams(potential=PAPER))
 
 
 def test_state_arrays_are_read_only_copies():
@@ -203,7 +228,9 @@ def test_position_gains_divide_by_the_swarm_gain():
     pos = np.array([[0.0, 0.0, 0.0], [30.0, 0.0, 0.0]])  # far from delta: k_pot well above 1
     gains = GainParams(k_x_max=0.2, k_y_max=0.05, k_z=0.0)
     params = SwarmParams(
-        gains=gains, saturation=SaturationParams("per_axis", outer_max_mps=1e6, total_max_mps=None)
+        potential=PAPER,
+        gains=gains,
+        saturation=SaturationParams("per_axis", outer_max_mps=1e6, total_max_mps=None),
     )
     goal = Goal([115.0, -40.0, 0.0])
     c = swarm_command(SwarmState.from_positions(pos), goal, params)
@@ -221,29 +248,35 @@ def test_empty_and_all_invalid_swarms_give_empty_or_zero_commands():
 
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        empty = swarm_command(SwarmState.from_positions(np.zeros((0, 3))), Goal(), SwarmParams())
+        empty = swarm_command(
+            SwarmState.from_positions(np.zeros((0, 3))), Goal(), SwarmParams(potential=PAPER)
+        )
         assert empty.vel_cmd_enu_mps.shape == (0, 3)
         none_valid = SwarmState.from_positions(np.ones((2, 3)), valid=np.zeros(2, dtype=bool))
-        c = swarm_command(none_valid, Goal(), SwarmParams())
+        c = swarm_command(none_valid, Goal(), SwarmParams(potential=PAPER))
         assert np.all(c.vel_cmd_enu_mps == 0.0)
 
 
 def test_agent_command_checks_its_inputs():
     with pytest.raises(ParameterError, match="others_pos_enu_m"):
-        agent_command([0.0, 0.0, 0.0], np.zeros((3, 2)), Goal(), SwarmParams())
+        agent_command([0.0, 0.0, 0.0], np.zeros((3, 2)), Goal(), SwarmParams(potential=PAPER))
     with pytest.raises(ParameterError, match="others_pos_enu_m"):
-        agent_command([0.0, 0.0, 0.0], np.zeros(6), Goal(), SwarmParams())
+        agent_command([0.0, 0.0, 0.0], np.zeros(6), Goal(), SwarmParams(potential=PAPER))
     with pytest.raises(ParameterError, match="goal"):
-        agent_command([0.0, 0.0, 0.0], np.zeros((0, 3)), [1.0, 2.0, 3.0], SwarmParams())
+        agent_command(
+            [0.0, 0.0, 0.0], np.zeros((0, 3)), [1.0, 2.0, 3.0], SwarmParams(potential=PAPER)
+        )
     with pytest.raises(ParameterError, match="params"):
         swarm_command(SwarmState.from_positions(np.zeros((1, 3))), Goal(), None)
-    alone = agent_command([1.0, 2.0, 3.0], [], Goal([1.0, 2.0, 3.0]), SwarmParams())
+    alone = agent_command([1.0, 2.0, 3.0], [], Goal([1.0, 2.0, 3.0]), SwarmParams(potential=PAPER))
     assert np.all(alone.vel_cmd_enu_mps == 0.0)
 
 
 def test_default_total_limit_bounds_a_spread_out_swarm():
     pos = np.random.default_rng(5).uniform(-200.0, 200.0, (100, 3))
-    c = swarm_command(SwarmState.from_positions(pos), Goal([1e4, 0.0, 0.0]), SwarmParams())
+    c = swarm_command(
+        SwarmState.from_positions(pos), Goal([1e4, 0.0, 0.0]), SwarmParams(potential=PAPER)
+    )
     raw = c.outer_enu_mps + c.k_pot[:, None] * c.r_pot_enu_mps
     assert np.linalg.norm(raw, axis=1).max() > 100.0  # what the laws alone would ask for
     assert np.linalg.norm(c.vel_cmd_enu_mps, axis=1).max() <= 15.0 + 1e-9

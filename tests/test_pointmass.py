@@ -12,12 +12,15 @@ from swarm_core import (
     Goal,
     ObstacleParams,
     ObstacleSet,
+    PotentialParams,
     SaturationParams,
     Sphere,
     SwarmParams,
     SwarmState,
 )
 from swarm_core.obstacles import surface_geometry
+
+PAPER = PotentialParams(law="paper")  # these tests check the paper's own law
 
 
 def _pair_distances(pos):
@@ -45,7 +48,7 @@ def test_case1_forms_equilateral_triangle_at_delta_and_centre_stays():
 def test_aggregation_from_random_starts(seed):
     rng = np.random.default_rng(seed)
     pos = rng.uniform(-20.0, 20.0, (3, 3))
-    params = SwarmParams(gains=GainParams(k_x_max=0.0, k_y_max=0.0, k_z=0.0))
+    params = SwarmParams(potential=PAPER, gains=GainParams(k_x_max=0.0, k_y_max=0.0, k_z=0.0))
     run = simulate_point_mass(
         SwarmState.from_positions(pos), Goal(), params, duration_s=120.0, dt_s=0.05
     )
@@ -61,7 +64,9 @@ STRONG = ObstacleParams(b_obs=2.0, c_obs=100.0)
 
 
 def _fly(start, obstacle_params, duration_s=80.0):
-    params = SwarmParams(obstacle=obstacle_params, saturation=SaturationParams("norm"))
+    params = SwarmParams(
+        potential=PAPER, obstacle=obstacle_params, saturation=SaturationParams("norm")
+    )
     assert obstacle_params.peak_speed_mps > params.saturation.outer_max_mps
     state = SwarmState.from_positions(np.array([start], dtype=float))
     return simulate_point_mass(

@@ -6,16 +6,26 @@ from hypothesis import given
 from hypothesis import strategies as st
 from strategies import positions
 
-from swarm_core import GainParams, Goal, SensingParams, SwarmParams, SwarmState, swarm_command
+from swarm_core import (
+    GainParams,
+    Goal,
+    PotentialParams,
+    SensingParams,
+    SwarmParams,
+    SwarmState,
+    swarm_command,
+)
 from swarm_core.metrics import pair_potential_matrix
 from swarm_core.neighbours import neighbour_edges
 from swarm_core.potential import dense_command, edge_command, pair_potential
+
+PAPER = PotentialParams(law="paper")  # these tests check the paper's own law
 
 PURE = GainParams(k_x_max=0.0, k_y_max=0.0, k_z=0.0)  # no goal pull: r_pot only
 
 
 def _r_pot(pos, sensing=None):
-    params = SwarmParams(gains=PURE, sensing=sensing or SensingParams())
+    params = SwarmParams(potential=PAPER, gains=PURE, sensing=sensing or SensingParams())
     return swarm_command(SwarmState.from_positions(pos), Goal(), params).r_pot_enu_mps
 
 
@@ -35,7 +45,7 @@ def test_commands_sum_to_zero_with_range(pos, range_m):
 
 @given(st.floats(0.0, 2 * np.pi), st.floats(-1.5, 1.5), st.floats(-100, 100), st.floats(-100, 100))
 def test_pair_at_delta_gets_zero_command(azimuth, elevation, x0, y0):
-    delta = SwarmParams().potential.delta_m
+    delta = SwarmParams(potential=PAPER).potential.delta_m
     u = np.array(
         [
             np.cos(elevation) * np.cos(azimuth),
@@ -49,7 +59,7 @@ def test_pair_at_delta_gets_zero_command(azimuth, elevation, x0, y0):
 
 
 def test_attraction_outside_delta_repulsion_inside():
-    delta = SwarmParams().potential.delta_m
+    delta = SwarmParams(potential=PAPER).potential.delta_m
     far = _r_pot(np.array([[0.0, 0, 0], [2 * delta, 0, 0]]))
     near = _r_pot(np.array([[0.0, 0, 0], [0.5 * delta, 0, 0]]))
     assert far[0, 0] > 0
@@ -103,7 +113,7 @@ def test_k_nearest_keeps_the_closest():
 
 @given(positions(2, 10))
 def test_dense_and_edge_forms_agree(pos):
-    pot = SwarmParams().potential
+    pot = SwarmParams(potential=PAPER).potential
     dense, _ = dense_command(pos, pot)
     src, dst = neighbour_edges(pos, None, None)
     edges, _ = edge_command(pos, src, dst, pot)
@@ -111,7 +121,7 @@ def test_dense_and_edge_forms_agree(pos):
 
 
 def test_out_of_range_pair_reports_bc_over_2():
-    pot = SwarmParams().potential
+    pot = SwarmParams(potential=PAPER).potential
     pos = np.array([[0.0, 0, 0], [10.0, 0, 0], [100.0, 0, 0]])
     j = pair_potential_matrix(pos, pot, comm_range_m=20.0)
     assert j[0, 2] == pytest.approx(12.5)
@@ -121,7 +131,7 @@ def test_out_of_range_pair_reports_bc_over_2():
 
 
 def test_potential_minimum_is_at_delta():
-    pot = SwarmParams().potential
+    pot = SwarmParams(potential=PAPER).potential
     d = np.linspace(1.0, 30.0, 29001)
     assert d[np.argmin(pair_potential(d, pot))] == pytest.approx(pot.delta_m, abs=1e-3)
 
