@@ -133,6 +133,14 @@ class Progress(BaseModel):
     min_separation_m: float | None = None
     formation_residual_mps: float | None = None
     """Largest aggregation term r_pot of this station's agents: 0 at the potential's minimum."""
+    nn_p5: float | None = None
+    """5th percentile of the nearest-neighbour distances, as a fraction of delta."""
+    nn_p50: float | None = None
+    """Median nearest-neighbour distance, as a fraction of delta."""
+    nn_p95: float | None = None
+    """95th percentile of the nearest-neighbour distances, as a fraction of delta."""
+    deviation_energy_m2: float | None = None
+    """Olfati-Saber's deviation energy of the formation from a lattice at delta, m^2."""
     vehicles: int | None = None
 
 

@@ -131,7 +131,14 @@ def main(argv: list[str] | None = None) -> int:
                     from gcs.plots import plot_run
 
                     dest = args.out / f"n100_{law}_{'safe' if safety else 'unsafe'}"
-                    plot_run(tr, dest, params_for(law, safety), np.array(GOAL_ENU_M))
+                    plot_run(
+                        tr,
+                        dest,
+                        params=params_for(law, safety),
+                        goal_enu_m=np.array(GOAL_ENU_M),
+                        obstacles=ObstacleSet(),
+                        title=f"{n} agents, {law} law, safety {'on' if safety else 'off'}",
+                    )
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2))
     return 0

@@ -59,6 +59,7 @@ from gcs.mesh import AgentEndpoint, AgentState, Mesh
 from gcs.sensing import Heard, LinkModel
 from gcs.telemetry import obstacle_records, params_record
 from swarm_core import Goal, ObstacleSet, Sphere, SwarmCommand, SwarmParams, frames
+from swarm_core.metrics import nearest_neighbour_stats
 
 log = logging.getLogger("gcs.mission")
 
@@ -72,6 +73,9 @@ MAX_PREPARE_RESTARTS = 3
 """Times a vehicle that fell back while taking off is prepared again before it is left out."""
 HELD_RADIUS_M = 1.0
 """A vehicle held out of the swarm is avoided as a sphere this size, m."""
+LATTICE_TOLERANCE = 0.15
+"""Above four agents the lattice law has formed when the 5th and 95th percentiles of the
+nearest-neighbour distances are within this fraction of delta."""
 DRAIN_EVERY_S = 0.01
 """Mesh states are folded into the agents' tables at most this often before a step (and at
 most a tenth of a control period): 400 agents' states one or two at a time cost a sixth of the
@@ -931,8 +935,22 @@ class SwarmMission:
             "formation_residual_mps": residual if own else None,
             "vehicles": len(alive),
         }
+        nn = nearest_neighbour_stats(alive, delta) if len(alive) > 1 else None
+        if nn is not None:
+            self.progress.update(
+                nn_p5=nn.p5,
+                nn_p50=nn.p50,
+                nn_p95=nn.p95,
+                deviation_energy_m2=nn.deviation_energy_m2,
+            )
         self._separation_check(self.progress["min_separation_m"], delta)
-        ok = distance < self.arrive_m and (err < 0.05 * delta or residual <= residual_ok)
+        if len(alive) <= 4:  # every pair can be at delta: each in-range pair within 5%
+            formed = err < 0.05 * delta
+        elif pot.law == "lattice":  # a lattice: every agent's nearest neighbour near delta
+            formed = nn.p5 >= 1.0 - LATTICE_TOLERANCE and nn.p95 <= 1.0 + LATTICE_TOLERANCE
+        else:  # the paper's law has no lattice at delta above four: its equilibrium
+            formed = err < 0.05 * delta or residual <= residual_ok
+        ok = distance < self.arrive_m and formed
         if not ok:
             self._arrived_since = None
             return
@@ -943,13 +961,18 @@ class SwarmMission:
             self._on_arrived()
 
     def _separation_check(self, sep: float | None, delta: float) -> None:
-        """An ERROR once per episode of two vehicles closer than delta / 2; it re-arms only
-        when they are 10% beyond that again (a swarm squeezing slowly still sets it off)."""
-        if sep is not None and sep < 0.5 * delta and not self._too_close:
-            log.error("mission %s: two vehicles %.2f m apart (< delta / 2)", self.mission_id, sep)
+        """An ERROR once per episode of two vehicles closer than the safety filter's limit
+        (delta / 2 with the filter off); it re-arms only when they are 10% beyond that
+        again (a swarm squeezing slowly still sets it off)."""
+        safety = self.params.safety
+        limit = safety.min_separation_m if safety.enabled else 0.5 * delta
+        if sep is not None and sep < limit and not self._too_close:
+            log.error(
+                "mission %s: two vehicles %.2f m apart (< %.2f m)", self.mission_id, sep, limit
+            )
             self.separation_alarms += 1
             self._too_close = True
-        elif self._too_close and (sep is None or sep > 0.55 * delta):
+        elif self._too_close and (sep is None or sep > 1.1 * limit):
             self._too_close = False
 
     def _on_arrived(self) -> None:

@@ -96,7 +96,8 @@ class Received:
     centre_enu_m: np.ndarray
     """Each sender's estimate of the swarm centre, ENU, (R, K, 3), m; NaN if it sent none."""
     age_s: np.ndarray
-    """Age of each state, ``now_s`` minus the sender's stamp (its own mission time), (R, K), s."""
+    """Age of each state, (R, K), s: the time since it was delivered, in the receiver's own
+    clock, plus the link model's latency and jitter (the part it spent in the model)."""
     mask: np.ndarray
     """Which entries hold a fresh state, (R, K), bool."""
 
@@ -273,8 +274,11 @@ class Heard:
         """As :meth:`received`, with each sender's velocity, centre estimate and age beside.
 
         The same packing (same senders, same columns, same mask) as
-        :meth:`received`; ``age_s`` is ``now_s`` minus the sender's own stamp,
-        so it includes the latency and the sender's clock offset.
+        :meth:`received`. ``age_s`` is measured in the receiver's clock (time since
+        delivery, plus the modelled latency and jitter at most), never against the
+        sender's stamp: two ground-station processes keep mission clocks that may differ
+        by seconds (each aligns to its own vehicles), and the safety filter inflates a
+        neighbour by its age. A real network's transit (milliseconds on a LAN) is not in it.
         """
         rows = np.array([self._row[s] for s in sysids], dtype=np.intp)
         fresh = now_s - self._when[rows] <= self.model.stale_s  # (R, C)
@@ -286,6 +290,6 @@ class Heard:
             pos_enu_m=self._pos[at],
             vel_enu_mps=self._vel[at],
             centre_enu_m=self._centre[at],
-            age_s=now_s - self._stamp[at],
+            age_s=now_s - self._when[at] + self.model.latency_s + self.model.jitter_s,
             mask=np.take_along_axis(fresh, order, axis=1),
         )

@@ -79,6 +79,18 @@ class SwarmCommand:
     """Number of agents heard, (N,)."""
 
 
+def _flat(vectors: np.ndarray) -> np.ndarray:
+    """The horizontal part of positions or offsets (..., 3): z set to 0.
+
+    The lattice law acts in the horizontal plane: each agent holds its own altitude
+    (eq. 15a, as the paper does, so the formation arrives level), and a 3D lattice
+    would be squeezed by those altitude loops as a crowd is squeezed toward a point.
+    Vertical separation is the safety filter's."""
+    out = np.array(vectors, dtype=float)
+    out[..., 2] = 0.0
+    return out
+
+
 def _check_inputs(goal, params, obstacles) -> None:
     """Wrong types would fail deep inside with an AttributeError that names nothing."""
     for name, value, cls in (
@@ -173,7 +185,7 @@ def _batched(
     delta = pot.delta_m
     s = params.sensing
     if s.comm_range_m is None and s.k_nearest is None:
-        r_pot, dist_sum = (lattice.dense_command if lat else dense_command)(pos, pot)
+        r_pot, dist_sum = lattice.dense_command(_flat(pos), pot) if lat else dense_command(pos, pot)
         n_nb = np.full(n, n - 1)
         delta_av = dist_sum / (n - 1) if n > 1 else np.full(n, delta)
         centre = np.broadcast_to(pos.mean(axis=0), (n, 3)).copy()
@@ -183,12 +195,18 @@ def _batched(
     if s.k_nearest is None:
         # Symmetric hearing: each pair once, credited to both ends.
         pairs = range_pairs(pos, s.comm_range_m)
-        r_pot, d = (lattice.pair_command if lat else pair_command)(pos, pairs, pot)
+        if lat:
+            r_pot, d = lattice.pair_command(_flat(pos), pairs, pot)
+        else:
+            r_pot, d = pair_command(pos, pairs, pot)
         src, dst = both_ways(pairs)
         d = np.concatenate([d, d])
     else:
         src, dst = neighbour_edges(pos, s.comm_range_m, s.k_nearest)
-        r_pot, d = (lattice.edge_command if lat else edge_command)(pos, src, dst, pot)
+        if lat:
+            r_pot, d = lattice.edge_command(_flat(pos), src, dst, pot)
+        else:
+            r_pot, d = edge_command(pos, src, dst, pot)
     n_nb = np.bincount(src, minlength=n)
     heard = n_nb > 0
     delta_av = np.where(
@@ -299,8 +317,13 @@ def agent_command(
         keep[order] = True
         heard &= keep
     rel_h, d_h = rel[heard], d[heard]
-    w = lattice.pair_weight(d_h, pot) if pot.law == "lattice" else pair_weight(d_h * d_h, pot)
-    r_pot = (rel_h * w[:, None]).sum(axis=0)  # -(own - other) w
+    if pot.law == "lattice":
+        flat = _flat(rel_h)
+        w = lattice.pair_weight(np.linalg.norm(flat, axis=1), pot)
+        r_pot = (flat * w[:, None]).sum(axis=0)
+    else:
+        w = pair_weight(d_h * d_h, pot)
+        r_pot = (rel_h * w[:, None]).sum(axis=0)  # -(own - other) w
     count = int(heard.sum())
     delta_av = d_h.mean() if count else pot.delta_m
     centre = (own + others[heard].sum(axis=0)) / (1 + count)
@@ -387,7 +410,8 @@ def agents_command(
         np.put_along_axis(keep, order[:, : s.k_nearest], True, axis=1)
         heard &= keep
     if pot.law == "lattice":
-        r_pot = lattice.masked_command(rel, d, heard, pot)
+        flat = _flat(rel)
+        r_pot = lattice.masked_command(flat, np.linalg.norm(flat, axis=2), heard, pot)
     else:
         w = np.where(heard, pair_weight(d2, pot), 0.0)
         r_pot = np.einsum("rk,rkj->rj", w, rel)

@@ -66,7 +66,8 @@ def test_repulsion_grows_as_the_distance_shrinks_and_stays_finite():
 
 def test_the_paper_law_is_untouched_by_the_consensus_arguments():
     pos = np.random.default_rng(3).uniform(-30, 30, (8, 3))
-    params = SwarmParams(sensing=SensingParams(comm_range_m=25.0))
+    paper = PotentialParams(law="paper")
+    params = SwarmParams(potential=paper, sensing=SensingParams(comm_range_m=25.0))
     plain = swarm_command(SwarmState.from_positions(pos), GOAL, params)
     given_state = swarm_command(
         SwarmState.from_positions(pos),

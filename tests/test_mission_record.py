@@ -1,5 +1,6 @@
 """The mission record the central part publishes: what a standalone agent rebuilds from it."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -8,6 +9,7 @@ import pytest
 from gcs.mavlink.fleet import VehicleRecord
 from gcs.mission import MissionError, SwarmMission
 from scenarios import load_scenario
+from swarm_core import SafetyParams
 
 
 class _Endpoint:
@@ -286,10 +288,19 @@ def test_falling_behind_is_reported_and_non_essential_streams_are_lowered(caplog
 
 
 def test_the_separation_alarm_fires_once_per_episode_even_when_the_swarm_squeezes_slowly():
-    """Down through the re-arm band (delta/2 .. 0.55 delta) and on below delta/2: an alarm.
-    (It used to be disarmed on the way down, so a slow squeeze never raised one.)"""
+    """Down through the re-arm band (limit .. 1.1 limit) and on below the limit: an alarm.
+    (It used to be disarmed on the way down, so a slow squeeze never raised one.) The limit
+    is the safety filter's, 2 m: an alarm means its guarantee broke."""
     m, _ = _flying_member(10.0)
     delta = 10.0
-    for sep, alarms in [(6.0, 0), (5.2, 0), (4.0, 1), (3.0, 1), (5.2, 1), (6.0, 1), (4.5, 2)]:
+    for sep, alarms in [(3.0, 0), (2.1, 0), (1.9, 1), (1.5, 1), (2.1, 1), (2.3, 1), (1.8, 2)]:
         m._separation_check(sep, delta)
+        assert m.separation_alarms == alarms, sep
+
+
+def test_without_the_filter_the_alarm_is_at_half_of_delta():
+    m, _ = _flying_member(10.0)
+    m.params = dataclasses.replace(m.params, safety=SafetyParams(enabled=False))
+    for sep, alarms in [(6.0, 0), (5.2, 0), (4.0, 1), (5.2, 1), (6.0, 1), (4.5, 2)]:
+        m._separation_check(sep, 10.0)
         assert m.separation_alarms == alarms, sep

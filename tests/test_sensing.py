@@ -6,7 +6,7 @@ import pytest
 from gcs.agent import Agents
 from gcs.mesh import AgentState
 from gcs.sensing import Heard, LinkModel, SensingError
-from swarm_core import Goal, ObstacleSet, SafetyParams, SwarmParams, agent_command
+from swarm_core import Goal, ObstacleSet, PotentialParams, SafetyParams, SwarmParams, agent_command
 from swarm_core.params import SensingParams
 
 
@@ -243,15 +243,18 @@ def test_packed_neighbours_give_every_agent_its_own_law_in_a_big_batch():
 
 def test_the_agents_commands_pass_the_safety_filter_with_every_neighbour_heard():
     """k_nearest = 1 hides sender 3 from the law, not from the filter: safety needs all."""
-    params = SwarmParams(sensing=SensingParams(comm_range_m=20.0, k_nearest=1))
+    params = SwarmParams(
+        potential=PotentialParams(law="paper"),
+        sensing=SensingParams(comm_range_m=20.0, k_nearest=1),
+    )
     goal = Goal(position_enu_m=np.array([50.0, 0.0, 10.0]))
     heard = Heard(comm_range_m=20.0)
     group = Agents(goal=goal, params=params, obstacles=ObstacleSet(), heard=heard, dt_s=0.05)
     agent = group.add(1, lambda _state: None)
     own = np.array([[0.0, 0.0, 10.0]])
     heard.set_own(1, own[0])
-    heard.receive(_state(2, (-9.0, 0.0, 10.0)), 0.0)  # nearest: the law hears only it
-    heard.receive(_state(3, (2.5, 0.0, 10.0)), 0.0)  # in the way, 2.5 m east
+    heard.receive(_state(2, (-2.2, 0.0, 10.0)), 0.0)  # nearest: the law hears only it
+    heard.receive(_state(3, (2.6, 0.0, 10.0)), 0.0)  # in the way, 2.6 m east
     cmd = group.step([1], 0.0, own, np.array([[4.0, 0.0, 0.0]]))
     law = agent.law_command[0]
     assert law[0] > 0  # the law flies east, into sender 3

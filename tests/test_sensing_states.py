@@ -48,7 +48,8 @@ def test_received_states_packs_like_received_and_carries_velocity_centre_and_age
             for col in np.flatnonzero(got.mask[row]):
                 j = got.senders[row, col] - 1
                 assert np.array_equal(got.vel_enu_mps[row, col], vel[j])
-                assert got.age_s[row, col] == pytest.approx(1.2 - stamps[j])
+                # In the receiver's clock: delivered at 1.0, read at 1.2 (not the stamp).
+                assert got.age_s[row, col] == pytest.approx(1.2 - 1.0)
                 if j % 3:
                     assert np.array_equal(got.centre_enu_m[row, col], centre[j])
                 else:
