@@ -280,6 +280,10 @@ class SafetyParams:
     limit where that is lower (ArduCopter's WPNAV_ACCEL defaults to 2.5 m/s^2)."""
     max_speed_mps: float = 15.0
     """Largest command the filter may return, m/s (the vehicles' own speed limit)."""
+    floor_m: float | None = 2.0
+    """Lowest altitude the filter lets a vehicle fly, m, in the mission frame (up from the
+    mission's home): neighbours are avoided upward or sideways, never into the ground.
+    ``None``: no floor (the offline model has no ground)."""
 
     def __post_init__(self) -> None:
         own = type(self).__name__
@@ -299,6 +303,8 @@ class SafetyParams:
             "obstacle_margin_m",
             v.non_negative(own, "obstacle_margin_m", self.obstacle_margin_m),
         )
+        if self.floor_m is not None:
+            object.__setattr__(self, "floor_m", v.finite(own, "floor_m", self.floor_m))
 
 
 @dataclass(frozen=True, slots=True)

@@ -187,6 +187,20 @@ def _obstacle_rows(own_pos, own_vel, own_sigma, obstacles, params, dt_s, tau) ->
     return _Rows(a=away, b=b, gap=gap, mask=np.ones(dist.shape, dtype=bool))
 
 
+def _floor_rows(own_pos, own_vel, own_sigma, params, dt_s, tau) -> _Rows:
+    """The ground as one more obstacle: no vehicle below ``floor_m`` (a plane, so exact)."""
+    r = own_pos.shape[0]
+    if params.floor_m is None:
+        empty = np.zeros((r, 0))
+        return _Rows(a=np.zeros((r, 0, 3)), b=empty, gap=empty, mask=empty.astype(bool))
+    closing = -own_vel[:, 2:3]
+    reserve, beta_of = _braking(closing, tau, params.brake_mps2)
+    gap = own_pos[:, 2:3] - params.floor_m - 1.5 * own_sigma[:, None] - reserve
+    b = beta_of(_decay(gap, _rate(params, dt_s), dt_s))
+    up = np.broadcast_to([0.0, 0.0, 1.0], (r, 1, 3))
+    return _Rows(a=up, b=b, gap=gap, mask=np.ones((r, 1), dtype=bool))
+
+
 FAR_M = 2.0
 """Gap above its limit at which the barrier's allowed decay is twice ``rate`` times the gap, m.
 
@@ -374,11 +388,15 @@ def filter_agents(
         return SafetyResult(nominal.copy(), z.astype(bool), z, z.astype(int), z.astype(bool), z)
     parts, taus = [], []
     for tau in (params.tracking_tau_s, 0.0):
-        taus += [tau, tau]
+        taus += [tau, tau, tau]
         pair = _pair_rows(
             own, vel, own_sig, o_pos, o_vel, o_age, o_sig, mask, recip, params, dt_s, tau
         )
-        parts += [pair, _obstacle_rows(own, vel, own_sig, obstacles, params, dt_s, tau)]
+        parts += [
+            pair,
+            _obstacle_rows(own, vel, own_sig, obstacles, params, dt_s, tau),
+            _floor_rows(own, vel, own_sig, params, dt_s, tau),
+        ]
     rows = _Rows(
         **{
             name: np.concatenate([getattr(p, name) for p in parts], axis=1)

@@ -98,7 +98,7 @@ def test_the_laws_command_passes_bit_for_bit_when_nothing_is_near(n, seed):
     vel = rng.uniform(-10, 10, (n, 3))
     speed = max(np.linalg.norm(nominal, axis=1).max(), np.linalg.norm(vel, axis=1).max())
     spacing = consideration_radius_m(P, DT, speed) + 1.0
-    pos = np.c_[np.arange(n) * spacing, rng.uniform(-1, 1, n), np.full(n, 10.0)]
+    pos = np.c_[np.arange(n) * spacing, rng.uniform(-1, 1, n), np.full(n, 500.0)]  # far up
     out = filter_swarm(pos, vel, nominal, dt_s=DT, params=P)
     assert out.vel_cmd_enu_mps.tobytes() == nominal.tobytes()
     assert not out.changed.any()
@@ -243,3 +243,18 @@ def test_bad_safety_params_are_named():
         SafetyParams(min_separation_m=-1.0)
     with pytest.raises(ParameterError, match="enabled"):
         SafetyParams(enabled="yes")
+
+
+def test_the_floor_is_never_crossed():
+    """Told to dive at 10 m/s from 12 m, a vehicle stops above the floor (2 m)."""
+    pos, vel = np.array([[0.0, 0.0, 12.0]]), np.zeros((1, 3))
+    lowest = np.inf
+    for _ in range(200):
+        out = filter_swarm(pos, vel, np.array([[0.0, 0.0, -10.0]]), dt_s=DT, params=P)
+        pos, vel, _ = _fly_lag(pos, vel, out.vel_cmd_enu_mps, sub=5)
+        lowest = min(lowest, float(pos[0, 2]))
+    assert lowest >= P.floor_m - TOL_M
+    assert lowest < P.floor_m + 0.5
+    none = SafetyParams(floor_m=None)
+    out = filter_swarm(pos, vel, np.array([[0.0, 0.0, -10.0]]), dt_s=DT, params=none)
+    assert out.vel_cmd_enu_mps[0, 2] == -10.0
