@@ -262,10 +262,12 @@ class SafetyParams:
     """No two vehicles closer than this, centre to centre, m."""
     obstacle_margin_m: float = 1.0
     """No vehicle closer than this to an obstacle's surface, m."""
-    tracking_tau_s: float = 0.5
+    tracking_tau_s: float = 1.0
     """Time constant of the first-order lag with which the filter assumes a vehicle tracks
-    its velocity command, s, measured on the vehicle: our stabilizer settles a velocity
-    step to 5% in ~1.35 s (tau ~ 0.45 s)."""
+    its velocity command, s. Our stabilizer settles a small velocity step to 5% in ~1.35 s
+    (tau ~ 0.45 s), but tilt-limited it tracks the large commands of a crowded swarm
+    slower: with the paper's law squeezing 50 or 100 agents over the quadrotor model,
+    0.5 s and 0.8 s let pairs come to 1.4-1.9 m, 1.0 s held 2 m (benchmarks)."""
     rate_per_s: float = 2.0
     """Barrier rate gamma, 1/s: a pair may close its lead-point gap by at most this fraction
     per second (times the control period, capped at 1 per period). Larger reacts later."""

@@ -130,7 +130,7 @@ def test_a_held_vehicle_is_avoided_without_its_help():
         pos, vel, c = _fly_lag(pos, vel, cmd)
         closest = min(closest, c)
     assert closest >= P.min_separation_m - TOL_M
-    assert closest < P.min_separation_m + 1.5  # it got close: the filter, not luck, held it
+    assert closest < P.min_separation_m + 2.0  # it got close: the filter, not luck, held it
 
 
 def test_an_obstacle_is_kept_at_its_margin():
