@@ -60,9 +60,11 @@ def test_a_pair_in_the_safe_set_never_comes_closer_than_the_limit(
     n = direction / np.linalg.norm(direction)
     vel = np.stack([v1, v2]) * speed
     rel = float(n @ (vel[0] - vel[1]))  # separating speed along n
-    # Start in the safe set: the lead-point gap at or above the limit.
-    d = P.min_separation_m + extra_m + max(0.0, -rel * P.tracking_tau_s)
-    pos = np.stack([n * d / 2, -n * d / 2]) + np.array([0, 0, 10.0])
+    # Start in the safe set: the gap, less the braking reserve of the closing speed c,
+    # at or above the limit (well above the floor).
+    c = max(0.0, -rel)
+    d = P.min_separation_m + extra_m + c * P.tracking_tau_s + c * c / (4.0 * P.brake_mps2)
+    pos = np.stack([n * d / 2, -n * d / 2]) + np.array([0, 0, 500.0])
     nominal = np.stack([c1 * s1, c2 * s2])
     out = filter_swarm(pos, vel, nominal, dt_s=DT, params=P)
     assert not out.infeasible.any()
