@@ -104,6 +104,11 @@ def main(argv: list[str] | None = None) -> int:
             while mission.poll() and not (ticks and ticks[-1] > args.mission_s):
                 gs.pump(0.01)
             arrived = mission.arrived
+            est = np.array([a.centre_enu_m for a in mission.agents.agents.values()])
+            print(
+                f"  agents' centre estimates: mean {np.round(np.nanmean(est, axis=0), 1)}, "
+                f"spread {np.round(np.nanstd(est, axis=0), 1)}"
+            )
             pos = mission.result.position_array(list(range(1, args.n + 1)))
             mission.abort()
             deadline = time.perf_counter() + 120
@@ -112,6 +117,9 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         stop(host)
     flying = [p for p in pos if np.isfinite(p).all(axis=1).sum() >= args.n - 1]
+    for k in range(0, len(flying), 100):  # the centre every 10 s of supervision
+        c = np.nanmean(flying[k], axis=0)
+        print(f"  sample {k}: centre {np.round(c, 1)}, {np.linalg.norm(c - goal):.1f} m to go")
     closest = min(float(np.nanmin(nearest_neighbour_distances(p))) for p in flying)
     end = nearest_neighbour_stats(flying[-1], params.potential.delta_m)
     centre = np.nanmean(flying[-1], axis=0)

@@ -131,6 +131,7 @@ def main(argv: list[str] | None = None) -> int:
                     from gcs.plots import plot_run
 
                     dest = args.out / f"n100_{law}_{'safe' if safety else 'unsafe'}"
+                    dest.mkdir(parents=True, exist_ok=True)
                     plot_run(
                         tr,
                         dest,

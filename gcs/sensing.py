@@ -100,6 +100,9 @@ class Received:
     clock, plus the link model's latency and jitter (the part it spent in the model)."""
     mask: np.ndarray
     """Which entries hold a fresh state, (R, K), bool."""
+    stamp_s: np.ndarray | None = None
+    """Each state's own stamp (the sender's mission time), (R, K), s: exact ages against
+    the receiver's clock only where the two share one (agents of one process)."""
 
 
 class Heard:
@@ -292,4 +295,5 @@ class Heard:
             centre_enu_m=self._centre[at],
             age_s=now_s - self._when[at] + self.model.latency_s + self.model.jitter_s,
             mask=np.take_along_axis(fresh, order, axis=1),
+            stamp_s=self._stamp[at],
         )
