@@ -212,3 +212,14 @@ def formation_error(ax, f: FormationSeries) -> None:
     ax.set_yscale("log")
     ax.set_ylim(bottom=FORMATION_FLOOR_M)
     ax.legend(loc="upper right", fontsize="small")
+
+
+def velocity_series(tr: Trajectory) -> tuple[tuple[str, np.ndarray], ...]:
+    """Speed and the east, north, up components flown, (T, N) each, with their labels."""
+    v = tr.vel_enu_mps
+    return (
+        ("speed", np.linalg.norm(v, axis=2)),
+        ("$v_x$ east", v[..., 0]),
+        ("$v_y$ north", v[..., 1]),
+        ("$v_z$ up", v[..., 2]),
+    )

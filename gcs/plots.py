@@ -49,6 +49,7 @@ from gcs.plot_parts import (
     readable_box,
     save,
     start_end,
+    velocity_series,
 )
 from gcs.trajectory import Trajectory
 from swarm_core import ObstacleSet, SwarmParams
@@ -335,13 +336,7 @@ def _pair_potential(fig: Figure, tr: Trajectory, params: SwarmParams) -> None:
 def _velocity(fig: Figure, tr: Trajectory) -> None:
     """Speed and the east, north, up components flown by each vehicle (Figs. 13, 15)."""
     t = elapsed_s(tr)
-    v = tr.vel_enu_mps
-    series = (
-        ("speed", np.linalg.norm(v, axis=2)),
-        ("$v_x$ east", v[..., 0]),
-        ("$v_y$ north", v[..., 1]),
-        ("$v_z$ up", v[..., 2]),
-    )
+    series = velocity_series(tr)
     axes = fig.subplots(len(series), 1, sharex=True)
     for ax, (name, values) in zip(axes, series, strict=True):
         for i, vid in enumerate(tr.ids):

@@ -49,6 +49,7 @@ from gcs.plot_parts import (
     obstacles_3d,
     obstacles_top,
     readable_box,
+    velocity_series,
 )
 from gcs.review import ClosestPair, closest_pair, nearest_neighbour_series
 from gcs.trajectory import Trajectory
@@ -451,13 +452,7 @@ def pair_potential_bands(fig: Figure, tr: Trajectory, params: SwarmParams, ps: P
 def velocity_bands(fig: Figure, tr: Trajectory) -> None:
     """Speed and the east, north, up components as bands over the vehicles."""
     t = elapsed_s(tr)
-    v = tr.vel_enu_mps
-    series = (
-        ("speed", np.linalg.norm(v, axis=2)),
-        ("$v_x$ east", v[..., 0]),
-        ("$v_y$ north", v[..., 1]),
-        ("$v_z$ up", v[..., 2]),
-    )
+    series = velocity_series(tr)
     axes = fig.subplots(len(series), 1, sharex=True)
     for ax, (name, values) in zip(axes, series, strict=True):
         p5, p50, p95 = _percentiles(values, BAND_PERCENTILES)
