@@ -80,11 +80,16 @@ class Agents:
         agent = self.agents[sysid] = Agent(sysid, publish)
         return agent
 
-    def step(self, sysids: list[int], t_s: float, pos_enu_m, vel_enu_mps=None) -> np.ndarray:
+    def step(
+        self, sysids: list[int], t_s: float, pos_enu_m, vel_enu_mps=None, sigma_m=None
+    ) -> np.ndarray:
         """Commands (R, 3), ENU m/s, of agents ``sysids`` at mission time ``t_s``.
 
         ``pos_enu_m`` and ``vel_enu_mps`` (R, 3) are the agents' own positions and
-        velocities (the velocities only matter to the safety filter; None is at rest).
+        velocities (the velocities only matter to the safety filter; None is at rest),
+        ``sigma_m`` (R,) the position uncertainty each vehicle reports (one sigma, m): the
+        filter widens its limits by it, and by as much for each neighbour (the mesh does
+        not carry theirs; a fleet flies alike receivers).
         The law's commands pass through the safety filter (params.safety), which
         sees every neighbour heard with the age of its state, whatever the law's
         range and k-nearest keep. Call :meth:`publish` with the same rows after
@@ -94,6 +99,7 @@ class Agents:
         pos = np.asarray(pos_enu_m, dtype=float).reshape(-1, 3)
         vel = np.zeros_like(pos) if vel_enu_mps is None else np.asarray(vel_enu_mps, float)
         vel = vel.reshape(-1, 3)
+        sigma = np.zeros(len(pos)) if sigma_m is None else np.asarray(sigma_m, dtype=float)
         for sysid, p in zip(sysids, pos, strict=True):
             self.heard.set_own(sysid, p)
         heard = self.heard.received_states(sysids, t_s)
@@ -137,6 +143,8 @@ class Agents:
                 dt_s=self.dt_s,
                 params=self.params.safety,
                 obstacles=self.obstacles,
+                own_sigma_m=sigma,
+                others_sigma_m=np.broadcast_to(sigma[:, None], received.shape),
             )
             command = dataclasses.replace(command, vel_cmd_enu_mps=self.last_safety.vel_cmd_enu_mps)
         lattice = self.params.potential.law == "lattice"

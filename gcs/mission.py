@@ -438,7 +438,8 @@ class SwarmMission:
         sysids = [m.vehicle.agent_id for m in due]
         pos = [p for p in pos if p is not None]
         vel = frames.ned_to_enu(np.array([m.vehicle.vel_ned_mps for m in due]))
-        commands = self.agents.step(sysids, self._clock_s, pos, vel)
+        sigma = [m.vehicle.pos_sigma_m for m in due]
+        commands = self.agents.step(sysids, self._clock_s, pos, vel, sigma)
         for m, command in zip(due, commands, strict=True):
             self.gs.send_velocity(m.vehicle, command)
             late = time.perf_counter() - m.rx_perf_s

@@ -142,11 +142,14 @@ def _pair_rows(
     rate = _rate(params, dt_s)
     # Where the neighbour truly is: within err_m of the estimate (an old state, GPS).
     err_m = 0.5 * acc * age * age + own_sigma[:, None] + others_sigma
-    # The two agents of a pair then see the line between them at angles up to theta
-    # apart, so their halves need not add up along the true line: the lead term and
-    # each period's commands (at most sqrt(3) vmax a box) can be off by theta times
-    # them; held over the barrier's horizon (1 / rate), that is the margin below.
-    theta = np.minimum(1.0, 2.0 * err_m / np.maximum(dist - err_m, 1e-3))
+    # The two agents of a pair see the line between them at angles up to theta apart
+    # when their views are of different ages, so their halves need not add up along
+    # the true line: the lead term and each period's commands (at most sqrt(3) vmax a
+    # box) can be off by theta times them; held over the barrier's horizon (1 / rate),
+    # that is the margin below.
+    # (GPS error does not enter: both agents see the same two reported positions.)
+    stale_m = 0.5 * acc * age * age
+    theta = np.minimum(1.0, 2.0 * stale_m / np.maximum(dist - err_m, 1e-3))
     rel_speed = np.sqrt(np.einsum("rkj,rkj->rk", rel_vel, rel_vel))
     skew_m = theta * (
         tau * (rel_speed + acc * age) + 2.0 * np.sqrt(3.0) * params.max_speed_mps / rate

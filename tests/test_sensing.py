@@ -261,3 +261,21 @@ def test_the_agents_commands_pass_the_safety_filter_with_every_neighbour_heard()
     assert group.last_safety.changed[0]
     assert cmd[0, 0] < law[0]  # the filter slows the approach
     np.testing.assert_array_equal(agent.command.vel_cmd_enu_mps[0], cmd[0])
+
+
+def test_the_filter_widens_its_limit_by_the_reported_position_uncertainty():
+    """The same approach that passes with an exact fix is slowed with a 1 m one."""
+    params = SwarmParams(potential=PotentialParams(law="paper"))
+    goal = Goal(position_enu_m=np.array([100.0, 0.0, 10.0]))
+    heard = Heard(comm_range_m=None)
+    group = Agents(goal=goal, params=params, obstacles=ObstacleSet(), heard=heard, dt_s=0.1)
+    group.add(1, lambda _state: None)
+    own = np.array([[0.0, 0.0, 10.0]])
+    heard.set_own(1, own[0])
+    heard.receive(_state(2, (9.0, 0.0, 10.0)), 0.0)
+    vel = np.array([[2.0, 0.0, 0.0]])
+    exact = group.step([1], 0.0, own, vel, [0.0]).copy()
+    assert not group.last_safety.changed[0]
+    blurred = group.step([1], 0.0, own, vel, [1.5])
+    assert group.last_safety.changed[0]
+    assert blurred[0, 0] < exact[0, 0]

@@ -52,6 +52,9 @@ class VehicleRecord:
     """Altitude (MSL) from the last GLOBAL_POSITION_INT, m."""
     battery_pct: int | None = None
     gps_fix: int = 0
+    pos_sigma_m: float = 0.0
+    """Horizontal position uncertainty it reports, one sigma, m (GPS_RAW_INT h_acc); 0 when
+    it does not say. The safety filter widens its limits by it."""
     ekf_flags: int = 0
     prearm_ok: bool = False
     received: int = 0
@@ -187,6 +190,10 @@ def _sys_status(rec: VehicleRecord, m) -> None:
 
 def _gps(rec: VehicleRecord, m) -> None:
     rec.gps_fix = m.fix_type
+    # h_acc, mm, is a MAVLink 2 extension (0 when not given). eph is a dilution of
+    # precision times 100, not a distance, so it is not used.
+    h_acc = getattr(m, "h_acc", 0) or 0
+    rec.pos_sigma_m = h_acc / 1000.0 if 0 < h_acc < 0xFFFFFFFF else 0.0
 
 
 def _ekf(rec: VehicleRecord, m) -> None:
