@@ -105,29 +105,13 @@ class Agents:
         heard = self.heard.received_states(sysids, t_s)
         senders, received = heard.senders, heard.mask
         agents = [self.agents[sysid] for sysid in sysids]
-        pos_prev = np.array([a.pos_prev_enu_m for a in agents])
-        moved = np.where(np.isfinite(pos_prev), pos - pos_prev, 0.0)
-        # The consensus adds each agent's own motion since its last step to the mean of
-        # the estimates; a neighbour's estimate is brought to now by its velocity times
-        # its age (or a 100 ms mesh makes every estimate lag a period's flight), so it is
-        # handed over less that motion, which the update adds back.
-        # Its age against its own stamp: one process's agents share the mission clock, so
-        # this is exact for them, where the delivery-based age misses the wait in the
-        # inbox, and that error, made every step, adds up in the consensus.
-        since = np.clip(t_s - np.where(received, heard.stamp_s, t_s), 0.0, self.heard.model.stale_s)
-        others_centre = (
-            heard.centre_enu_m + heard.vel_enu_mps * since[..., None] - moved[:, None, :]
+        consensus = (
+            self._consensus(agents, pos, heard, t_s)
+            if self.params.potential.law == "lattice"
+            else {}  # the paper's law has no consensus state: skip the work
         )
         command = agents_command(
-            pos,
-            heard.pos_enu_m,
-            received,
-            self.goal,
-            self.params,
-            self.obstacles,
-            own_centre_prev_enu_m=np.array([a.centre_enu_m for a in agents]),
-            own_pos_prev_enu_m=pos_prev,
-            others_centre_enu_m=np.where(received[..., None], others_centre, np.nan),
+            pos, heard.pos_enu_m, received, self.goal, self.params, self.obstacles, **consensus
         )
         law = command.vel_cmd_enu_mps
         self.last_safety = None
@@ -156,6 +140,29 @@ class Agents:
                 agent.centre_enu_m = command.centre_enu_m[r].copy()
                 agent.pos_prev_enu_m = pos[r].copy()
         return command.vel_cmd_enu_mps
+
+    def _consensus(self, agents: list[Agent], pos: np.ndarray, heard, t_s: float) -> dict:
+        """The lattice law's consensus inputs for agents_command, brought to ``t_s``.
+
+        The consensus adds each agent's own motion since its last step to the mean of
+        the estimates; a neighbour's estimate is brought to now by its velocity times its
+        age (or a 100 ms mesh makes every estimate lag a period's flight), so it is
+        handed over less that motion, which the update adds back. The age is taken
+        against the state's own stamp: one process's agents share the mission clock, so
+        it is exact for them, where the delivery-based age misses the wait in the inbox,
+        an error the consensus would add up every step.
+        """
+        received = heard.mask
+        pos_prev = np.array([a.pos_prev_enu_m for a in agents])
+        moved = np.where(np.isfinite(pos_prev), pos - pos_prev, 0.0)
+        stamp = np.where(received, heard.stamp_s, t_s)
+        since = np.clip(t_s - stamp, 0.0, self.heard.model.stale_s)
+        others = heard.centre_enu_m + heard.vel_enu_mps * since[..., None] - moved[:, None, :]
+        return {
+            "own_centre_prev_enu_m": np.array([a.centre_enu_m for a in agents]),
+            "own_pos_prev_enu_m": pos_prev,
+            "others_centre_enu_m": np.where(received[..., None], others, np.nan),
+        }
 
     def publish(self, sysids: list[int], t_s: float, pos_enu_m, vel_enu_mps) -> None:
         """Tell the mesh the agents' states (rows as in :meth:`step`)."""
