@@ -24,6 +24,9 @@ from fastapi.responses import FileResponse, JSONResponse
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from fastapi.sse import EventSourceResponse
 
+from api.console import install_console
+from api.docs import install_docs
+from api.metrics import install_metrics
 from api.models import ErrorOut, GoalGeo, Health, MissionIn, MissionOut, VehicleOut
 from api.settings import Settings
 from gcs.geofence import GeofenceError
@@ -58,6 +61,8 @@ def create_app(service: SwarmService, settings: Settings, *, manage_service: boo
         description="Fly quadrotor swarms A to B with the paper's potential laws.",
         version="0.1.0",
         lifespan=lifespan,
+        docs_url=None,  # served by install_docs
+        redoc_url=None,
     )
 
     def authorized(
@@ -199,6 +204,9 @@ def create_app(service: SwarmService, settings: Settings, *, manage_service: boo
             next_t += period
             await asyncio.sleep(max(0.0, next_t - time.monotonic()))
 
+    install_docs(app)
+    install_console(app, service, settings, auth)
+    install_metrics(app, service, auth)
     return app
 
 

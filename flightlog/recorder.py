@@ -60,6 +60,14 @@ def _json_default(value):
     raise TypeError(f"cannot write {type(value).__name__} to a log message")
 
 
+def _tell(stream: IO[bytes]) -> int:
+    """Where the stream is, 0 when it cannot say (a pipe, a closed file)."""
+    try:
+        return stream.tell()
+    except (OSError, ValueError):
+        return 0
+
+
 class Recorder:
     """Writes messages to one MCAP stream; use :meth:`create` for a file, and ``with``."""
 
@@ -85,7 +93,9 @@ class Recorder:
         self._sequence = 0
         self._last_flush = clock()
         self._closed = False
+        self._final_bytes = 0
         self.messages_written = 0
+        self._start_offset = _tell(stream)
 
     @classmethod
     def create(cls, path: Path | str, **kwargs) -> Recorder:
@@ -154,6 +164,13 @@ class Recorder:
             },
         )
 
+    @property
+    def bytes_written(self) -> int:
+        """Bytes of the MCAP stream pushed to it so far (its chunk in progress not yet)."""
+        if self._closed and self._owns:
+            return self._final_bytes
+        return max(0, _tell(self._stream) - self._start_offset)
+
     @contextlib.contextmanager
     def _io(self, what: str):
         """A failing disk (full, gone) becomes one RecorderError naming the file."""
@@ -189,6 +206,7 @@ class Recorder:
             with self._io("finish"):
                 self._writer.finish()
         finally:
+            self._final_bytes = max(0, _tell(self._stream) - self._start_offset)
             if self._owns:
                 with contextlib.suppress(OSError):  # the error above says what went wrong
                     self._stream.close()

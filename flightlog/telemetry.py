@@ -18,6 +18,7 @@ from typing import cast
 import numpy as np
 
 from flightlog import foxglove as fx
+from flightlog.live import TopicSink
 from flightlog.recorder import (
     TOPIC_EVENTS,
     TOPIC_METRICS,
@@ -25,7 +26,6 @@ from flightlog.recorder import (
     TOPIC_POSES,
     TOPIC_SCENE,
     TOPIC_TF,
-    Recorder,
     topic_command,
     topic_fix,
 )
@@ -50,11 +50,12 @@ ARRIVAL_M = 1.0
 
 
 class SwarmTelemetry:
-    """Writes the ticks of one mission into a :class:`Recorder`."""
+    """Writes the ticks of one mission into a sink: a :class:`~flightlog.recorder.Recorder`,
+    or a :class:`~flightlog.live.Tee` of one and the live bus."""
 
     def __init__(
         self,
-        recorder: Recorder,
+        recorder: TopicSink,
         *,
         ids,
         params: SwarmParams,

@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 from flightlog.errors import FlightLogError
+from flightlog.live import Tee, TopicSink
 from flightlog.recorder import Recorder
 from flightlog.telemetry import SwarmTelemetry
 from gcs.rawlog import RawLog
@@ -39,23 +40,26 @@ class RunLog:
         home: Home,
         name: str,
         control_rate_hz: float,
+        live: TopicSink | None = None,
     ) -> RunLog:
-        """Open ``path`` (its folder made); OSError or FlightLogError, with nothing left open."""
+        """Open ``path`` (its folder made); OSError or FlightLogError, with nothing left open.
+
+        With ``live`` (the service's live bus for this mission), every topic goes
+        there too, before the file.
+        """
         recorder = None
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             recorder = Recorder.create(path)
-            telemetry = SwarmTelemetry(
-                recorder,
+            sink: TopicSink = recorder if live is None else Tee(recorder, live)
+            telemetry = mission_telemetry(
+                sink,
                 ids=ids,
                 params=params,
                 goal=goal,
                 obstacles=obstacles,
                 home=home,
-                start_ns=time.time_ns(),
                 name=name,
-                source="api",
-                backend="mavlink",
                 control_rate_hz=control_rate_hz,
             )
         except BaseException:
@@ -93,3 +97,23 @@ class RunLog:
         else:
             with contextlib.suppress(FlightLogError):  # recording already failed and was reported
                 self.recorder.close()
+
+
+def mission_telemetry(
+    sink: TopicSink, *, ids, params, goal, obstacles, home, name, control_rate_hz
+):
+    """The topics of one live mission into ``sink`` (a log's Tee, or the live bus alone when
+    the log could not be opened: the operator still sees the mission)."""
+    return SwarmTelemetry(
+        sink,
+        ids=ids,
+        params=params,
+        goal=goal,
+        obstacles=obstacles,
+        home=home,
+        start_ns=time.time_ns(),
+        name=name,
+        source="api",
+        backend="mavlink",
+        control_rate_hz=control_rate_hz,
+    )

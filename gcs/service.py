@@ -35,6 +35,7 @@ from typing import cast
 import numpy as np
 
 from flightlog.errors import FlightLogError
+from flightlog.live import LiveBus
 from gcs.errors import GcsError
 from gcs.frame import MissionFrame
 from gcs.geofence import Geofence
@@ -52,8 +53,9 @@ from gcs.requests import (  # the request and its refusals are the service's API
     StartWork,
     choose_vehicles,
 )
-from gcs.runlog import RunLog
-from gcs.snapshot import vehicle_row
+from gcs.runlog import RunLog, mission_telemetry
+from gcs.snapshot import publish_fleet, vehicle_row
+from gcs.stats import ServiceTotals
 from swarm_core import Goal
 from swarm_mavlink.geo import Home
 
@@ -93,6 +95,7 @@ class SwarmService:
         mission_timeout_s: float = 900.0,
         gcs_sysid: int = 255,
         signing_key: bytes | None = None,
+        live: LiveBus | None = None,
     ) -> None:
         self.urls = list(urls)
         self.history = history
@@ -118,6 +121,11 @@ class SwarmService:
         self._error: BaseException | None = None
         self._thread: threading.Thread | None = None
         self.on_snapshot: list[Callable[[], None]] = []
+        self.live = live or LiveBus()
+        """Every mission's topics as they are written, and the fleet's poses: the console's
+        and the Foxglove live server's source."""
+        self.totals = ServiceTotals()
+        """Counts of the missions that ended (a live one's: :func:`gcs.stats.mission_counts`)."""
 
     # ------------------------------------------------------------ lifecycle
 
@@ -166,6 +174,10 @@ class SwarmService:
             if v["id"] == vehicle_id:
                 return v
         raise NotFoundError(f"no vehicle with id {vehicle_id}")
+
+    def live_missions(self) -> list[tuple[str, SwarmMission, RunLog | None]]:
+        """The missions flying now: id, mission, log (read-only use: the loop thread owns them)."""
+        return [(mid, live.mission, live.log) for mid, live in list(self._live.items())]
 
     def missions(self, *, limit: int = 1000) -> list[MissionRow]:
         return self.history.list(limit=limit)
@@ -278,13 +290,26 @@ class SwarmService:
                 home=cast(MissionFrame, self._frame).home,  # submit() refuses a mission without one
                 name=req.name or mission_id,
                 control_rate_hz=self.rate_hz,
+                live=self.live.sink(mission_id),
             )
         except (OSError, GcsError, FlightLogError) as e:
             # An unwritable or full disk must not keep the swarm on the ground: fly, say so.
             log.error("mission %s: not recorded: %s", mission_id, e)
             self.history.update(mission_id, reason=f"log not recorded: {e}")
             run_log = None
-        telemetry = None if run_log is None else run_log.telemetry
+        if run_log is None:  # the operator still sees it live
+            telemetry = mission_telemetry(
+                self.live.sink(mission_id),
+                ids=ids,
+                params=req.params,
+                goal=goal,
+                obstacles=req.obstacles,
+                home=cast(MissionFrame, self._frame).home,
+                name=req.name or mission_id,
+                control_rate_hz=self.rate_hz,
+            )
+        else:
+            telemetry = run_log.telemetry
         try:
             mission = self._mission(mission_id, req, vehicles, goal, telemetry)
         except GcsError as e:
@@ -344,6 +369,8 @@ class SwarmService:
         if live.log is not None:
             live.log.finish(m, aborted=None if state == "done" else reason or state)
         self._live.pop(live.row_id, None)
+        self.live.end(live.row_id)
+        self.totals.ended(m, live.log)
         progress = dict(m.progress)
         if live.log is not None:
             progress["log_messages"] = live.log.recorder.messages_written  # to check the file by
@@ -385,6 +412,8 @@ class SwarmService:
                     log.warning("vehicle %s was in an interrupted mission: holding it", v.key)
         with self._lock:
             self._snapshot = rows
+        if self.live.subscribed:
+            publish_fleet(self.live, rows)
         self._check_geofence(rows)
         for callback in self.on_snapshot:
             callback()

@@ -51,6 +51,11 @@ class LoopHealth:
         self._window: tuple[float, float, int] | None = None
         self._window_latency: list[float] = []
 
+    @property
+    def commands_sent(self) -> int:
+        """Velocity commands sent so far in the mission."""
+        return self._sent
+
     def command_sent(self, latency_s: float) -> None:
         """One command sent, ``latency_s`` after the report it answers was readable."""
         self.latency_s.append(latency_s)
