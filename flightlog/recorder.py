@@ -51,6 +51,14 @@ def topic_command(sysid: int) -> str:
 _JSON_OPTIONS = orjson.OPT_SERIALIZE_NUMPY
 
 
+def encode_message(message: dict) -> bytes:
+    """The bytes a message is logged as: JSON by orjson, numpy arrays allowed.
+
+    Public so the Foxglove live server sends a topic exactly as the log holds it.
+    """
+    return orjson.dumps(message, option=_JSON_OPTIONS, default=_json_default)
+
+
 def _json_default(value):
     """What orjson leaves to us: numpy arrays that are not C-contiguous (views, slices)."""
     if isinstance(value, np.ndarray):
@@ -86,6 +94,7 @@ class Recorder:
         self._owns = owns_stream
         self._clock = clock
         self._flush_period_s = float(flush_period_s)
+        self._start_offset = _tell(stream)  # before the writer puts its magic and header
         self._writer = Writer(stream, chunk_size=chunk_size, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library="swarm-gcs")
         self._schemas: dict[str, int] = {}
@@ -95,7 +104,6 @@ class Recorder:
         self._closed = False
         self._final_bytes = 0
         self.messages_written = 0
-        self._start_offset = _tell(stream)
 
     @classmethod
     def create(cls, path: Path | str, **kwargs) -> Recorder:
@@ -131,7 +139,7 @@ class Recorder:
         if self._closed:
             raise RecorderError("recorder is closed")
         channel_id = self._channel(topic, schema_name)
-        data = orjson.dumps(message, option=_JSON_OPTIONS, default=_json_default)
+        data = encode_message(message)
         with self._io("write"):
             self._writer.add_message(
                 channel_id=channel_id,
