@@ -26,8 +26,10 @@ settings.load_profile("repo")
 E2E_FILES = (
     "test_api_fuzz.py",  # a SwarmService with its Zenoh session and UDP links
     "test_cli.py",  # `python -m swarm_cli ...` children
+    "test_console.py",  # the web console in headless Chromium against `swarm up`
     "test_demo.py",  # `swarm demo`: the whole stack
     "test_failsafe.py",
+    "test_foxglove_live.py",  # a Foxglove WebSocket client against `swarm up --foxglove`
     "test_fuzz.py",  # a SitlHost on UDP
     "test_gcs_agent.py",
     "test_gcs_mavlink.py",
@@ -36,6 +38,7 @@ E2E_FILES = (
     "test_large_swarms.py",  # no sockets, but whole flights of 100-250 vehicles: 30 s
     "test_layers.py",  # lint-imports children
     "test_mavproxy.py",
+    "test_offline_pages.py",  # every served page in headless Chromium, loopback only
     "test_plots_large.py",  # `swarm log info` children
     "test_recorder.py",  # writer children killed mid-file, `swarm log` children
     "test_safety_live.py",
