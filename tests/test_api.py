@@ -2,6 +2,7 @@
 
 import json
 import math
+import re
 import signal
 import subprocess
 import sys
@@ -77,25 +78,26 @@ def stack(tmp_path_factory):
         stop(host)
 
 
+PUBLIC = {"/healthz", "/", "/docs", "/docs/oauth2-redirect", "/redoc", "/openapi.json"}
+"""Routes anyone may GET: the health check and the pages (which then ask for the token)."""
+
+
 @pytest.mark.e2e
 def test_auth_is_required_everywhere_but_healthz(stack):
+    from fastapi.routing import APIRoute
+
     client, _, _ = stack
     assert client.get("/healthz").status_code == 200
-    for method, path in [
-        ("GET", "/vehicles"),
-        ("GET", "/vehicles/1"),
-        ("GET", "/missions"),
-        ("POST", "/missions"),
-        ("GET", "/missions/x"),
-        ("POST", "/missions/x/abort"),
-        ("GET", "/missions/x/log"),
-        ("GET", "/telemetry"),
-    ]:
-        r = client.request(method, path)
-        assert r.status_code == 401, (method, path)
-        assert r.headers["www-authenticate"] == "Bearer"
-        r = client.request(method, path, headers={"Authorization": "Bearer wrong-token-xxxxxxxx"})
-        assert r.status_code == 401
+    routes = [r for r in client.app.routes if isinstance(r, APIRoute) and r.path not in PUBLIC]
+    assert len(routes) >= 8  # every route of the API, found from the app, not listed here
+    for route in routes:
+        path = re.sub(r"\{\w+\}", "1", route.path)
+        for method in route.methods:
+            r = client.request(method, path)
+            assert r.status_code == 401, (method, path)
+            assert r.headers["www-authenticate"] == "Bearer"
+            wrong = {"Authorization": "Bearer wrong-token-xxxxxxxx"}
+            assert client.request(method, path, headers=wrong).status_code == 401, (method, path)
 
 
 @pytest.mark.e2e
