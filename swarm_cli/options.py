@@ -32,6 +32,27 @@ def service_options(p: argparse.ArgumentParser) -> None:
     a.add_argument("--geofence-alt", type=float, default=120.0, metavar="M")
 
 
+def foxglove_option(p: argparse.ArgumentParser) -> None:
+    """``--foxglove HOST:PORT``: the live topics on a Foxglove WebSocket server (with the API)."""
+    f = p.add_argument_group("Foxglove live (with the REST service)")
+    f.add_argument(
+        "--foxglove",
+        metavar="HOST:PORT",
+        help="serve the log's topics live to the Foxglove app (e.g. 127.0.0.1:8765; default "
+        "off). Foxglove's WebSocket protocol has no authentication: anyone who reaches the "
+        "port watches the swarm (read-only), so keep it on loopback or a trusted network",
+    )
+
+
+def foxglove_address_of(args: argparse.Namespace) -> tuple[str, int] | None:
+    """``--foxglove`` as (host, port), None when off; a bad value is a FlightLogError."""
+    if not getattr(args, "foxglove", None):
+        return None
+    from flightlog.foxglove_live import parse_address
+
+    return parse_address(args.foxglove)
+
+
 def signing_option(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--signing-key",

@@ -4,34 +4,67 @@ from __future__ import annotations
 
 import argparse
 
-from swarm_cli.options import setup_logging, signing_key_of
+from swarm_cli.options import foxglove_address_of, setup_logging, signing_key_of
 
 
 def serve_api(args: argparse.Namespace, urls: list[str], *, home=None, on_ready=None) -> int:
-    """Build the settings and the swarm service the flags describe, then serve the API."""
+    """Build the settings and the swarm service the flags describe, then serve the API
+    (and Foxglove live over the service's live bus with ``--foxglove``)."""
     from api.serve import serve
     from api.settings import load_settings
+    from flightlog.live import LiveBus
     from gcs.geofence import Geofence
     from gcs.history import MissionHistory
     from gcs.service import SwarmService
     from swarm_mavlink.geo import Home
 
+    foxglove_at = foxglove_address_of(args)
     settings = load_settings(
         args.api, data_dir=args.data_dir, db_path=args.db, token_file=args.token_file
     )
     if args.home:
         home = Home.parse(args.home)
     setup_logging()
-    service = SwarmService(
-        urls,
-        history=MissionHistory(settings.history_path),
-        runs_dir=settings.data_dir,
-        swarm_id=args.swarm_id,
-        zenoh_listen=args.zenoh_listen,
-        zenoh_connect=args.zenoh_connect,
-        home=home,
-        geofence=Geofence(radius_m=args.geofence_radius, max_alt_m=args.geofence_alt),
-        rate_hz=args.rate,
-        signing_key=signing_key_of(args),
+    bus = LiveBus()
+    # Foxglove first: a port in use fails before the service opens its links.
+    live = None if foxglove_at is None else start_foxglove(bus, *foxglove_at)
+    try:
+        service = SwarmService(
+            urls,
+            history=MissionHistory(settings.history_path),
+            runs_dir=settings.data_dir,
+            swarm_id=args.swarm_id,
+            zenoh_listen=args.zenoh_listen,
+            zenoh_connect=args.zenoh_connect,
+            home=home,
+            geofence=Geofence(radius_m=args.geofence_radius, max_alt_m=args.geofence_alt),
+            rate_hz=args.rate,
+            signing_key=signing_key_of(args),
+            live=bus,
+        )
+        return serve(service, settings, on_ready=on_ready)
+    finally:
+        if live is not None:
+            live.stop()
+
+
+def start_foxglove(bus, host: str, port: int):
+    """A Foxglove live server over ``bus``, announced on stderr like the API."""
+    import sys
+
+    from flightlog.foxglove_live import FoxgloveLive, is_loopback
+
+    live = FoxgloveLive.start(bus, host, port)
+    print(
+        f"swarm gcs: Foxglove live on {live.url} (open it in Foxglove: Open connection)",
+        file=sys.stderr,
+        flush=True,
     )
-    return serve(service, settings, on_ready=on_ready)
+    if not is_loopback(host):
+        print(
+            f"swarm gcs: warning: Foxglove live has no authentication: anyone who reaches "
+            f"{host} port {live.port} sees the swarm",
+            file=sys.stderr,
+            flush=True,
+        )
+    return live

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from swarm_cli.options import (
+    foxglove_option,
     link_model_of,
     mesh_options,
     params_of,
@@ -57,6 +58,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     mesh_options(g)
     service_options(g)
+    foxglove_option(g)
     signing_option(g)
     g.set_defaults(handler=_gcs)
     keys = sub.add_parser("keys", help="MAVLink 2 signing keys")
@@ -98,6 +100,8 @@ def _gcs(args: argparse.Namespace) -> int:
         return serve_api(args, urls)
     if not (args.scenario and args.count):
         raise GcsError("give --scenario and --count for one mission, or --api to serve")
+    if args.foxglove:
+        raise GcsError("--foxglove serves the REST service's live topics: use it with --api")
     setup_logging()
     s = load_scenario(args.scenario)
     params = params_of(args, s.params)

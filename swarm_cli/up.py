@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import argparse
 
-from swarm_cli.options import mesh_options, service_options, signing_option
+from swarm_cli.options import foxglove_option, mesh_options, service_options, signing_option
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -24,6 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_up_options(p)
     mesh_options(p)
     service_options(p)
+    foxglove_option(p)
     signing_option(p)
     p.set_defaults(handler=run, api="127.0.0.1:8000")
 
@@ -62,11 +63,13 @@ def run(args: argparse.Namespace) -> int:
 
     from gcs.errors import GcsError
     from scenarios import load_scenario
+    from swarm_cli.options import foxglove_address_of
     from swarm_cli.process import stop_process
     from swarm_cli.serving import serve_api
 
     if not 1 <= args.count <= 254:
         raise GcsError(f"--count must be 1-254 (one MAVLink network), got {args.count}")
+    foxglove_address_of(args)  # a bad --foxglove fails before the SITL child starts
     scenario = load_scenario(args.scenario)
     if scenario.state.n < args.count:
         raise GcsError(
