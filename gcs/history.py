@@ -168,6 +168,14 @@ class MissionHistory:
         rows = self._run(f"SELECT {_COLUMNS} FROM missions WHERE id=?", (mission_id,))
         return _row(rows[0]) if rows else None
 
+    def count_by_state(self) -> dict[str, int]:
+        """How many missions the history holds in each state: every one of :data:`LIVE` and
+        :data:`ENDED`, from 0 (one GROUP BY over the table: a few ms for thousands of rows)."""
+        counts = dict.fromkeys((*LIVE, *ENDED), 0)
+        for state, n in self._run("SELECT state, COUNT(*) FROM missions GROUP BY state"):
+            counts[state] = n
+        return counts
+
     def list(self, *, limit: int = 1000) -> list[MissionRow]:
         """The newest ``limit`` missions, newest first."""
         rows = self._run(f"SELECT {_COLUMNS} FROM missions ORDER BY seq DESC LIMIT ?", (limit,))

@@ -79,20 +79,28 @@ def decode_state(payload: bytes, key_sysid: int) -> AgentState | None:
 
     Takes the 82-byte layout and the older 58-byte one (centre :data:`NO_CENTRE`).
     """
+    state = decode_or_fault(payload, key_sysid)
+    return state if isinstance(state, AgentState) else None
+
+
+def decode_or_fault(payload: bytes, key_sysid: int) -> AgentState | str:
+    """:func:`decode_state`, saying why a payload is refused: one of :data:`DROP_REASONS`."""
     if len(payload) == STATE_LAYOUT.size:
         sysid, t, *rest = STATE_LAYOUT.unpack(payload)
         centre = tuple(rest[6:])
         if all(math.isnan(x) for x in centre):
             centre = NO_CENTRE
         elif not all(math.isfinite(x) for x in centre):
-            return None
+            return "non_finite"
     elif len(payload) == STATE_LAYOUT_V1.size:
         sysid, t, *rest = STATE_LAYOUT_V1.unpack(payload)
         centre = NO_CENTRE
     else:
-        return None
-    if sysid != key_sysid or not all(math.isfinite(x) for x in (t, *rest[:6])):
-        return None
+        return "bad_size"
+    if sysid != key_sysid:
+        return "sysid_mismatch"
+    if not all(math.isfinite(x) for x in (t, *rest[:6])):
+        return "non_finite"
     return AgentState(sysid, t, tuple(rest[:3]), tuple(rest[3:6]), centre)
 
 
@@ -104,11 +112,30 @@ def _sysid_from_key(key: str) -> int | None:
         return None
 
 
+DROP_REASONS = ("bad_key", "bad_size", "sysid_mismatch", "non_finite", "bad_mission")
+"""Why a sample is dropped: a state under a key that names no agent (``bad_key``), of
+neither layout's length (``bad_size``), whose sysid is not its key's (``sysid_mismatch``),
+with a NaN or an infinity (``non_finite``); a mission record that is not JSON
+(``bad_mission``)."""
+
+
+def _no_drops() -> dict[str, int]:
+    return dict.fromkeys(DROP_REASONS, 0)
+
+
 @dataclass
 class MeshCounters:
+    """What the mesh received and dropped; written under the mesh's lock on Zenoh's threads."""
+
     received: int = 0
-    dropped_malformed: int = 0
-    """Payloads that did not decode, had a key/sysid mismatch or non-finite numbers."""
+    """Trusted states passed on."""
+    dropped: dict[str, int] = field(default_factory=_no_drops)
+    """Samples dropped, by reason (every one of :data:`DROP_REASONS`, from 0)."""
+
+    @property
+    def dropped_malformed(self) -> int:
+        """Every sample dropped, whatever the reason."""
+        return sum(self.dropped.values())
 
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
@@ -192,10 +219,11 @@ class Mesh:
 
         def receive(sample) -> None:
             sysid = _sysid_from_key(str(sample.key_expr))
-            state = None if sysid is None else decode_state(sample.payload.to_bytes(), sysid)
+            payload = sample.payload.to_bytes()
+            state = "bad_key" if sysid is None else decode_or_fault(payload, sysid)
             with self._lock:
-                if state is None:
-                    self.counters.dropped_malformed += 1
+                if isinstance(state, str):
+                    self.counters.dropped[state] += 1
                     return
                 self.counters.received += 1
             callback(state)
@@ -228,7 +256,7 @@ class Mesh:
                 mission = json.loads(sample.payload.to_bytes())
             except ValueError:
                 with self._lock:
-                    self.counters.dropped_malformed += 1
+                    self.counters.dropped["bad_mission"] += 1
                 return
             callback(mission)
 

@@ -9,10 +9,16 @@ or under 1 when this process starves). Falling behind (under 90% of the rate,
 or over 5% overruns) raises a WARNING event and halves the non-essential
 telemetry streams (:meth:`GroundStation.lower_streams`); commands are never
 dropped to catch up.
+
+Every latency is also counted into the fixed buckets of
+:data:`LATENCY_BUCKETS_S` as it comes (a bisection, no sample kept for it):
+the histogram ``GET /metrics`` exports, which must only grow and cost nothing
+to read whatever the mission's length.
 """
 
 from __future__ import annotations
 
+import bisect
 import collections
 import time
 from collections.abc import Callable
@@ -25,6 +31,21 @@ HEALTH_WINDOW_S = 1.0
 """Mission time over which the control loop's health is judged, s."""
 LATENCY_SAMPLES = 200_000
 """Control-loop latencies kept (the most recent), for the benchmark and /swarm/metrics."""
+LATENCY_BUCKETS_S: tuple[float, ...] = (
+    0.0005,
+    0.001,
+    0.002,
+    0.005,
+    0.01,
+    0.02,
+    0.05,
+    0.1,
+    0.2,
+    0.5,
+    1.0,
+)
+"""Upper bounds (inclusive, s) of the latency histogram's buckets; one more bucket holds what
+is slower than the last. From well under a loop tick (0.5 ms) to ten 10 Hz periods."""
 
 
 class LoopHealth:
@@ -47,6 +68,11 @@ class LoopHealth:
         """The control loop's health over the last window."""
         self.degraded = False
         """The loop could not keep up in the last window (reported; streams were lowered)."""
+        self.latency_counts = [0] * (len(LATENCY_BUCKETS_S) + 1)
+        """Commands per latency bucket, not cumulative: ``[i]`` counts latencies in
+        (``LATENCY_BUCKETS_S[i-1]``, ``LATENCY_BUCKETS_S[i]``], the last one those above 1 s."""
+        self.latency_sum_s = 0.0
+        """Sum of every command's latency, s (with the counts: the histogram's mean)."""
         self._sent = 0
         self._window: tuple[float, float, int] | None = None
         self._window_latency: list[float] = []
@@ -60,6 +86,8 @@ class LoopHealth:
         """One command sent, ``latency_s`` after the report it answers was readable."""
         self.latency_s.append(latency_s)
         self._window_latency.append(latency_s)
+        self.latency_counts[bisect.bisect_left(LATENCY_BUCKETS_S, latency_s)] += 1
+        self.latency_sum_s += latency_s
         self._sent += 1
 
     def check(self, t: float, flying: int) -> tuple[int, str] | None:
