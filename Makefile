@@ -7,7 +7,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: all demo test test-fast lint docs format bench soak fuzz clean
+.PHONY: all demo test test-fast lint docs format bench soak fuzz clean browser
 
 all: test
 
@@ -21,8 +21,24 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/swarm demo
 
-test: $(STAMP) lint
+test: $(STAMP) lint browser
 	$(BIN)/python -m pytest
+
+# The browser tests drive Debian's chromium through Playwright (never Playwright's own browser
+# download, which needs the internet). Installed here when missing and we are root with apt-get
+# (apt-get update only when the package lists do not know chromium yet); otherwise one line says
+# why the browser tests will skip, and the rest of the suite runs. A no-op once installed.
+CHROMIUM := $(or $(SWARM_CHROMIUM),/usr/bin/chromium)
+browser:
+	@if [ -x "$(CHROMIUM)" ] || { [ -z "$(SWARM_CHROMIUM)" ] && command -v chromium >/dev/null; }; then :; \
+	elif [ "$$(id -u)" != 0 ] || ! command -v apt-get >/dev/null 2>&1; then \
+		echo "browser: no $(CHROMIUM) and no way to install it here (needs root and apt-get): the browser tests will be skipped"; \
+	else \
+		echo "browser: installing Debian's chromium for the browser tests"; \
+		{ apt-cache show chromium >/dev/null 2>&1 || apt-get update -qq; } && \
+		DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null && [ -x "$(CHROMIUM)" ] || \
+		echo "browser: apt-get could not install chromium at $(CHROMIUM): the browser tests will be skipped"; \
+	fi
 
 # The inner loop: unit and property tests, no processes, no sockets (about a minute).
 test-fast: $(STAMP)
