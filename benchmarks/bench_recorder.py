@@ -9,6 +9,14 @@
   recording per second of mission; the target is under 5% of one core for
   100 vehicles at 20 Hz.
 
+Both run twice: through today's recorder (the ``mcap`` package's writer) and
+through the foxglove-sdk's MCAP writer (:class:`SdkRecorder`: ``foxglove.open_mcap``
+in its own Context, one channel per topic with the same JSON schemas, the same
+bytes from :func:`flightlog.recorder.encode_message`, flushed every second like
+the recorder). Each SDK file is then read back by our reader
+(``flightlog.logfile.read_run``, what ``swarm log`` uses) and by the ``mcap``
+package's reader, and compared message for message with the recorder's file.
+
 Pinned to one core, written to a temporary directory.
 """
 
@@ -22,11 +30,13 @@ import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+import foxglove  # noqa: E402
 import numpy as np  # noqa: E402
 from _common import REPO, write_json  # noqa: E402
 from _machine import machine, print_machine  # noqa: E402
 
-from flightlog.recorder import Recorder  # noqa: E402
+from flightlog.recorder import Recorder, encode_message  # noqa: E402
+from flightlog.schemas import schema_text  # noqa: E402
 from flightlog.telemetry import SwarmTelemetry  # noqa: E402
 from swarm_core import (  # noqa: E402
     Goal,
@@ -41,8 +51,62 @@ from swarm_core.frames import quat_enu_flu  # noqa: E402
 from swarm_mavlink.geo import Home  # noqa: E402
 
 
-def bench_raw(directory: Path, count: int) -> float:
-    with Recorder.create(directory / "raw.mcap") as rec:
+class SdkRecorder:
+    """The recorder's write interface over foxglove-sdk's MCAP writer (for this comparison).
+
+    One Context per file, so its channels reach this writer only. Flushes the
+    chunk in progress every ``flush_period_s`` like :class:`Recorder` (the crash
+    bound), so the two do the same work.
+    """
+
+    def __init__(self, path: Path, *, flush_period_s: float = 1.0) -> None:
+        self._context = foxglove.Context()
+        options = foxglove.mcap.MCAPWriteOptions(chunk_size=1 << 20, profile="")
+        self._writer = foxglove.open_mcap(
+            str(path), context=self._context, writer_options=options, allow_overwrite=True
+        )
+        self._channels: dict[str, foxglove.Channel] = {}
+        self._flush_period_s = flush_period_s
+        self._last_flush = time.monotonic()
+        self.messages_written = 0
+
+    def write(self, topic: str, schema_name: str, log_time_ns: int, message: dict) -> None:
+        channel = self._channels.get(topic)
+        if channel is None:
+            schema = foxglove.Schema(
+                name=schema_name, encoding="jsonschema", data=schema_text(schema_name)
+            )
+            channel = foxglove.Channel(
+                topic, schema=schema, message_encoding="json", context=self._context
+            )
+            self._channels[topic] = channel
+        channel.log(encode_message(message), log_time=int(log_time_ns))
+        self.messages_written += 1
+        if time.monotonic() - self._last_flush >= self._flush_period_s:
+            self.flush()
+
+    def flush(self) -> None:
+        self._writer.flush()
+        self._last_flush = time.monotonic()
+
+    def close(self) -> None:
+        self._writer.close()
+        for channel in self._channels.values():
+            channel.close()
+            foxglove.channel._channels_by_id.pop(channel.id(), None)
+
+    def __enter__(self) -> "SdkRecorder":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+WRITERS = {"recorder": Recorder.create, "sdk": SdkRecorder}
+
+
+def bench_raw(directory: Path, count: int, writer: str = "recorder") -> float:
+    with WRITERS[writer](directory / f"raw_{writer}.mcap") as rec:
         msg = {
             "timestamp": {"sec": 0, "nsec": 0},
             "level": 2,
@@ -58,7 +122,9 @@ def bench_raw(directory: Path, count: int) -> float:
         return count / (time.perf_counter() - t)
 
 
-def bench_telemetry(directory: Path, n: int, seconds: float, rate_hz: float = 20.0) -> dict:
+def bench_telemetry(
+    directory: Path, n: int, seconds: float, rate_hz: float = 20.0, writer: str = "recorder"
+) -> dict:
     rng = np.random.default_rng(1)
     ticks = int(seconds * rate_hz)
     params = SwarmParams(sensing=SensingParams(comm_range_m=25.0))
@@ -72,8 +138,8 @@ def bench_telemetry(directory: Path, n: int, seconds: float, rate_hz: float = 20
         cmd = swarm_command(SwarmState.from_positions(pos, vel), goal, params, obstacles)
         quat = quat_enu_flu(np.zeros(n), np.full(n, 0.1), np.zeros(n))
         frames.append((k / rate_hz, pos, vel, quat, cmd))
-    path = directory / f"telemetry_{n}.mcap"
-    with Recorder.create(path) as rec:
+    path = directory / f"telemetry_{n}_{writer}.mcap"
+    with WRITERS[writer](path) as rec:
         tel = SwarmTelemetry(
             rec,
             ids=np.arange(1, n + 1),
@@ -91,13 +157,46 @@ def bench_telemetry(directory: Path, n: int, seconds: float, rate_hz: float = 20
         cpu = time.process_time() - cpu
         wall = time.perf_counter() - wall
         count = rec.messages_written
+        tel.finish(seconds)
     return {
+        "writer": writer,
         "vehicles": n,
         "mission_s": seconds,
         "messages": count,
         "messages_per_s": count / wall,
         "cpu_share_of_one_core": cpu / seconds,
         "bytes_per_mission_s": path.stat().st_size / seconds,
+        "path": str(path),
+    }
+
+
+def same_reading(ours: Path, sdk: Path) -> dict:
+    """Read the SDK's file with our reader and the mcap package's; compare with the recorder's."""
+    from mcap.reader import make_reader
+
+    from flightlog.logfile import read_run
+
+    def messages(path: Path) -> list[tuple[str, str, int, bytes]]:
+        with path.open("rb") as f:
+            return [
+                (channel.topic, schema.name if schema else "", m.log_time, m.data)
+                for schema, channel, m in make_reader(f).iter_messages(log_time_order=False)
+            ]
+
+    a, b = messages(ours), messages(sdk)
+    run_a, run_b = read_run(ours), read_run(sdk)
+    with sdk.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    return {
+        "mcap_reader_messages": len(b),
+        "same_messages_as_recorder": sorted(a) == sorted(b),
+        "same_order_as_recorder": a == b,
+        "read_run_same_trajectory": bool(
+            np.array_equal(run_a.trajectory.pos_enu_m, run_b.trajectory.pos_enu_m, equal_nan=True)
+            and np.array_equal(run_a.trajectory.ids, run_b.trajectory.ids)
+        ),
+        "read_run_same_events": run_a.events == run_b.events,
+        "sdk_has_summary_and_index": summary is not None and bool(summary.chunk_indexes),
     }
 
 
@@ -109,19 +208,39 @@ def main() -> int:
     print_machine()
     print(f"  pinned  : core {CPU}")
     with tempfile.TemporaryDirectory() as d:
-        raw = bench_raw(Path(d), 200_000)
-        rows = [bench_telemetry(Path(d), n, 30.0) for n in (3, 10, 100)]
-    print(f"\nraw small messages: {raw:,.0f} msgs/s")
-    print(f"\n{'vehicles':>8} {'msgs/s':>10} {'CPU share':>10} {'MB/min':>8}  target")
+        raw = {w: bench_raw(Path(d), 200_000, w) for w in WRITERS}
+        rows = [bench_telemetry(Path(d), n, 30.0, writer=w) for n in (3, 10, 100) for w in WRITERS]
+        by = {(r["vehicles"], r["writer"]): r for r in rows}
+        reading = {
+            n: same_reading(Path(by[n, "recorder"]["path"]), Path(by[n, "sdk"]["path"]))
+            for n in (3, 10, 100)
+        }
+    for r in rows:
+        del r["path"]
+    print("\nraw small messages: " + ", ".join(f"{w} {v:,.0f} msgs/s" for w, v in raw.items()))
+    print(f"\n{'vehicles':>8} {'writer':>9} {'msgs/s':>10} {'CPU share':>10} {'MB/min':>8}  target")
     for r in rows:
         target = "< 5%" if r["vehicles"] == 100 else ""
         verdict = ("PASS" if r["cpu_share_of_one_core"] < 0.05 else "MISS") if target else ""
         print(
-            f"{r['vehicles']:>8} {r['messages_per_s']:>10,.0f} "
+            f"{r['vehicles']:>8} {r['writer']:>9} {r['messages_per_s']:>10,.0f} "
             f"{100 * r['cpu_share_of_one_core']:>9.2f}% "
             f"{r['bytes_per_mission_s'] * 60 / 1e6:>8.2f}  {target} {verdict}"
         )
-    out = write_json(args.json, {"machine": machine(), "raw_msgs_per_s": raw, "telemetry": rows})
+    print("\nthe SDK's files, read back:")
+    for n, check in reading.items():
+        print(f"  {n:>3} vehicles: " + ", ".join(f"{k}={v}" for k, v in check.items()))
+    out = write_json(
+        args.json,
+        {
+            "machine": machine(),
+            "raw_msgs_per_s": raw["recorder"],
+            "raw_msgs_per_s_by_writer": raw,
+            "telemetry": [r for r in rows if r["writer"] == "recorder"],
+            "telemetry_sdk": [r for r in rows if r["writer"] == "sdk"],
+            "sdk_files_read_back": {str(n): c for n, c in reading.items()},
+        },
+    )
     print(f"\nresults written to {out}")
     return 0
 
