@@ -28,7 +28,9 @@ import argparse  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
+from collections.abc import Callable  # noqa: E402
 from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
 
 import foxglove  # noqa: E402
 import numpy as np  # noqa: E402
@@ -102,7 +104,8 @@ class SdkRecorder:
         self.close()
 
 
-WRITERS = {"recorder": Recorder.create, "sdk": SdkRecorder}
+WRITERS: dict[str, Callable[[Path], Any]] = {"recorder": Recorder.create, "sdk": SdkRecorder}
+"""Each writer by name: called with a path, it gives a recorder-like ``with`` object."""
 
 
 def bench_raw(directory: Path, count: int, writer: str = "recorder") -> float:
