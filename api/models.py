@@ -187,6 +187,8 @@ class VehicleOut(BaseModel):
     lat_deg: float | None
     lon_deg: float | None
     alt_m: float | None
+    heading_deg: float | None = None
+    """Where the nose points, deg clockwise from north (GLOBAL_POSITION_INT); None: unknown."""
     velocity_enu_mps: list[float] | None
     battery_pct: int | None
     link_quality: float

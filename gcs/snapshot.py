@@ -38,6 +38,7 @@ def vehicle_row(
         "lat_deg": v.lat_deg,
         "lon_deg": v.lon_deg,
         "alt_m": v.alt_m,
+        "heading_deg": v.heading_deg,
         "velocity_enu_mps": None if vel is None else vel.tolist(),
         "battery_pct": v.battery_pct,
         "link_quality": v.link_quality,

@@ -21,6 +21,8 @@ from swarm_mavlink.geo import Home
 LOST_AFTER_S = 3.0
 """A vehicle silent this long is lost; when it speaks again it is back."""
 _EKF_POSITION = mav.EKF_POS_HORIZ_ABS | mav.EKF_POS_VERT_ABS
+_HEADING_UNKNOWN = 65535
+"""GLOBAL_POSITION_INT.hdg when the vehicle does not know its heading (cdeg otherwise)."""
 
 
 @dataclass
@@ -49,6 +51,8 @@ class VehicleRecord:
     lon_deg: float | None = None
     alt_m: float | None = None
     """Altitude (MSL) from the last GLOBAL_POSITION_INT, m."""
+    heading_deg: float | None = None
+    """Heading from the last GLOBAL_POSITION_INT, deg clockwise from north (None: unknown)."""
     battery_pct: int | None = None
     gps_fix: int = 0
     pos_sigma_m: float = 0.0
@@ -164,6 +168,7 @@ def _home(rec: VehicleRecord, m) -> None:
 
 def _global_position(rec: VehicleRecord, m) -> None:
     rec.lat_deg, rec.lon_deg, rec.alt_m = m.lat / 1e7, m.lon / 1e7, m.alt / 1000.0
+    rec.heading_deg = None if m.hdg == _HEADING_UNKNOWN else m.hdg / 100.0
     if rec.home is None and rec.pos_ned_m is not None and abs(rec.pos_ned_m).max() < 0.5:
         # No HOME_POSITION yet and still at its origin: this position is its home.
         rec.home = Home(m.lat / 1e7, m.lon / 1e7, (m.alt - m.relative_alt) / 1000.0)
