@@ -278,7 +278,7 @@ def install_metrics(app: FastAPI, service: SwarmService, auth: list) -> None:
         response_class=Response,
         responses={
             200: {
-                "content": {CONTENT_TYPE_LATEST.split(";")[0]: {}},
+                "content": {"text/plain": {"schema": {"type": "string"}}},
                 "description": "Prometheus text exposition format (see docs/metrics.md)",
             },
             401: {"model": ErrorOut, "description": "no or wrong bearer token"},
