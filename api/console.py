@@ -23,7 +23,7 @@ import asyncio
 import dataclasses
 import math
 import time
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -80,7 +80,7 @@ def install_console(app: FastAPI, service: SwarmService, settings: Settings, aut
         after: Annotated[int | None, Query(ge=0)] = None,
     ) -> StreamingResponse:
         return StreamingResponse(
-            feed.stream(1.0 / rate_hz, after),
+            feed.stream(1.0 / rate_hz, after, stopping=getattr(app.state, "should_exit", None)),
             media_type="text/event-stream",
             headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"},
         )
@@ -137,8 +137,13 @@ class ConsoleFeed:
             self.builds += 1
         return self._built_generation, self._body
 
-    async def stream(self, period_s: float, after: int | None) -> AsyncIterator[bytes]:
-        """One console's SSE: a frame when the snapshot moved, with its new events."""
+    async def stream(
+        self, period_s: float, after: int | None, *, stopping: Callable[[], bool] | None = None
+    ) -> AsyncIterator[bytes]:
+        """One console's SSE: a frame when the snapshot moved, with its new events.
+
+        Ends when ``stopping()`` turns true (the server was told to stop: an open
+        stream would otherwise hold its graceful shutdown up)."""
         bus = self.service.live
         if after is None:
             backlog = bus.events()
@@ -149,7 +154,7 @@ class ConsoleFeed:
         last_sent = time.monotonic()
         next_t = time.monotonic()
         yield b"retry: 2000\n\n"
-        while True:
+        while stopping is None or not stopping():
             now = time.monotonic()
             generation, body = self.shared(now)
             events = bus.events(seq)

@@ -7,6 +7,9 @@ import signal
 
 import uvicorn
 
+GRACEFUL_SHUTDOWN_S = 2
+"""On SIGTERM, requests still open after this long (event streams) are cancelled."""
+
 
 class _Server(uvicorn.Server):
     """uvicorn's server, but a SIGTERM or Ctrl-C only ends the serving.
@@ -40,10 +43,18 @@ def serve(service, settings, *, on_ready=None) -> int:
     service.start()
     try:
         app = create_app(service, settings, manage_service=False)
+        # An open stream (/telemetry, /console/live) never ends by itself: without a limit
+        # uvicorn's graceful shutdown would wait for it forever, and SIGTERM never finish.
         config = uvicorn.Config(
-            app, host=settings.host, port=settings.port, log_level="warning", lifespan="on"
+            app,
+            host=settings.host,
+            port=settings.port,
+            log_level="warning",
+            lifespan="on",
+            timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_S,
         )
         server = _Server(config)
+        app.state.should_exit = lambda: server.should_exit  # streams end themselves on SIGTERM
         print(
             f"swarm gcs: API on http://{settings.host}:{settings.port} (OpenAPI at /docs)",
             file=sys.stderr,
