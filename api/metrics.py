@@ -227,7 +227,7 @@ class SwarmCollector(Collector):
         counters = mesh.counters
         yield self._counter(
             "swarm_mesh_states_received",
-            "Agent states received over the Zenoh mesh and trusted.",
+            "Agent states the live missions received over the Zenoh mesh and trusted.",
             counters.received,
         )
         dropped = dict(counters.dropped)
