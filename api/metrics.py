@@ -53,6 +53,10 @@ VEHICLE_STATES = ("lost", "in_mission", "ready", "not_ready")
 """
 
 
+SIGNING_REJECTS = ("unsigned", "bad_signature", "replayed", "malformed")
+"""Why signing refuses a frame (:class:`swarm_mavlink.signing.SigningCounters`)."""
+
+
 def vehicle_state(row: dict) -> str:
     """A snapshot row's (GET /vehicles) place in :data:`VEHICLE_STATES`."""
     if row["lost"]:
@@ -166,6 +170,18 @@ class SwarmCollector(Collector):
             "UDP datagrams received holding bytes that did not parse as MAVLink.",
             sum(link.bad_datagrams for link in links),
         )
+        verifiers = [link.verifier for link in links if link.verifier is not None]
+        if verifiers:  # signing on (--signing-key): what it refused, by why
+            c = CounterMetricFamily(
+                "swarm_mavlink_signing_rejected",
+                "MAVLink frames refused by message signing, by reason (unsigned, bad_signature,"
+                " replayed, malformed).",
+                labels=["reason"],
+            )
+            for reason in SIGNING_REJECTS:
+                total = sum(getattr(v.counters, reason) for v in verifiers)
+                c.add_metric([reason], self._monotone(("signing", reason), total))
+            yield c
 
     def _loop(self, live: list) -> Iterator[Metric]:
         yield GaugeMetricFamily(

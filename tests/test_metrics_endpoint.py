@@ -204,6 +204,46 @@ def test_vehicles_by_state_and_link_loss(stand_in):
     assert m[("swarm_mavlink_packets_received_total", ())] == 221
 
 
+def test_link_totals_and_what_signing_refused(stand_in):
+    """Two links' counts summed; their verifiers fed real frames (signed, unsigned, forged)."""
+    from pymavlink.dialects.v20 import ardupilotmega as mav
+
+    from swarm_mavlink.signing import Verifier, sign_outgoing
+
+    key, other = bytes(range(32)), bytes(range(1, 33))
+
+    def heartbeat(signing_key: bytes | None) -> bytes:
+        packer = mav.MAVLink(None, srcSystem=1, srcComponent=1)
+        if signing_key is not None:
+            sign_outgoing(packer, signing_key)
+        return mav.MAVLink_heartbeat_message(2, 3, 0, 0, 0, 3).pack(packer)
+
+    a, b = Verifier(key), Verifier(key)
+    signed = heartbeat(key)
+    assert a.filter(signed) == signed
+    assert a.filter(signed) == b""  # replayed
+    assert a.filter(heartbeat(None)) == b""  # unsigned
+    assert b.filter(heartbeat(other)) == b""  # another key
+    assert b.filter(heartbeat(other)) == b""
+    stand_in.gs.links = {
+        "l1": SimpleNamespace(sent=100, bad_datagrams=2, verifier=a),
+        "l2": SimpleNamespace(sent=50, bad_datagrams=1, verifier=b),
+    }
+    m = scrape(SwarmCollector(stand_in))
+    assert m[("swarm_mavlink_packets_sent_total", ())] == 150
+    assert m[("swarm_mavlink_bad_datagrams_total", ())] == 3
+    assert by_label(m, "swarm_mavlink_signing_rejected_total", "reason") == {
+        "unsigned": 1,
+        "bad_signature": 2,
+        "replayed": 1,
+        "malformed": 0,
+    }
+    for link in stand_in.gs.links.values():
+        link.verifier = None  # signing off: no such family
+    m = scrape(SwarmCollector(stand_in))
+    assert not [k for k in m if k[0] == "swarm_mavlink_signing_rejected_total"]
+
+
 def test_mesh_drops_by_reason_and_missions_by_state(stand_in):
     stand_in.mesh.counters.received = 7
     stand_in.mesh.counters.dropped["sysid_mismatch"] = 3
