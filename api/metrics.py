@@ -92,13 +92,17 @@ class SwarmCollector(Collector):
         rows = s.vehicles()
         yield from self._vehicles(rows)
         yield from self._links(rows)
+        # The totals first: an ending mission leaves the live set before it joins them, so read
+        # in this order it is never counted twice (at most missed once, which _Monotone hides).
+        ended = s.totals.copy()
         live = s.live_missions()
         yield from self._loop(live)
-        counts = service_counts(s.totals, [(m, log) for _, m, log in live])
+        counts = service_counts(ended, [(m, log) for _, m, log in live])
         yield self._counter(
-            "swarm_commands_sent", "Velocity commands sent to vehicles by missions.",
+            "swarm_commands_sent",
+            "Velocity commands sent to vehicles by missions.",
             counts.commands_sent,
-        )  # fmt: skip
+        )
         yield self._latency(counts.latency_counts, counts.latency_sum_s)
         yield self._counter(
             "swarm_separation_alarms",

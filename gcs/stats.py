@@ -46,6 +46,10 @@ class Counts:
             else:
                 setattr(self, f.name, mine + theirs)
 
+    def copy(self) -> Counts:
+        """These counts as a new :class:`Counts` (the buckets' list copied too)."""
+        return Counts(**self.as_dict())  # type: ignore[arg-type]  # the fields, copied
+
     def as_dict(self) -> dict[str, object]:
         return {f.name: _copy(getattr(self, f.name)) for f in fields(self)}
 
@@ -75,8 +79,13 @@ def mission_counts(mission, run_log) -> Counts:
 
 def service_counts(totals: Counts, live: Iterable[tuple[object, object]]) -> Counts:
     """The ended missions' ``totals`` plus every live (mission, run_log)'s counts, as a new
-    :class:`Counts` (``totals`` is left as it is)."""
-    out = Counts(**totals.as_dict())  # type: ignore[arg-type]  # the fields, copied
+    :class:`Counts` (``totals`` is left as it is).
+
+    From another thread than the loop's, copy the totals before listing the live missions:
+    the service drops a mission from the live set before adding it to the totals, so in that
+    order no mission is counted twice.
+    """
+    out = totals.copy()
     for mission, run_log in live:
         out.add(mission_counts(mission, run_log))
     return out
