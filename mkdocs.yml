@@ -30,6 +30,11 @@ theme:
 plugins:
   - search
 
+# mermaid.js for the ```mermaid diagrams, shipped with the site: mkdocs-material uses this
+# global instead of fetching mermaid from unpkg.com at view time (docs/javascripts/mermaid/README.txt).
+extra_javascript:
+  - javascripts/mermaid/mermaid.min.js
+
 nav:
   - Home: index.md
   - Commands: commands.md
