@@ -12,11 +12,19 @@ naming gets an entry in :data:`CHECKS`.
 
 from __future__ import annotations
 
+import functools
+import os
+import re
+import subprocess
+import sys
 import threading
+import time
 import tomllib
 from collections.abc import Callable, Iterator
 from fnmatch import fnmatch
+from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
+from importlib.util import find_spec
 from pathlib import Path
 
 import httpx
@@ -29,8 +37,6 @@ from helpers import REPO, free_tcp_port, tcp_endpoint, wait_until
 from starlette.routing import Route
 
 pytestmark = pytest.mark.e2e  # uvicorn, Zenoh and a browser on loopback sockets
-
-TOKEN = "t0ken-for-the-offline-pages-0123"
 
 VENDORED = (
     "static/vendor/swagger-ui/swagger-ui-bundle.js",
@@ -72,7 +78,9 @@ def served(tmp_path_factory) -> Iterator[Served]:
         runs_dir=data,
         zenoh_listen=[tcp_endpoint()],
     )
-    app = create_app(service, Settings(token=TOKEN, data_dir=data))
+    # No token (allowed on loopback): every page gets all it asks for, so everything it would
+    # load with the operator's token is loaded here too. The token flow is the console's test.
+    app = create_app(service, Settings(token=None, data_dir=data))
     port = free_tcp_port()
     server = uvicorn.Server(
         uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", lifespan="on")
@@ -170,24 +178,69 @@ def test_every_page_renders_offline(served: Served, tmp_path: Path) -> None:
     with chromium(viewport={"width": 1280, "height": 900}) as context:
         for path in pages:
             page = context.new_page()
-            errors: list[str] = []
-            page.on("console", lambda m, e=errors: m.type == "error" and e.append(m.text))
-            page.on("pageerror", lambda exc, e=errors: e.append(f"uncaught: {exc}"))
-            page.on(
-                "response",
-                lambda r, e=errors: r.status >= 400 and e.append(f"{r.status} {r.url}"),
-            )
+            watch = Watch(page)
             response = page.goto(served.base_url + path, wait_until="load")
             assert response is not None, path
             assert response.ok, (path, response.status)
             CHECKS.get(path, check_visible_text)(page, served.app)
-            page.wait_for_load_state("networkidle")  # late requests (images, workers) too
+            watch.settle()
             name = path.strip("/").replace("/", "_") or "root"
             page.screenshot(path=tmp_path / f"{name}.png")
             assert page.title(), f"{path} has no title"
             assert not context.offsite, f"{path} asked beyond loopback: {context.offsite}"
-            assert not errors, f"{path}: {errors}"
+            assert not watch.errors, f"{path}: {watch.errors}"
             page.close()
+
+
+class Watch:
+    """What one page does: its errors as they come, and whether its traffic has settled.
+
+    Errors are console errors, uncaught exceptions and answers of 400 and up. A request
+    counts as done once its answer's headers are in (or it failed), so a page that holds
+    a live stream open (the console) still settles, which Playwright's "networkidle" never
+    does for it.
+    """
+
+    QUIET_S = 0.5
+    """How long no request may start or end before the page counts as settled."""
+
+    def __init__(self, page) -> None:
+        self.page = page
+        self.errors: list[str] = []
+        self.pending: set = set()
+        self.last_s = time.monotonic()
+        page.on("console", self._console)
+        page.on("pageerror", lambda exc: self.errors.append(f"uncaught: {exc}"))
+        page.on("request", self._started)
+        page.on("response", self._answered)
+        page.on("requestfailed", self._ended)
+
+    def _console(self, message) -> None:
+        if message.type == "error":
+            self.errors.append(message.text)
+
+    def _started(self, request) -> None:
+        self.pending.add(request)
+        self.last_s = time.monotonic()
+
+    def _answered(self, response) -> None:
+        if response.status >= 400:
+            self.errors.append(f"{response.status} {response.url}")
+        self._ended(response.request)
+
+    def _ended(self, request) -> None:
+        self.pending.discard(request)
+        self.last_s = time.monotonic()
+
+    def settle(self, timeout_s: float = 20.0) -> None:
+        """Wait until nothing has been asked for QUIET_S: late loads (images, workers) too."""
+        wait_until(
+            lambda: not self.pending and time.monotonic() - self.last_s >= self.QUIET_S,
+            timeout_s,
+            f"{self.page.url} to stop loading (pending: {[r.url for r in self.pending]})",
+            step_s=0,
+            poke=lambda: self.page.wait_for_timeout(50),  # the sync API hears events only here
+        )
 
 
 def check_visible_text(page, _app: FastAPI) -> None:
@@ -210,3 +263,75 @@ def test_vendored_files_ship_with_the_package() -> None:
         rel = p.relative_to(root).as_posix()
         assert any(fnmatch(rel, pattern) for pattern in patterns), f"{rel} not in package-data"
     assert not [p for p in vendored if p.suffix == ".map"], "source maps are not shipped"
+
+
+class _QuietFiles(SimpleHTTPRequestHandler):
+    def log_message(self, format, *args) -> None:
+        pass
+
+
+@pytest.mark.timeout(300)  # a dozen pages that each parse mermaid.js (3.6 MB): slow under load
+def test_docs_site_renders_offline(tmp_path: Path) -> None:
+    """The built docs site: every page loads from loopback alone, its mermaid diagrams drawn.
+
+    mkdocs-material fetches mermaid.js from unpkg.com unless the page already has it;
+    the site ships it (docs/javascripts/mermaid). A diagram is drawn when the theme has
+    replaced its ``pre.mermaid`` source with a ``div.mermaid`` holding the SVG (in a
+    closed shadow root, so its height is what a test can see).
+    """
+    chromium_or_skip()
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
+
+    if find_spec("mkdocs") is None or find_spec("material") is None:
+        pytest.skip("docs site: mkdocs-material is not installed (the dev extra)")
+    site = tmp_path / "site"
+    # Not strict: a broken link is make lint's finding; this test is about what pages fetch.
+    subprocess.run(
+        [sys.executable, "-m", "mkdocs", "build", "--no-strict", "-q", "--site-dir", str(site)],
+        cwd=REPO,
+        env=dict(os.environ, NO_MKDOCS_2_WARNING="1"),
+        check=True,
+        timeout=120,
+    )
+    diagrams = {
+        page.name: len(re.findall(r'<pre class="mermaid"', page.read_text()))
+        for page in sorted(site.glob("*.html"))
+    }
+    assert diagrams.get("architecture.html", 0) >= 2, diagrams
+    handler = functools.partial(_QuietFiles, directory=str(site))
+    server = ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    thread = threading.Thread(target=server.serve_forever, name="docs-site", daemon=True)
+    thread.start()
+    base_url = f"http://127.0.0.1:{server.server_address[1]}"
+    try:
+        with chromium(viewport={"width": 1280, "height": 900}) as context:
+            for name, count in diagrams.items():
+                page = context.new_page()
+                watch = Watch(page)
+                page.goto(f"{base_url}/{name}", wait_until="load")
+                if count:
+                    try:
+                        page.wait_for_function(
+                            "n => !document.querySelector('pre.mermaid')"
+                            " && document.querySelectorAll('div.mermaid').length === n",
+                            arg=count,
+                            timeout=20_000,
+                        )
+                    except PlaywrightTimeout:
+                        raise AssertionError(
+                            f"{name}: {count} diagrams not drawn in 20 s; asked beyond"
+                            f" loopback: {context.offsite}; errors: {watch.errors}"
+                        ) from None
+                    heights = page.eval_on_selector_all(
+                        "div.mermaid", "els => els.map(e => e.getBoundingClientRect().height)"
+                    )
+                    assert all(h > 50 for h in heights), (name, heights)
+                    page.screenshot(path=tmp_path / name.replace(".html", ".png"), full_page=True)
+                watch.settle()
+                assert not context.offsite, f"{name} asked beyond loopback: {context.offsite}"
+                assert not watch.errors, f"{name}: {watch.errors}"
+                page.close()
+    finally:
+        server.shutdown()
+        server.server_close()
+        thread.join(timeout=10)
