@@ -253,6 +253,45 @@ def measure_page(page, seconds: float) -> dict:
     }
 
 
+def measure_panning(page, seconds: float) -> dict:
+    """Draws per second and time per draw while the view pans on every animation frame
+    (the most the page can be asked to draw: an operator dragging the map)."""
+    got = page.evaluate(
+        """(seconds) => new Promise(done => {
+            const c = window.__console, d0 = c.map.draws, n0 = c.map.drawMs.length;
+            const t0 = performance.now();
+            const step = () => {
+                if (performance.now() - t0 < seconds * 1000) {
+                    c.view.panBy(1, 0); c.map.markDirty(); requestAnimationFrame(step);
+                } else {
+                    const ms = c.map.drawMs.slice(-(c.map.draws - d0));
+                    done({draws: c.map.draws - d0, s: (performance.now() - t0) / 1000, ms});
+                }
+            };
+            requestAnimationFrame(step);
+        })""",
+        seconds,
+    )
+    ms = sorted(got["ms"]) or [0.0]
+    return {
+        "draws_per_s": got["draws"] / got["s"],
+        "draw_ms_p50": ms[len(ms) // 2],
+        "draw_ms_p99": ms[min(len(ms) - 1, int(0.99 * len(ms)))],
+    }
+
+
+def frame_bytes(url: str) -> int:
+    """Size of one /console/live frame, bytes."""
+    import httpx
+
+    headers = {"Authorization": f"Bearer {TOKEN}"}
+    with httpx.stream("GET", url + "console/live", headers=headers, timeout=10) as r:
+        for line in r.iter_lines():
+            if line.startswith("data: "):
+                return len(line)
+    return 0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--vehicles", type=int, default=250)
@@ -283,6 +322,8 @@ def main() -> int:
             pages = [open_console(context, url)]
             cpu["1"] = cpu_share(child.pid, args.seconds)
             results["page"] = measure_page(pages[0], args.seconds)
+            results["panning"] = measure_panning(pages[0], args.seconds / 2)
+            results["frame_bytes"] = frame_bytes(url)
             pages += [open_console(context, url) for _ in range(2)]
             cpu["3"] = cpu_share(child.pid, args.seconds)
             results["offsite"] = list(context.offsite)
@@ -297,6 +338,11 @@ def main() -> int:
     print(
         f"  page: {page['draws_per_s']:.1f} draws/s for {page['frames_per_s']:.1f} frames/s; "
         f"draw p50 {page['draw_ms_p50']:.2f} ms, p99 {page['draw_ms_p99']:.2f} ms"
+    )
+    pan = results["panning"]
+    print(
+        f"  panning: {pan['draws_per_s']:.1f} draws/s; draw p50 {pan['draw_ms_p50']:.2f} ms, "
+        f"p99 {pan['draw_ms_p99']:.2f} ms; one frame {results['frame_bytes'] / 1000:.0f} kB"
     )
     for k, v in cpu.items():
         print(f"  service CPU with {k} console(s): {100 * v:.1f} % of a core")

@@ -182,7 +182,7 @@ $("start-form").addEventListener("submit", async ev => {
 function askAbort(id) {
   const d = $("abort-dialog");
   const row = model.frame && model.frame.missions.find(m => m.id === id);
-  $("abort-message").textContent = `Mission ${id}${row && row.name ? " (" + row.name + ")" : ""}: its vehicles brake and hold where they are.`;
+  $("abort-message").textContent = `Mission ${id}${row && row.name ? " (" + row.name + ")" : ""}: its vehicles brake, hold, then land where they are.`;
   d.returnValue = "";
   d.onclose = async () => {
     if (d.returnValue !== "abort") return;

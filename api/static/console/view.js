@@ -69,7 +69,9 @@ const FLYING_STATES = new Set(["preparing", "flying"]);
 
 export function vehicleState(v, missionState) {
   if (v.lost) return "lost";
-  if (v.mode === "LAND" || v.mode === "RTL" || missionState === "landing") return "landing";
-  if (v.armed) return v.mission && FLYING_STATES.has(missionState) ? "flying" : "held";
+  if (v.armed) {
+    if (v.mode === "LAND" || v.mode === "RTL" || missionState === "landing") return "landing";
+    return v.mission && FLYING_STATES.has(missionState) ? "flying" : "held";
+  }
   return v.ready ? "ready" : "idle";
 }
