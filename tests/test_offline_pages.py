@@ -7,7 +7,8 @@ page found in its routes is loaded with every non-loopback request refused
 (tests/browser.py): each must show its real content, log no error and ask for
 nothing offsite. Pages are found from ``app.routes``, so one added later (the
 console at /) is covered without editing this file; a page with content worth
-naming gets an entry in :data:`CHECKS`.
+naming gets an entry in :data:`CHECKS`. The docs site (mkdocs) is held to the
+same rule, its mermaid diagrams included. Screenshots go to each test's tmp_path.
 """
 
 from __future__ import annotations
@@ -140,58 +141,6 @@ def operations(app: FastAPI) -> list[tuple[str, str, dict]]:
     ]
 
 
-def check_swagger_ui(page, app: FastAPI) -> None:
-    """The operations are drawn, one block each, with their paths; the API's title shows."""
-    ops = operations(app)
-    page.wait_for_selector(".opblock", timeout=20_000)
-    assert page.locator(".opblock").count() == len(ops)
-    assert page.locator(".information-container .title").inner_text().startswith(app.title)
-    text = page.locator("#swagger-ui").inner_text()
-    for _, path, _ in ops:
-        assert path in text, f"Swagger UI does not show {path}"
-    assert "/missions" in text
-
-
-def check_redoc(page, app: FastAPI) -> None:
-    """The API's title heads the page and every operation has its section and menu entry."""
-    ops = operations(app)
-    page.wait_for_selector("h1", timeout=20_000)
-    assert page.locator("h1").first.inner_text().startswith(app.title)
-    for _, _, op in ops:
-        section = page.locator(f'[data-section-id="operation/{op["operationId"]}"]')
-        assert section.count() == 1, f"ReDoc has no section for {op['operationId']}"
-    menu = page.locator('[role="menuitem"]').all_inner_texts()
-    assert any(ops[0][2]["summary"] in item for item in menu), menu
-
-
-CHECKS: dict[str, Callable] = {"/docs": check_swagger_ui, "/redoc": check_redoc}
-"""Each known page's proof that it drew its real content (the others: visible text)."""
-
-
-def test_every_page_renders_offline(served: Served, tmp_path: Path) -> None:
-    pages = html_pages(served.app, served.base_url)
-    assert {"/docs", "/redoc"} <= set(pages), pages
-    redirect_path = served.app.swagger_ui_oauth2_redirect_url
-    assert redirect_path is not None
-    redirect = httpx.get(served.base_url + redirect_path, timeout=10)
-    assert redirect.status_code == 200, "Swagger UI's OAuth2 redirect page is not served"
-    with chromium(viewport={"width": 1280, "height": 900}) as context:
-        for path in pages:
-            page = context.new_page()
-            watch = Watch(page)
-            response = page.goto(served.base_url + path, wait_until="load")
-            assert response is not None, path
-            assert response.ok, (path, response.status)
-            CHECKS.get(path, check_visible_text)(page, served.app)
-            watch.settle()
-            name = path.strip("/").replace("/", "_") or "root"
-            page.screenshot(path=tmp_path / f"{name}.png")
-            assert page.title(), f"{path} has no title"
-            assert not context.offsite, f"{path} asked beyond loopback: {context.offsite}"
-            assert not watch.errors, f"{path}: {watch.errors}"
-            page.close()
-
-
 class Watch:
     """What one page does: its errors as they come, and whether its traffic has settled.
 
@@ -246,6 +195,58 @@ class Watch:
 def check_visible_text(page, _app: FastAPI) -> None:
     """A page without a named check must at least draw some text."""
     page.wait_for_function("document.body && document.body.innerText.trim().length > 0")
+
+
+def check_swagger_ui(page, app: FastAPI) -> None:
+    """The operations are drawn, one block each, with their paths; the API's title shows."""
+    ops = operations(app)
+    page.wait_for_selector(".opblock", timeout=20_000)
+    assert page.locator(".opblock").count() == len(ops)
+    assert page.locator(".information-container .title").inner_text().startswith(app.title)
+    text = page.locator("#swagger-ui").inner_text()
+    for _, path, _ in ops:
+        assert path in text, f"Swagger UI does not show {path}"
+    assert "/missions" in text
+
+
+def check_redoc(page, app: FastAPI) -> None:
+    """The API's title heads the page and every operation has its section and menu entry."""
+    ops = operations(app)
+    page.wait_for_selector("h1", timeout=20_000)
+    assert page.locator("h1").first.inner_text().startswith(app.title)
+    for _, _, op in ops:
+        section = page.locator(f'[data-section-id="operation/{op["operationId"]}"]')
+        assert section.count() == 1, f"ReDoc has no section for {op['operationId']}"
+    menu = page.locator('[role="menuitem"]').all_inner_texts()
+    assert any(ops[0][2]["summary"] in item for item in menu), menu
+
+
+CHECKS: dict[str, Callable] = {"/docs": check_swagger_ui, "/redoc": check_redoc}
+"""Each known page's proof that it drew its real content (the others: visible text)."""
+
+
+def test_every_page_renders_offline(served: Served, tmp_path: Path) -> None:
+    pages = html_pages(served.app, served.base_url)
+    assert {"/docs", "/redoc"} <= set(pages), pages
+    redirect_path = served.app.swagger_ui_oauth2_redirect_url
+    assert redirect_path is not None
+    redirect = httpx.get(served.base_url + redirect_path, timeout=10)
+    assert redirect.status_code == 200, "Swagger UI's OAuth2 redirect page is not served"
+    with chromium(viewport={"width": 1280, "height": 900}) as context:
+        for path in pages:
+            page = context.new_page()
+            watch = Watch(page)
+            response = page.goto(served.base_url + path, wait_until="load")
+            assert response is not None, path
+            assert response.ok, (path, response.status)
+            CHECKS.get(path, check_visible_text)(page, served.app)
+            watch.settle()
+            name = path.strip("/").replace("/", "_") or "root"
+            page.screenshot(path=tmp_path / f"{name}.png")
+            assert page.title(), f"{path} has no title"
+            assert not context.offsite, f"{path} asked beyond loopback: {context.offsite}"
+            assert not watch.errors, f"{path}: {watch.errors}"
+            page.close()
 
 
 def test_vendored_files_ship_with_the_package() -> None:
