@@ -44,6 +44,8 @@ nav:
       - Ground station: ground-station.md
       - Mesh: mesh.md
       - REST API: api.md
+      - Web console: console.md
+      - Metrics: metrics.md
       - Telemetry: telemetry.md
   - Results:
       - Reproducing the paper: reproduction.md
