@@ -10,9 +10,23 @@ over windows of ``--seconds`` of wall time:
 - ``0``, ``1``, ``3``: a server with ``--foxglove`` and that many clients
   connected, each subscribed to every topic it is offered (a client here is
   a thread of this process speaking the Foxglove WebSocket protocol with the
-  ``websockets`` package, as the Foxglove app does), then ``0`` again.
+  ``websockets`` package, as the Foxglove app does); the cycle 0, 1, 3 is
+  flown ``--cycles`` times and each count's windows averaged.
 
 CPU share = CPU seconds of the server per wall second (1.0 = one core busy).
+On a shared machine those windows move by a few per cent of a core with the
+neighbours' load, so a second measure takes SITL, MAVLink and Zenoh away:
+
+- ``in-process``: this process feeds a live bus the way the ground station
+  does, at the control rate (``--rate``, 10 Hz) for ``--seconds``: each tick
+  a :class:`~flightlog.telemetry.SwarmTelemetry` tick of ``--vehicles``
+  vehicles into the bus (commands, metrics, scene, events) and the fleet's
+  poses, transforms and fixes (:func:`gcs.snapshot.publish_fleet`), as the
+  service's 10 Hz snapshot does when someone listens; with no server (the
+  bus then skips the fleet topics, as the service does), with a server and
+  0, 1 and 3 clients. The clients run in a child process, so this process's
+  CPU time is the bus, the encoding and the SDK's own sending threads.
+
 Results go to benchmarks/results/bench_foxglove_live.json.
 """
 
@@ -110,6 +124,7 @@ def fly(args, *, foxglove: bool, windows: list[int]) -> list[dict]:
         *(sys.executable, "-m", "swarm_cli", "gcs", "--api", f"127.0.0.1:{port}"),
         *("--vehicle", f"udpout:127.0.0.1:{base}-{base + n - 1}", "--data-dir", str(data)),
         *("--zenoh-listen", tcp_endpoint()),
+        *("--geofence-radius", str(2 * args.goal_m)),
         *(("--foxglove", f"127.0.0.1:{fox}") if foxglove else ()),
     ]
     server = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -180,25 +195,173 @@ def fly(args, *, foxglove: bool, windows: list[int]) -> list[dict]:
     return rows
 
 
+def client_process(url: str, count: int) -> int:
+    """``--clients-of URL --count K``: K clients until stdin closes (the in-process measure)."""
+    clients = [Client(url) for _ in range(count)]
+    for client in clients:
+        client.start()
+    for client in clients:
+        client.subscribed.wait(10)
+    print("subscribed", flush=True)
+    sys.stdin.read()
+    for client in clients:
+        client.done.set()
+    for client in clients:  # each closes its connection properly
+        client.join(timeout=10)
+    return 0
+
+
+def in_process(args) -> list[dict]:
+    """The bus, the encoding and the SDK per client, with no SITL, MAVLink or Zenoh."""
+    import numpy as np
+
+    from flightlog.foxglove_live import FoxgloveLive
+    from flightlog.live import LiveBus, Tee
+    from flightlog.telemetry import SwarmTelemetry
+    from gcs.snapshot import publish_fleet
+    from swarm_core import (
+        Goal,
+        ObstacleSet,
+        SensingParams,
+        Sphere,
+        SwarmParams,
+        SwarmState,
+        swarm_command,
+    )
+    from swarm_mavlink.geo import Home
+
+    class Discard:
+        def write(self, *message) -> None:
+            pass
+
+    n, rate = args.vehicles, args.rate
+    rng = np.random.default_rng(1)
+    params = SwarmParams(sensing=SensingParams(comm_range_m=25.0))
+    goal = Goal(np.array([300.0, 0.0, 20.0]))
+    obstacles = ObstacleSet((Sphere(np.array([150.0, 0.0, 20.0]), 5.0),))
+    pos0 = rng.uniform([-60, -60, 10], [60, 60, 30], (n, 3))
+    ticks = int(args.seconds * rate)
+    frames = []
+    for k in range(ticks):
+        pos = pos0 + np.array([k * 0.3, 0.0, 0.0])
+        vel = np.tile([6.0, 0.0, 0.0], (n, 1))
+        cmd = swarm_command(SwarmState.from_positions(pos, vel), goal, params, obstacles)
+        rows = [
+            {
+                "id": i + 1,
+                "position_enu_m": p.tolist(),
+                "lat_deg": 45.0 + p[1] * 1e-5,
+                "lon_deg": 7.0 + p[0] * 1e-5,
+                "alt_m": p[2],
+            }
+            for i, p in enumerate(pos)
+        ]
+        frames.append((k / rate, pos, vel, np.tile([1.0, 0.0, 0.0, 0.0], (n, 1)), cmd, rows))
+
+    def run(label: str, server: bool, clients: int) -> dict:
+        bus = LiveBus()
+        live = FoxgloveLive.start(bus, "127.0.0.1", 0) if server else None
+        child = None
+        try:
+            if clients:
+                child = subprocess.Popen(
+                    [sys.executable, __file__, "--clients-of", live.url, "--count", str(clients)],
+                    stdin=subprocess.PIPE,
+                    stdout=subprocess.PIPE,
+                    text=True,
+                )
+            tel = SwarmTelemetry(
+                Tee(Discard(), bus.sink("m")),
+                ids=np.arange(1, n + 1),
+                params=params,
+                goal=goal,
+                obstacles=obstacles,
+                home=Home(),
+                start_ns=0,
+            )
+            if child is not None:  # the fleet's channels exist, the clients subscribe
+                publish_fleet(bus, frames[0][5])
+                assert child.stdout.readline().strip() == "subscribed"
+                time.sleep(1.0)
+            cpu0, wall0 = time.process_time(), time.monotonic()
+            for k, (t_s, pos, vel, quat, cmd, rows) in enumerate(frames):
+                tel.tick(t_s, pos, vel, quat, cmd)
+                if bus.subscribed:
+                    publish_fleet(bus, rows)
+                time.sleep(max(0.0, wall0 + (k + 1) / rate - time.monotonic()))
+            cpu, wall = time.process_time() - cpu0, time.monotonic() - wall0
+            sent = live.messages_sent if live else 0
+        finally:
+            if child is not None:
+                child.communicate(timeout=30)
+            if live is not None:
+                live.stop()
+        print(f"  {label:>14}: CPU {100 * cpu / wall:5.2f}% of a core, {sent} messages sent")
+        return {"case": label, "clients": clients, "cpu_share": cpu / wall, "sent": sent}
+
+    cases = [("no server", False, 0), ("0 clients", True, 0), ("1 client", True, 1)]
+    cases += [("3 clients", True, 3)]
+    return [run(*case) for case in cases * args.cycles]
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--vehicles", type=int, default=10)
     ap.add_argument("--seconds", type=float, default=12.0, help="wall time of each window")
     ap.add_argument("--settle-s", type=float, default=5.0, help="after flying, before measuring")
-    ap.add_argument("--goal-m", type=float, default=400.0, help="how far north the goal is")
+    ap.add_argument("--cycles", type=int, default=2, help="times the 0, 1, 3 cycle is flown")
+    ap.add_argument("--goal-m", type=float, default=800.0, help="how far north the goal is")
+    ap.add_argument("--rate", type=float, default=10.0, help="in-process tick rate, Hz")
+    ap.add_argument("--skip-live", action="store_true", help="the in-process measure only")
     ap.add_argument("--json", default=str(REPO / "benchmarks/results/bench_foxglove_live.json"))
+    ap.add_argument("--clients-of", metavar="URL", help=argparse.SUPPRESS)
+    ap.add_argument("--count", type=int, default=1, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.clients_of:
+        return client_process(args.clients_of, args.count)
     print("Foxglove live benchmark (CPU of the swarm gcs --api process per connected client)")
     print_machine()
-    print(f"  {args.vehicles} vehicles flying, windows of {args.seconds:g} s")
-    rows = fly(args, foxglove=False, windows=[0])
-    rows += fly(args, foxglove=True, windows=[0, 1, 3, 0])
-    off = rows[0]["cpu_share"]
-    on = [r for r in rows if r["foxglove"]]
-    idle = min(r["cpu_share"] for r in on if r["clients"] == 0)
-    one = next(r["cpu_share"] for r in on if r["clients"] == 1)
-    three = next(r["cpu_share"] for r in on if r["clients"] == 3)
+    print(f"\n  in-process: {args.vehicles} vehicles at {args.rate:g} Hz, {args.seconds:g} s each")
+    near = in_process(args)
+
+    def near_share(label: str) -> float:
+        shares = [r["cpu_share"] for r in near if r["case"] == label]
+        return sum(shares) / len(shares)
+
+    near_summary = {
+        "idle_server_added_cpu_share": near_share("0 clients") - near_share("no server"),
+        "first_client_added_cpu_share": near_share("1 client") - near_share("0 clients"),
+        "per_client_beyond_first_cpu_share": (near_share("3 clients") - near_share("1 client")) / 2,
+    }
+    added = (f"{k.removesuffix('_cpu_share')} {100 * v:+.2f}%" for k, v in near_summary.items())
+    print("  added CPU (share of one core): " + ", ".join(added))
+    if args.skip_live:
+        out = write_json(
+            args.json,
+            {
+                "machine": machine(),
+                "vehicles": args.vehicles,
+                "in_process": near,
+                "in_process_summary": near_summary,
+            },
+        )
+        print(f"  results written to {out}")
+        return 0
+    print(f"\n  live: {args.vehicles} vehicles flying, windows of {args.seconds:g} s")
+    rows = fly(args, foxglove=False, windows=[0] * args.cycles)
+    rows += fly(args, foxglove=True, windows=[0, 1, 3] * args.cycles)
+
+    def mean_share(foxglove: bool, clients: int) -> float:
+        shares = [
+            r["cpu_share"] for r in rows if r["foxglove"] == foxglove and r["clients"] == clients
+        ]
+        return sum(shares) / len(shares)
+
+    off, idle = mean_share(False, 0), mean_share(True, 0)
+    one, three = mean_share(True, 1), mean_share(True, 3)
     summary = {
+        "off_cpu_share": off,
+        "clients_cpu_share": {"0": idle, "1": one, "3": three},
         "idle_server_added_cpu_share": idle - off,
         "first_client_added_cpu_share": one - idle,
         "per_client_beyond_first_cpu_share": (three - one) / 2,
@@ -210,7 +373,14 @@ def main() -> int:
     )
     out = write_json(
         args.json,
-        {"machine": machine(), "vehicles": args.vehicles, "windows": rows, "summary": summary},
+        {
+            "machine": machine(),
+            "vehicles": args.vehicles,
+            "windows": rows,
+            "summary": summary,
+            "in_process": near,
+            "in_process_summary": near_summary,
+        },
     )
     print(f"  results written to {out}")
     return 0
