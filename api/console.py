@@ -185,9 +185,33 @@ def build_frame(service: SwarmService, missions: list[dict]) -> dict[str, Any]:
         "t": time.time(),
         "home": None if home is None else dataclasses.asdict(home),
         "geofence": dataclasses.asdict(service.geofence),
-        "vehicles": vehicles,
+        "vehicles": [console_vehicle(v) for v in vehicles],
         "overlays": [o for o in overlays if o is not None],
         "missions": missions,
+    }
+
+
+def console_vehicle(row: dict) -> dict:
+    """What the console shows of a /vehicles row, rounded to what it can show (1 cm, 0.1 deg):
+    a 250-vehicle frame is then about half the size."""
+
+    def rounded(xs: list[float] | None, digits: int) -> list[float] | None:
+        return None if xs is None else [round(x, digits) for x in xs]
+
+    heading = row.get("heading_deg")
+    return {
+        "id": row["id"],
+        "mode": row["mode"],
+        "armed": row["armed"],
+        "ready": row["ready"],
+        "lost": row["lost"],
+        "position_enu_m": rounded(row["position_enu_m"], 2),
+        "heading_deg": None if heading is None else round(heading, 1),
+        "velocity_enu_mps": rounded(row["velocity_enu_mps"], 2),
+        "battery_pct": row["battery_pct"],
+        "link_quality": round(row["link_quality"], 3),
+        "last_heard_s": round(row["last_heard_s"], 2),
+        "mission": row["mission"],
     }
 
 

@@ -72,7 +72,20 @@ def test_the_fleet_reads_the_heading_and_knows_when_it_is_unknown():
 
 def _fake_service(positions: dict[int, list[float]]) -> SimpleNamespace:
     rows = [
-        {"id": i, "position_enu_m": p, "mode": "GUIDED", "armed": True, "mission": "m1"}
+        {
+            "id": i,
+            "position_enu_m": p,
+            "mode": "GUIDED",
+            "armed": True,
+            "ready": True,
+            "lost": False,
+            "heading_deg": 90.04,
+            "velocity_enu_mps": [1.234, 0.0, 0.0],
+            "battery_pct": 80,
+            "link_quality": 1.0,
+            "last_heard_s": 0.123,
+            "mission": "m1",
+        }
         for i, p in positions.items()
     ]
     return SimpleNamespace(
@@ -147,6 +160,8 @@ def test_one_frame_is_built_per_snapshot_and_each_console_gets_its_new_events():
     assert [e["message"] for e in second["events"]] == ["b"]
     assert second["seq"] == 2
     assert [v["id"] for v in first["vehicles"]] == [1, 2]
+    assert first["vehicles"][0]["velocity_enu_mps"] == [1.23, 0.0, 0.0]  # rounded to 1 cm/s
+    assert first["vehicles"][0]["heading_deg"] == 90.0
     assert first["geofence"]["radius_m"] == 300.0
     assert first["home"]["lat_deg"] == -35.36
     builds = feed.builds

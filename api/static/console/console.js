@@ -64,6 +64,7 @@ function linkStatus(kind, text) {
 const stream = new LiveStream({
   rateHz: 10,
   onFrame(frame) {
+    lastFrameAt = performance.now();
     model.frame = frame;
     model.byId = new Map(frame.vehicles.map(v => [v.id, v]));
     model.missionStates = new Map(frame.missions.map(m => [m.id, m.state]));
@@ -80,6 +81,14 @@ const stream = new LiveStream({
     else if (kind !== "connecting") banner(kind, text);
   },
 });
+
+// The service sends a frame per fleet snapshot (10 Hz); none for a while while the
+// stream stays open means the ground station's loop itself is stuck: say how stale.
+let lastFrameAt = null;
+setInterval(() => {
+  const age = lastFrameAt === null ? 0 : (performance.now() - lastFrameAt) / 1000;
+  $("frame-age").textContent = age > 2 ? `no new data for ${age.toFixed(0)} s` : "";
+}, 1000);
 
 // ------------------------------------------------------------------ the token
 
