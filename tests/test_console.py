@@ -270,6 +270,46 @@ class Relay:
         self.cut()
 
 
+class TileServer:
+    """A loopback map-tile server (every tile one small PNG) that counts its requests."""
+
+    def __init__(self) -> None:
+        import http.server
+        import struct
+        import zlib
+
+        def chunk(kind: bytes, data: bytes) -> bytes:
+            crc = zlib.crc32(kind + data) & 0xFFFFFFFF
+            return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", crc)
+
+        rows = b"".join(b"\x00" + b"\x30\x40\x50" * 256 for _ in range(256))
+        header = struct.pack(">IIBBBBB", 256, 256, 8, 2, 0, 0, 0)
+        png = b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", zlib.compress(rows))
+        png += chunk(b"IEND", b"")
+        self.paths: list[str] = []
+        paths = self.paths
+
+        class Handler(http.server.BaseHTTPRequestHandler):
+            def do_GET(self) -> None:
+                paths.append(self.path)
+                self.send_response(200)
+                self.send_header("Content-Type", "image/png")
+                self.send_header("Content-Length", str(len(png)))
+                self.end_headers()
+                self.wfile.write(png)
+
+            def log_message(self, *args) -> None:
+                pass
+
+        self.server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        self.url = f"http://127.0.0.1:{self.server.server_port}/tiles/{{z}}/{{x}}/{{y}}.png"
+        threading.Thread(target=self.server.serve_forever, daemon=True).start()
+
+    def close(self) -> None:
+        self.server.shutdown()
+        self.server.server_close()
+
+
 @pytest.fixture
 def stack(tmp_path):
     """``swarm up``: three SITL vehicles at 2x, the API with a token; its URL behind a relay."""
@@ -390,6 +430,32 @@ def test_the_console_in_chromium_against_swarm_up(stack, tmp_path):
         assert all(isinstance(h, int | float) for h in headings), headings
         page.screenshot(path=shots / "03-fleet.png")
 
+        # Map tiles: none fetched by default; a configured (loopback) tile server is used.
+        tiles = TileServer()
+        try:
+            assert tiles.paths == []
+            page.click("#map-tiles")
+            page.fill("#tiles-input", tiles.url)
+            page.click("#tiles-form button[value=save]")
+            # (a Playwright wait, as for every request of the page's: see the abort below)
+            page.wait_for_function(
+                "[...window.__console.map.tiles.values()].some(i => i.complete && i.naturalWidth)",
+                timeout=15000,
+            )
+            assert tiles.paths
+            z = {int(p.split("/")[2]) for p in tiles.paths}
+            assert z <= set(range(15, 20)), z  # zoomed to the swarm: a few hundred metres
+            page.screenshot(path=shots / "03b-tiles.png")
+            page.click("#map-tiles")
+            page.click("#tiles-form button[value=off]")
+            page.wait_for_function(
+                "localStorage.getItem('swarm-gcs.tiles') === null"
+                " && window.__console.map.tileUrl === ''",
+                timeout=5000,
+            )
+        finally:
+            tiles.close()
+
         # 3. A mission from a click on the map: 45 m east and 20 m north of home.
         goal_e, goal_n = 45.0, 20.0
         box = page.locator("#map").bounding_box()
@@ -417,7 +483,9 @@ def test_the_console_in_chromium_against_swarm_up(stack, tmp_path):
         page.select_option("#on-arrival", "hold")
         page.fill("#mission-name", "console-e2e")
         page.screenshot(path=shots / "04-start-form.png")
-        page.click("#start-submit")
+        with page.expect_response(lambda r: r.url.endswith("/missions")) as answer:
+            page.click("#start-submit")
+        assert answer.value.status == 202
         page.wait_for_selector("#start-form", state="hidden", timeout=15000)
 
         def live_mission():
@@ -462,7 +530,11 @@ def test_the_console_in_chromium_against_swarm_up(stack, tmp_path):
         page.click(f"#missions button[data-abort='{mission['id']}']")
         page.wait_for_selector("#abort-dialog[open]", timeout=5000)
         page.screenshot(path=shots / "07-abort-confirm.png")
-        page.click("#abort-confirm")
+        # (wait for the answer in Playwright: the page's requests pass the route guard only
+        # while Playwright has control, not while this thread sleeps in wait_until)
+        with page.expect_response(lambda r: r.url.endswith("/abort")) as answer:
+            page.click("#abort-confirm")
+        assert answer.value.status == 200
         ended = wait_until(
             lambda: (m := client.mission(mission["id"]))["state"] in ("aborted", "failed") and m,
             60,

@@ -115,6 +115,21 @@ $("token-form").addEventListener("submit", ev => {
 $("change-token").addEventListener("click", () => needToken("Enter the API token.", { refused: false }));
 $("fit-view").addEventListener("click", () => map.fit());
 
+// Map tiles: a per-browser choice (localStorage), off unless the operator sets a URL.
+const TILES_KEY = "swarm-gcs.tiles";
+map.setTileUrl(localStorage.getItem(TILES_KEY) || "");
+$("map-tiles").addEventListener("click", () => {
+  $("tiles-input").value = map.tileUrl;
+  $("tiles-dialog").showModal();
+});
+$("tiles-dialog").addEventListener("close", () => {
+  const d = $("tiles-dialog");
+  const url = d.returnValue === "save" ? $("tiles-input").value.trim() : d.returnValue === "off" ? "" : null;
+  if (url === null) return;
+  if (url) localStorage.setItem(TILES_KEY, url); else localStorage.removeItem(TILES_KEY);
+  map.setTileUrl(url);
+});
+
 async function connect() {
   try {
     presets = await api("/console/presets");

@@ -2,11 +2,15 @@
 // view changed. Everything of a kind goes in one path (links, trails, arrows, each
 // state's markers), so 250 vehicles cost a handful of strokes, not 250 DOM nodes.
 
-import { View, STATES, enuToLatLon, formatMetres, niceLength, vehicleState } from "./view.js";
+import {
+  View, STATES, enuToLatLon, formatMetres, latLonToEnu, niceLength, tileCorner, tileOf, tileZoom, vehicleState,
+} from "./view.js";
 
 const TRAIL_POINTS = 50;            // 5 s at 10 Hz
 const ARROW_S = 2.0;                // a command arrow reaches where it takes the vehicle in 2 s
 const MARKER_PX = 8;
+const TILES_KEPT = 256;
+const TILES_PER_DRAW = 64;
 
 export class MapView {
   constructor(canvas, readout, model) {
@@ -17,6 +21,8 @@ export class MapView {
     this.drawn = {};                // id -> {x, y}, CSS px from the canvas's top-left (for tests)
     this.draws = 0; this.drawMs = []; this.onPick = null;
     this.trails = new Map();        // id -> {e: Float32Array, n: Float32Array, len, head}
+    this.tileUrl = "";              // "" (the default): no map tiles, nothing fetched
+    this.tiles = new Map();         // url -> Image
     this._bind();
     this._resize();
     new ResizeObserver(() => this._resize()).observe(canvas);
@@ -25,6 +31,10 @@ export class MapView {
   }
 
   markDirty() { this.dirty = true; }
+
+  // An optional background of map tiles from a URL template with {z}, {x} and {y}
+  // (an offline tile server on the ground station, say); "" turns it off.
+  setTileUrl(url) { this.tileUrl = url; this.tiles.clear(); this.dirty = true; }
 
   // A new frame: extend the trails, fit the view once the fleet first shows.
   update(vehicles) {
@@ -102,6 +112,7 @@ export class MapView {
         ArrowUp: () => v.panBy(0, step), ArrowDown: () => v.panBy(0, -step),
         "+": () => v.zoomAt(v.w / 2, v.h / 2, 1.25), "=": () => v.zoomAt(v.w / 2, v.h / 2, 1.25),
         "-": () => v.zoomAt(v.w / 2, v.h / 2, 0.8), f: () => this.fit(), F: () => this.fit(),
+        Enter: () => { if (this.onPick) { const p = v.toEnu(v.w / 2, v.h / 2); this.onPick(p.e, p.n); } },
       };
       if (keys[ev.key]) { ev.preventDefault(); keys[ev.key](); this.dirty = true; }
     });
@@ -124,8 +135,9 @@ export class MapView {
     const { ctx, view: v } = this;
     ctx.setTransform(this.dpr, 0, 0, this.dpr, 0, 0);
     ctx.fillStyle = "#0b1016"; ctx.fillRect(0, 0, v.w, v.h);
-    this._grid();
     const frame = this.model.frame;
+    if (this.tileUrl && frame && frame.home) this._tiles(frame.home);
+    this._grid();
     const drawn = {};
     if (frame) {
       this._geofence(frame.geofence);
@@ -145,6 +157,33 @@ export class MapView {
     this.draws += 1;
     const ms = performance.now() - t0;
     this.drawMs.push(ms); if (this.drawMs.length > 600) this.drawMs.shift();
+  }
+
+  _tiles(home) {
+    const { ctx, view: v } = this;
+    const nw = v.toEnu(0, 0), se = v.toEnu(v.w, v.h);
+    const a = enuToLatLon(home, nw.e, nw.n), b = enuToLatLon(home, se.e, se.n);
+    const z = tileZoom(home.lat_deg, 1 / v.scale);
+    const t0 = tileOf(a.lat, a.lon, z), t1 = tileOf(b.lat, b.lon, z);
+    if ((t1.x - t0.x + 1) * (t1.y - t0.y + 1) > TILES_PER_DRAW) return;
+    for (let x = t0.x; x <= t1.x; x++) for (let y = t0.y; y <= t1.y; y++) {
+      const url = this.tileUrl.replace("{z}", z).replace("{x}", x).replace("{y}", y);
+      let img = this.tiles.get(url);
+      if (!img) {
+        if (this.tiles.size >= TILES_KEPT) this.tiles.delete(this.tiles.keys().next().value);
+        img = new Image();
+        img.onload = () => { this.dirty = true; };
+        img.src = url;
+        this.tiles.set(url, img);
+      }
+      if (!img.complete || !img.naturalWidth) continue;
+      const c0 = tileCorner(x, y, z), c1 = tileCorner(x + 1, y + 1, z);
+      const p = latLonToEnu(home, c0.lat, c0.lon), q = latLonToEnu(home, c1.lat, c1.lon);
+      const s0 = v.toScreen(p.e, p.n), s1 = v.toScreen(q.e, q.n);
+      ctx.globalAlpha = 0.55;
+      ctx.drawImage(img, s0.x, s0.y, s1.x - s0.x, s1.y - s0.y);
+      ctx.globalAlpha = 1;
+    }
   }
 
   _grid() {
@@ -276,7 +315,7 @@ export class MapView {
     const groups = {};
     const marked = model.highlighted();
     const rings = [];
-    const labels = vehicles.length <= 120 || v.scale >= 3;
+    const labels = vehicles.length <= 12 || v.scale >= 3; // else they would overlap
     for (const veh of vehicles) {
       const p = veh.position_enu_m;
       if (!p) continue;

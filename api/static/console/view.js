@@ -34,6 +34,28 @@ export function enuToLatLon(home, e, n) {
   return { lat, lon };
 }
 
+// The inverse: ENU metres from home of a latitude/longitude, on the same tangent plane.
+export function latLonToEnu(home, lat, lon) {
+  const n = (lat - home.lat_deg) * (Math.PI / 180) * EARTH_RADIUS_M;
+  const e = (lon - home.lon_deg) * (Math.PI / 180) * EARTH_RADIUS_M * Math.cos(home.lat_deg * Math.PI / 180);
+  return { e, n };
+}
+
+// Web Mercator ("slippy map") tiles: the zoom whose pixels are about `mPerPx` at `lat`,
+// a tile's number from a position, and a tile corner's position.
+export function tileZoom(lat, mPerPx) {
+  const z = Math.log2(156543.03392 * Math.cos(lat * Math.PI / 180) / mPerPx);
+  return Math.max(0, Math.min(19, Math.round(z)));
+}
+export function tileOf(lat, lon, z) {
+  const k = 2 ** z, r = lat * Math.PI / 180;
+  return { x: Math.floor((lon + 180) / 360 * k), y: Math.floor((1 - Math.log(Math.tan(r) + 1 / Math.cos(r)) / Math.PI) / 2 * k) };
+}
+export function tileCorner(x, y, z) {
+  const k = 2 ** z;
+  return { lat: Math.atan(Math.sinh(Math.PI * (1 - 2 * y / k))) * 180 / Math.PI, lon: x / k * 360 - 180 };
+}
+
 // A round length (1, 2 or 5 times a power of ten) drawn about `targetPx` long.
 export function niceLength(scalePxPerM, targetPx = 110) {
   const raw = targetPx / scalePxPerM;
