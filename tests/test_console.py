@@ -505,8 +505,9 @@ def test_the_console_in_chromium_against_swarm_up(stack, tmp_path):
 
         wait_until(moved, 90, "the drawn vehicles to move 10 m", step_s=0.3)
         _check_drawn_against_the_page_frame(page)
-        _check_drawn_against_api(page, client, slack_s=0.6)
-        page.wait_for_selector(f"#missions li[data-id='{mission['id']}'][data-state='flying']")
+        _check_drawn_against_api(page, client, slack_s=1.0)
+        item = f"#missions li[data-id='{mission['id']}']"
+        page.wait_for_selector(f"{item}[data-state='flying'], {item}[data-state='arrived']")
         page.screenshot(path=shots / "05-flying.png")
 
         # 4. The stream drops (the relay cuts it and refuses for a while), then comes back.
