@@ -1,7 +1,8 @@
 """``swarm up``: the embedded stack in one process tree, ready for REST missions.
 
 A ``swarm sitl`` host (a child process), and in this process the ground
-station with its agents, the Zenoh peer and the API. SIGTERM or Ctrl-C
+station with its agents, the Zenoh peer and the API (and, with ``--foxglove
+HOST:PORT``, a Foxglove WebSocket server of the live topics). SIGTERM or Ctrl-C
 stops the API (uvicorn's graceful shutdown), brakes any flying vehicle to a
 hold, finishes every log, and ends the SITL child by its pid, escalating to
 kill. No router or database server is needed.
@@ -17,7 +18,7 @@ from swarm_cli.options import foxglove_option, mesh_options, service_options, si
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "up",
-        help="SITL swarm + ground station + API in one command",
+        help="SITL swarm + ground station + API (+ Foxglove live) in one command",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
