@@ -185,6 +185,8 @@ $("start-form").addEventListener("submit", async ev => {
     on_arrival: $("on-arrival").value,
     name: $("mission-name").value.trim() || (preset ? preset.name : ""),
   };
+  const vehicles = parseIds($("mission-vehicles").value);
+  if (vehicles.length) body.vehicles = vehicles;
   if (preset) {
     body.params = preset.params;
     if ($("preset-obstacles").checked) body.obstacles = preset.obstacles;
@@ -202,6 +204,16 @@ $("start-form").addEventListener("submit", async ev => {
     button.disabled = false;
   }
 });
+
+// "1-3, 7" -> [1, 2, 3, 7] (the form's pattern has checked the shape).
+function parseIds(text) {
+  const ids = [];
+  for (const part of text.split(",").map(p => p.trim()).filter(Boolean)) {
+    const [a, b] = part.split("-").map(x => Number(x.trim()));
+    for (let i = a; i <= (b ?? a) && ids.length < 1000; i++) ids.push(i);
+  }
+  return ids;
+}
 
 function askAbort(id) {
   const d = $("abort-dialog");
