@@ -56,7 +56,8 @@ def serve(service, settings, *, on_ready=None) -> int:
         server = _Server(config)
         app.state.should_exit = lambda: server.should_exit  # streams end themselves on SIGTERM
         print(
-            f"swarm gcs: API on http://{settings.host}:{settings.port} (OpenAPI at /docs)",
+            f"swarm gcs: API on http://{settings.host}:{settings.port}"
+            " (console at /, OpenAPI at /docs)",
             file=sys.stderr,
             flush=True,
         )
