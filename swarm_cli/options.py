@@ -33,8 +33,8 @@ def service_options(p: argparse.ArgumentParser) -> None:
 
 
 def foxglove_option(p: argparse.ArgumentParser) -> None:
-    """``--foxglove HOST:PORT``: the live topics on a Foxglove WebSocket server (with the API)."""
-    f = p.add_argument_group("Foxglove live (with the REST service)")
+    """``--foxglove HOST:PORT``: the live topics on a Foxglove WebSocket server."""
+    f = p.add_argument_group("Foxglove live")
     f.add_argument(
         "--foxglove",
         metavar="HOST:PORT",

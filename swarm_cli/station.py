@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from swarm_cli.options import (
+    foxglove_address_of,
     foxglove_option,
     link_model_of,
     mesh_options,
@@ -80,7 +81,9 @@ def _gcs(args: argparse.Namespace) -> int:
     import sys
     import time
     from pathlib import Path
+    from typing import Any
 
+    from flightlog.live import Tee
     from flightlog.recorder import Recorder
     from gcs.errors import GcsError
     from gcs.mavlink.station import GroundStation
@@ -100,14 +103,20 @@ def _gcs(args: argparse.Namespace) -> int:
         return serve_api(args, urls)
     if not (args.scenario and args.count):
         raise GcsError("give --scenario and --count for one mission, or --api to serve")
-    if args.foxglove:
-        raise GcsError("--foxglove serves the REST service's live topics: use it with --api")
+    foxglove_at = foxglove_address_of(args)
     setup_logging()
     s = load_scenario(args.scenario)
     params = params_of(args, s.params)
     link_model = link_model_of(args)
     zenoh_listen = default_listen(args.zenoh_listen, args.zenoh_connect)
     with contextlib.ExitStack() as stack:
+        bus = None
+        if foxglove_at is not None:  # first: a port in use fails before the links open
+            from flightlog.live import LiveBus
+            from swarm_cli.serving import start_foxglove
+
+            bus = LiveBus()
+            stack.enter_context(start_foxglove(bus, *foxglove_at))
         gs = stack.enter_context(
             GroundStation(urls, position_hz=args.rate, signing_key=signing_key_of(args))
         )
@@ -121,25 +130,30 @@ def _gcs(args: argparse.Namespace) -> int:
         )
         vehicles = sorted(gs.vehicles, key=lambda v: v.agent_id)[: args.count]
         telemetry = mission = None
-        if args.out:
-            rec = stack.enter_context(Recorder.create(Path(args.out) / "run.mcap"))
+        if args.out or bus is not None:  # recorded, watched live, or both
+            sink: Any = _Discard()
             start_ns = time.time_ns()
-
-            # Mission time once the mission exists (it follows vehicle time, like the
-            # telemetry, so a sped-up run has one timeline); wall time before that.
-            raw = RawLog(
-                rec,
-                time_ns=lambda: (
-                    time.time_ns() if mission is None else start_ns + round(mission.clock_s * 1e9)
-                ),
-                enabled=lambda: mission is None or mission.telemetry is not None,
-                on_failure=lambda error: (
-                    None if mission is None else mission.recording_stopped(error)
-                ),
-            )
-            gs.tap(raw.write)
+            if args.out:
+                sink = rec = stack.enter_context(Recorder.create(Path(args.out) / "run.mcap"))
+                # Mission time once the mission exists (it follows vehicle time, like the
+                # telemetry, so a sped-up run has one timeline); wall time before that.
+                raw = RawLog(
+                    rec,
+                    time_ns=lambda: (
+                        time.time_ns()
+                        if mission is None
+                        else start_ns + round(mission.clock_s * 1e9)
+                    ),
+                    enabled=lambda: mission is None or mission.telemetry is not None,
+                    on_failure=lambda error: (
+                        None if mission is None else mission.recording_stopped(error)
+                    ),
+                )
+                gs.tap(raw.write)
+            if bus is not None:
+                sink = Tee(sink, _BusSink(bus, args.swarm_id))
             telemetry = scenario_telemetry(
-                rec,
+                sink,
                 s,
                 ids=[v.agent_id for v in vehicles],
                 params=params,
@@ -183,6 +197,24 @@ def _gcs(args: argparse.Namespace) -> int:
         + (f" ({result.reason})" if result.reason else "")
     )
     return 0 if result.state == "done" else 1
+
+
+class _Discard:
+    """The recorder of a mission flown live with no ``--out``: writes go nowhere."""
+
+    def write(self, topic: str, schema_name: str, log_time_ns: int, message: dict) -> None:
+        pass
+
+
+class _BusSink:
+    """Every topic of the one mission to the live bus, its fleet topics too: with no
+    service there is no fleet snapshot, so the mission's own poses are the live ones."""
+
+    def __init__(self, bus, mission: str) -> None:
+        self.bus, self.mission = bus, mission
+
+    def write(self, topic: str, schema_name: str, log_time_ns: int, message: dict) -> None:
+        self.bus.publish(topic, schema_name, log_time_ns, message, mission=self.mission)
 
 
 def _keys_generate(args: argparse.Namespace) -> int:

@@ -279,7 +279,7 @@ def test_a_running_stack_serves_poses_that_match_the_api_and_the_mission_topics(
             _, mission = client.latest("/swarm/mission")
             assert mission["ids"] == [1, 2, 3]
             _, metrics = client.latest("/swarm/metrics")
-            assert metrics["ids"] == [1, 2, 3]
+            assert set(metrics["ids"]) <= {1, 2, 3}, metrics  # those present in the tick
 
             def moving():
                 return _check_poses_against_vehicles(client, api_port, speedup) > 1.0
@@ -287,6 +287,11 @@ def test_a_running_stack_serves_poses_that_match_the_api_and_the_mission_topics(
             client.wait_for(moving, 90, "vehicles moving, matched against /vehicles")
             for _ in range(3):  # and again while they fly
                 _check_poses_against_vehicles(client, api_port, speedup)
+            client.wait_for(
+                lambda: client.latest("/swarm/metrics")[1]["ids"] == [1, 2, 3],
+                30,
+                "metrics of the three vehicles in flight",
+            )
 
             # A client that connects mid-mission gets the mission (written once) at once.
             with FoxgloveClient(f"ws://127.0.0.1:{fox_port}") as late:
@@ -298,3 +303,45 @@ def test_a_running_stack_serves_poses_that_match_the_api_and_the_mission_topics(
         assert row["state"] in ("flying", "preparing", "done"), row
     finally:
         stop_process(proc, grace_s=20)
+
+
+@pytest.mark.e2e
+def test_a_one_shot_gcs_mission_is_served_live_without_a_log(tmp_path):
+    """``swarm gcs --scenario case2 --count 3 --foxglove`` (no --api, no --out)."""
+    from flights import start_fleet
+    from sitl_client import free_ports, stop
+
+    base, fox_port = free_ports(3), free_tcp_port()
+    host = start_fleet(base, 3, "--scenario", "case2", duration_s=300)
+    out = (tmp_path / "gcs.log").open("wb")
+    gcs = start_swarm(
+        *("gcs", "--vehicle", f"udpout:127.0.0.1:{base}-{base + 2}"),
+        *("--scenario", "case2", "--count", "3", "--foxglove", f"127.0.0.1:{fox_port}"),
+        *("--zenoh-listen", tcp_endpoint(), "--timeout", "240"),
+        stdout=out,
+        stderr=out,
+        cwd=tmp_path,
+    )
+    out.close()
+    try:
+
+        def connected():
+            try:
+                return FoxgloveClient(f"ws://127.0.0.1:{fox_port}", timeout_s=2)
+            except OSError:
+                return None
+
+        with wait_until(connected, 30, "the Foxglove server", step_s=0.2) as client:
+            wanted = ("/swarm/mission", "/swarm/poses", "/swarm/metrics")
+            client.wait_for(lambda: set(wanted) <= set(client.channels), 90, "mission topics")
+            client.subscribe(wanted)
+            client.wait_for(lambda: all(client.received.get(t) for t in wanted), 30, "messages")
+            assert client.latest("/swarm/mission")[1]["ids"] == [1, 2, 3]
+            client.wait_for(  # the mission's poses: those present in the tick, then all three
+                lambda: len(client.latest("/swarm/poses")[1]["poses"]) == 3, 60, "three poses"
+            )
+        assert not list(tmp_path.glob("**/*.mcap"))  # served live, nothing recorded
+        assert f"Foxglove live on ws://127.0.0.1:{fox_port}" in (tmp_path / "gcs.log").read_text()
+    finally:
+        stop_process(gcs, grace_s=20)
+        stop(host)
