@@ -41,22 +41,24 @@ class Settings:
         return self.db_path or self.data_dir / "missions.sqlite3"
 
 
-def parse_address(text: str) -> tuple[str, int]:
-    """``HOST:PORT`` (``[::1]:8000`` for IPv6) to (host, port); SettingsError names it."""
+def parse_address(text: str, flag: str = "--api") -> tuple[str, int]:
+    """``HOST:PORT`` (``[::1]:8000`` for IPv6) to (host, port); SettingsError names ``flag``
+    (the API's ``--api``, the Foxglove server's ``--foxglove``)."""
     host, sep, port = text.rpartition(":")
-    if not sep or not host:
-        raise SettingsError(f"--api must be HOST:PORT, got {text!r}")
     host = host.strip("[]")
+    if not sep or not host:
+        raise SettingsError(f"{flag} must be HOST:PORT, got {text!r}")
     try:
         number = int(port)
     except ValueError:
-        raise SettingsError(f"--api port must be a number, got {port!r}") from None
+        raise SettingsError(f"{flag} port must be a number, got {port!r}") from None
     if not 0 <= number <= 65535:
-        raise SettingsError(f"--api port must be 0-65535, got {number}")
+        raise SettingsError(f"{flag} port must be 0-65535, got {number}")
     return host, number
 
 
 def is_loopback(host: str) -> bool:
+    """Whether ``host`` is reachable from this machine only (then no token is needed)."""
     if host == "localhost":
         return True
     try:

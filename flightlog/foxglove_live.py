@@ -30,10 +30,8 @@ services or parameters are offered).
 
 from __future__ import annotations
 
-import ipaddress
 import logging
 import threading
-import time
 
 import foxglove
 from foxglove.websocket import ServerListener
@@ -42,12 +40,6 @@ from flightlog.errors import FlightLogError
 from flightlog.live import LiveBus
 from flightlog.recorder import (
     TOPIC_EVENTS,
-    TOPIC_MAVLINK_RAW,
-    TOPIC_METRICS,
-    TOPIC_MISSION,
-    TOPIC_POSES,
-    TOPIC_SCENE,
-    TOPIC_TF,
     encode_message,
 )
 from flightlog.schemas import schema_text
@@ -55,58 +47,12 @@ from flightlog.schemas import schema_text
 log = logging.getLogger("flightlog.foxglove_live")
 
 SERVER_NAME = "swarm-gcs"
-_SCHEMA_OF_TOPIC = {
-    TOPIC_MISSION: "swarm.Mission",
-    TOPIC_POSES: "foxglove.PosesInFrame",
-    TOPIC_TF: "foxglove.FrameTransforms",
-    TOPIC_SCENE: "foxglove.SceneUpdate",
-    TOPIC_METRICS: "swarm.Metrics",
-    TOPIC_EVENTS: "foxglove.Log",
-    TOPIC_MAVLINK_RAW: "swarm.MavlinkPacket",
-}
-_SCHEMA_OF_VEHICLE_TOPIC = {"fix": "foxglove.LocationFix", "command": "swarm.VelocityCommand"}
 NOT_REPLAYED = frozenset({TOPIC_EVENTS})
 """Topics whose latest message a new subscriber is not sent (a stream of lines, not a state)."""
 
 
 class FoxgloveLiveError(FlightLogError):
     """The Foxglove live server cannot start (a bad address, a port in use)."""
-
-
-def schema_of_topic(topic: str) -> str | None:
-    """The schema the recorder writes ``topic`` under (None: not one of ours)."""
-    known = _SCHEMA_OF_TOPIC.get(topic)
-    if known is not None:
-        return known
-    parts = topic.split("/")  # "", "vehicles", N, kind
-    if len(parts) == 4 and parts[1] == "vehicles" and parts[2].isdigit():
-        return _SCHEMA_OF_VEHICLE_TOPIC.get(parts[3])
-    return None
-
-
-def parse_address(text: str) -> tuple[str, int]:
-    """``HOST:PORT`` (``[::1]:8765`` for IPv6) to (host, port); the error names ``--foxglove``."""
-    host, sep, port = text.rpartition(":")
-    host = host.strip("[]")
-    if not sep or not host:
-        raise FoxgloveLiveError(f"--foxglove must be HOST:PORT, got {text!r}")
-    try:
-        number = int(port)
-    except ValueError:
-        raise FoxgloveLiveError(f"--foxglove port must be a number, got {port!r}") from None
-    if not 0 <= number <= 65535:
-        raise FoxgloveLiveError(f"--foxglove port must be 0-65535, got {number}")
-    return host, number
-
-
-def is_loopback(host: str) -> bool:
-    """Whether ``host`` is reachable from this machine only (then no auth is needed)."""
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
 
 
 def ws_url(host: str, port: int) -> str:
@@ -143,8 +89,8 @@ class FoxgloveLive:
         live = cls(bus, server, context, host)
         listener.live = live
         for mission in [None, *bus.missions()]:  # what was written before we listened
-            for topic in bus.latest(mission):
-                live._channel(topic, schema_of_topic(topic))
+            for topic, rec in bus.records(mission).items():
+                live._channel(topic, rec.schema_name)
         bus.subscribe(live.on_message)
         return live
 
@@ -156,9 +102,9 @@ class FoxgloveLive:
     def url(self) -> str:
         return ws_url(self.host, self.port)
 
-    def _channel(self, topic: str, schema_name: str | None) -> foxglove.Channel | None:
+    def _channel(self, topic: str, schema_name: str) -> foxglove.Channel | None:
         channel = self._channels.get(topic)
-        if channel is not None or schema_name is None:
+        if channel is not None:
             return channel
         with self._lock:
             channel = self._channels.get(topic)
@@ -187,9 +133,9 @@ class FoxgloveLive:
         if channel is None:
             return
         for mission in [None, *self.bus.missions()]:
-            message = self.bus.latest(mission).get(topic)
-            if message is not None:
-                channel.log(encode_message(message), log_time=_log_time_ns(message))
+            rec = self.bus.records(mission).get(topic)
+            if rec is not None:
+                channel.log(encode_message(rec.message), log_time=int(rec.log_time_ns))
                 self.messages_sent += 1
 
     def stop(self) -> None:
@@ -210,19 +156,6 @@ class FoxgloveLive:
 
     def __exit__(self, *exc) -> None:
         self.stop()
-
-
-def _log_time_ns(message: dict) -> int:
-    """A replayed message's log time: its own time stamp (the bus keeps messages, not their
-    log times), that of its first transform or entity, else now."""
-    stamp = message.get("timestamp")
-    for key in ("transforms", "entities"):
-        items = message.get(key)
-        if stamp is None and isinstance(items, list) and items and isinstance(items[0], dict):
-            stamp = items[0].get("timestamp")
-    if isinstance(stamp, dict) and "sec" in stamp:
-        return int(stamp["sec"]) * 1_000_000_000 + int(stamp.get("nsec", 0))
-    return time.time_ns()
 
 
 class _Listener(ServerListener):

@@ -25,7 +25,7 @@ import collections
 import logging
 import threading
 from collections.abc import Callable
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 from flightlog.recorder import TOPIC_EVENTS, TOPIC_POSES, TOPIC_TF
 
@@ -38,6 +38,14 @@ EVENTS_KEPT = 1000
 
 Subscriber = Callable[[str, str, int, dict], None]
 """Called as ``subscriber(topic, schema_name, log_time_ns, message)`` for every live message."""
+
+
+class Latest(NamedTuple):
+    """The last message of a topic, as it was written."""
+
+    schema_name: str
+    log_time_ns: int
+    message: dict
 
 
 class TopicSink(Protocol):
@@ -72,7 +80,7 @@ class LiveBus:
 
     def __init__(self, *, events_kept: int = EVENTS_KEPT) -> None:
         self._lock = threading.Lock()
-        self._latest: dict[str | None, dict[str, dict]] = {}
+        self._latest: dict[str | None, dict[str, Latest]] = {}
         self._events: collections.deque[dict[str, Any]] = collections.deque(maxlen=events_kept)
         self._seq = 0
         self._subscribers: list[Subscriber] = []
@@ -85,7 +93,7 @@ class LiveBus:
         """One message of ``mission`` (None: the fleet's) to the latest, the events, the
         subscribers."""
         with self._lock:
-            self._latest.setdefault(mission, {})[topic] = message
+            self._latest.setdefault(mission, {})[topic] = Latest(schema_name, log_time_ns, message)
             if topic == TOPIC_EVENTS:
                 self._seq += 1
                 self._events.append(
@@ -132,6 +140,11 @@ class LiveBus:
 
     def latest(self, mission: str | None) -> dict[str, dict]:
         """The last message of each topic of ``mission`` (None: the fleet), by topic."""
+        with self._lock:
+            return {topic: rec.message for topic, rec in self._latest.get(mission, {}).items()}
+
+    def records(self, mission: str | None) -> dict[str, Latest]:
+        """As :meth:`latest`, with each message's schema and log time (to send it again)."""
         with self._lock:
             return dict(self._latest.get(mission, {}))
 

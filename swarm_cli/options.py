@@ -45,12 +45,12 @@ def foxglove_option(p: argparse.ArgumentParser) -> None:
 
 
 def foxglove_address_of(args: argparse.Namespace) -> tuple[str, int] | None:
-    """``--foxglove`` as (host, port), None when off; a bad value is a FlightLogError."""
+    """``--foxglove`` as (host, port), None when off; a bad value is a SettingsError."""
     if not getattr(args, "foxglove", None):
         return None
-    from flightlog.foxglove_live import parse_address
+    from api.settings import parse_address
 
-    return parse_address(args.foxglove)
+    return parse_address(args.foxglove, flag="--foxglove")
 
 
 def signing_option(p: argparse.ArgumentParser) -> None:

@@ -52,7 +52,8 @@ def start_foxglove(bus, host: str, port: int):
     """A Foxglove live server over ``bus``, announced on stderr like the API."""
     import sys
 
-    from flightlog.foxglove_live import FoxgloveLive, is_loopback
+    from api.settings import is_loopback
+    from flightlog.foxglove_live import FoxgloveLive
 
     live = FoxgloveLive.start(bus, host, port)
     print(

@@ -26,12 +26,11 @@ from helpers import (
 )
 from websockets.sync.client import connect
 
+from api.settings import SettingsError, parse_address
 from flightlog import foxglove as fx
 from flightlog.foxglove_live import (
     FoxgloveLive,
     FoxgloveLiveError,
-    parse_address,
-    schema_of_topic,
 )
 from flightlog.live import LiveBus
 from flightlog.recorder import encode_message
@@ -108,17 +107,12 @@ class FoxgloveClient:
 # ---------------------------------------------------------------- pure parts
 
 
-def test_addresses_and_topic_schemas():
-    assert parse_address("127.0.0.1:8765") == ("127.0.0.1", 8765)
-    assert parse_address("[::1]:0") == ("::1", 0)
+def test_addresses_name_the_flag():
+    assert parse_address("127.0.0.1:8765", flag="--foxglove") == ("127.0.0.1", 8765)
+    assert parse_address("[::1]:0", flag="--foxglove") == ("::1", 0)
     for bad, said in (("8765", "HOST:PORT"), ("h:x", "number"), ("h:70000", "0-65535")):
-        with pytest.raises(FoxgloveLiveError, match=said):
-            parse_address(bad)
-    assert schema_of_topic("/swarm/mission") == "swarm.Mission"
-    assert schema_of_topic("/vehicles/12/fix") == "foxglove.LocationFix"
-    assert schema_of_topic("/vehicles/3/command") == "swarm.VelocityCommand"
-    assert schema_of_topic("/vehicles/x/fix") is None
-    assert schema_of_topic("/nope") is None
+        with pytest.raises(SettingsError, match=f"--foxglove .*{said}"):
+            parse_address(bad, flag="--foxglove")
 
 
 # ---------------------------------------------------------------- the bus -> server path
