@@ -74,6 +74,9 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_api.py
 	$(BIN)/python benchmarks/bench_fullstack.py
 	$(BIN)/python benchmarks/bench_speedup.py
+	$(BIN)/python benchmarks/bench_metrics.py
+	$(BIN)/python benchmarks/bench_foxglove_live.py
+	$(BIN)/python benchmarks/bench_console.py
 
 soak: $(STAMP)
 	$(BIN)/python benchmarks/bench_soak.py
