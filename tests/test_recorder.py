@@ -1,17 +1,26 @@
 """The MCAP recorder: Foxglove schemas, round trip, crash safety, and the review tools."""
 
+import errno
+import io
 import json
+import logging
+import os
 import signal
 import subprocess
 import sys
+import threading
 import time
+from pathlib import Path
 
+import foxglove
+import foxglove.channel
 import jsonschema
 import numpy as np
 import orjson
 import pytest
 from helpers import REPO, start_swarm, swarm_env, wait_until
 from mcap.reader import make_reader
+from mcap.writer import CompressionType, Writer
 from sitl_client import stop
 
 from flightlog.errors import LogFileError, RecorderError
@@ -395,3 +404,208 @@ def test_a_damaged_mission_record_is_refused_naming_the_file_and_the_key(
         read_run(bad)
     assert str(bad) in str(err.value)
     assert named in str(err.value)
+
+
+# The recorder writes through foxglove-sdk's MCAP writer: what it promises on top of the round
+# trip above (failing disks, independent recorders, the file Foxglove opens, older files).
+
+EVENT = {"timestamp": {"sec": 1, "nsec": 2}, "level": 2, "message": "m", "name": "n"}
+
+
+class _FailingStream(io.BytesIO):
+    """A seekable stream whose writes fail (EIO) after the first ``good`` ones."""
+
+    name = "failing.mcap"
+
+    def __init__(self, good: int) -> None:
+        super().__init__()
+        self.good = good
+
+    def write(self, data) -> int:
+        if self.good <= 0:
+            raise OSError(errno.EIO, "Input/output error")
+        self.good -= 1
+        return super().write(data)
+
+
+def test_a_full_disk_is_one_recorder_error_naming_the_file(caplog, capfd):
+    caplog.set_level(logging.DEBUG)
+    rec = Recorder.create("/dev/full")
+    rec.write("/events", "foxglove.Log", 1, EVENT)  # into the buffers
+    with pytest.raises(RecorderError, match="cannot flush log file /dev/full: No space left"):
+        rec.flush()
+    with pytest.raises(RecorderError, match="/dev/full: No space left on device"):
+        rec.write("/events", "foxglove.Log", 2, EVENT)
+    with pytest.raises(RecorderError, match="cannot finish log file /dev/full: No space left"):
+        rec.close()
+    rec.close()  # once closed, closed
+    assert not [r for r in caplog.records if r.name.startswith("foxglove")]  # no log lines
+    assert capfd.readouterr().err == ""
+
+
+@pytest.mark.parametrize("good", [0, 1, 3, 6])
+def test_a_stream_whose_writes_fail_raises_from_the_next_call(caplog, good):
+    """Whenever the stream fails (its header, a chunk, the summary), the recorder says so."""
+    caplog.set_level(logging.DEBUG)
+
+    def record() -> None:
+        rec = Recorder(_FailingStream(good), chunk_size=200)
+        for k in range(200):
+            rec.write("/events", "foxglove.Log", k, EVENT)
+        rec.close()
+
+    with pytest.raises(RecorderError, match=r"failing\.mcap: Input/output error"):
+        record()
+    assert not [r for r in caplog.records if r.name.startswith("foxglove")]
+
+
+def test_a_stream_closed_under_the_recorder_raises_recorder_errors(tmp_path):
+    stream = (tmp_path / "c.mcap").open("wb")
+    rec = Recorder(stream)
+    rec.write("/events", "foxglove.Log", 1, EVENT)
+    stream.close()
+    with pytest.raises(RecorderError, match=r"c\.mcap: write to closed file"):
+        rec.flush()
+    with pytest.raises(RecorderError, match="cannot finish log file"):
+        rec.close()
+
+
+def test_a_stream_that_cannot_seek_is_refused_at_once():
+    read_end, write_end = os.pipe()
+    os.close(read_end)
+    with os.fdopen(write_end, "wb") as pipe, pytest.raises(RecorderError, match="not seekable"):
+        Recorder(pipe)
+
+
+def test_recorders_are_independent_and_leave_the_default_context_alone(tmp_path):
+    default_sink = io.BytesIO()
+    default_writer = foxglove.open_mcap(default_sink)  # the SDK's global context
+    threads = threading.active_count()
+    tasks = len(os.listdir("/proc/self/task"))
+    a, b = Recorder.create(tmp_path / "a.mcap"), Recorder.create(tmp_path / "b.mcap")
+    for k in range(50):
+        a.write("/events", "foxglove.Log", k, EVENT)
+        b.write("/swarm/metrics", "swarm.Metrics", k, {"t_s": k})
+        b.write("/events", "foxglove.Log", k, EVENT)
+    assert len(os.listdir("/proc/self/task")) == tasks  # compression on the caller's thread
+    assert threading.active_count() == threads
+    a.close()
+    b.close()
+    default_writer.close()
+    topics = {
+        name: [c.topic for _, c, _ in _messages(tmp_path / name)] for name in ("a.mcap", "b.mcap")
+    }
+    assert topics["a.mcap"] == ["/events"] * 50
+    assert sorted(set(topics["b.mcap"])) == ["/events", "/swarm/metrics"]
+    assert len(topics["b.mcap"]) == 100
+    summary = make_reader(io.BytesIO(default_sink.getvalue())).get_summary()
+    assert summary is not None
+    assert summary.statistics.message_count == 0
+    assert not summary.channels
+
+
+def test_closed_recorders_release_their_channels():
+    """The service opens a recorder per mission: nothing may pile up across missions."""
+
+    def rss_mb() -> float:
+        pages = int(Path("/proc/self/statm").read_text().split()[1])
+        return pages * os.sysconf("SC_PAGE_SIZE") / 1e6
+
+    def missions(n: int) -> None:
+        for k in range(n):
+            with Recorder(io.BytesIO()) as rec:
+                for topic in range(20):
+                    rec.write(f"/vehicles/{topic}/command", "swarm.VelocityCommand", k, {"k": k})
+
+    missions(20)  # the allocator's first growth
+    registry = len(foxglove.channel._channels_by_id)
+    before = rss_mb()
+    missions(200)
+    assert len(foxglove.channel._channels_by_id) == registry
+    assert rss_mb() - before < 20.0  # 4000 channels kept would be well over (measured: 0)
+
+
+def test_the_file_is_the_mcap_foxglove_opens(tmp_path):
+    path = tmp_path / "f.mcap"
+    with Recorder.create(path, chunk_size=4096) as rec:
+        for k in range(300):
+            rec.write("/events", "foxglove.Log", 1_000 + k, EVENT)
+            rec.write("/vehicles/1/fix", "foxglove.LocationFix", 1_000 + k, {"latitude": 1.0})
+            rec.write("/vehicles/2/fix", "foxglove.LocationFix", 1_000 + k, {"latitude": 2.0})
+    assert rec.messages_written == 900
+    with path.open("rb") as f:
+        reader = make_reader(f)
+        header = reader.get_header()
+        summary = reader.get_summary()
+        messages = list(reader.iter_messages(log_time_order=False))
+    assert header.profile == ""
+    assert header.library.startswith("foxglove-sdk-python/")
+    assert summary is not None
+    assert summary.statistics.message_count == 900
+    assert summary.statistics.message_start_time == 1_000
+    assert summary.statistics.message_end_time == 1_299
+    assert len(summary.chunk_indexes) > 1  # several chunks, each indexed
+    assert all(ci.message_index_offsets for ci in summary.chunk_indexes)
+    # One schema per name (jsonschema, our text), one json channel per topic.
+    names = sorted(s.name for s in summary.schemas.values())
+    assert names == ["foxglove.LocationFix", "foxglove.Log"]
+    assert all(s.encoding == "jsonschema" for s in summary.schemas.values())
+    assert all(s.data == schema_text(s.name) for s in summary.schemas.values())
+    assert sorted(c.topic for c in summary.channels.values()) == [
+        "/events",
+        "/vehicles/1/fix",
+        "/vehicles/2/fix",
+    ]
+    assert all(c.message_encoding == "json" for c in summary.channels.values())
+    assert [m.log_time for _, c, m in messages if c.topic == "/events"] == list(range(1000, 1300))
+    assert all(m.publish_time == m.log_time for _, _, m in messages)
+    assert next(orjson.loads(m.data) for _, c, m in messages if c.topic == "/events") == EVENT
+
+
+def _rewrite_the_old_way(src, dst):
+    """``src`` rewritten as the recorder wrote files before foxglove-sdk: the ``mcap`` package's
+    writer, one sequence over all topics from 0, library 'swarm-gcs'."""
+    with open(src, "rb") as f_in, open(dst, "wb") as f_out:
+        writer = Writer(f_out, chunk_size=1 << 20, compression=CompressionType.ZSTD)
+        writer.start(profile="", library="swarm-gcs")
+        schemas: dict[str, int] = {}
+        channels: dict[str, int] = {}
+        for sequence, (schema, channel, message) in enumerate(
+            make_reader(f_in).iter_messages(log_time_order=False)
+        ):
+            if schema.name not in schemas:
+                schemas[schema.name] = writer.register_schema(
+                    name=schema.name, encoding="jsonschema", data=schema.data
+                )
+            if channel.topic not in channels:
+                channels[channel.topic] = writer.register_channel(
+                    topic=channel.topic, message_encoding="json", schema_id=schemas[schema.name]
+                )
+            writer.add_message(
+                channel_id=channels[channel.topic],
+                log_time=message.log_time,
+                publish_time=message.log_time,
+                data=message.data,
+                sequence=sequence,
+            )
+        writer.finish()
+
+
+def test_swarm_log_still_reads_files_of_the_old_writer(shapes_run, tmp_path):
+    _, tr, path = shapes_run
+    old = tmp_path / "old.mcap"
+    _rewrite_the_old_way(path, old)
+    with old.open("rb") as f:
+        assert make_reader(f).get_header().library == "swarm-gcs"
+    log = read_run(old)
+    np.testing.assert_array_equal(log.trajectory.pos_enu_m, tr.pos_enu_m)
+    assert log.events == read_run(path).events
+    new_info, old_info = (_swarm("log", "info", str(p), "--json") for p in (path, old))
+    assert old_info.returncode == 0, old_info.stderr
+    old_facts, new_facts = json.loads(old_info.stdout), json.loads(new_info.stdout)
+    assert old_facts.pop("file") == str(old)
+    assert new_facts.pop("file") == str(path)
+    assert old_facts == new_facts
+    report = recover(old, tmp_path / "old-copy.mcap")
+    assert report.complete
+    assert report.messages == sum(1 for _ in _messages(old))
