@@ -6,16 +6,22 @@
   20 Hz (every topic of a live run: poses, transforms, commands, metrics every
   tick; scene and map fixes at 5 Hz). States and commands are computed before
   timing, so only recording is measured. CPU share = CPU seconds spent
-  recording per second of mission; the target is under 5% of one core for
-  100 vehicles at 20 Hz.
+  recording per second of mission (every thread); the target is under 5% of
+  one core for 100 vehicles at 20 Hz.
 
-Both run twice: through today's recorder (the ``mcap`` package's writer) and
-through the foxglove-sdk's MCAP writer (:class:`SdkRecorder`: ``foxglove.open_mcap``
-in its own Context, one channel per topic with the same JSON schemas, the same
-bytes from :func:`flightlog.recorder.encode_message`, flushed every second like
-the recorder). Each SDK file is then read back by our reader
-(``flightlog.logfile.read_run``, what ``swarm log`` uses) and by the ``mcap``
-package's reader, and compared message for message with the recorder's file.
+Each runs through three writers, the same messages and bytes
+(:func:`flightlog.recorder.encode_message`), flushed every second:
+
+- ``mcap``: :class:`McapRecorder`, the recorder as it was before foxglove-sdk (the
+  ``mcap`` package's writer), kept here as the baseline;
+- ``recorder``: today's :class:`~flightlog.recorder.Recorder` (foxglove-sdk's MCAP
+  writer, zstd on the calling thread);
+- ``sdk_threads``: :class:`SdkThreadedRecorder`, the same SDK writer with its default
+  compression threads (one per physical CPU), to show what threads would buy.
+
+Each SDK file is then read back by our reader (``flightlog.logfile.read_run``, what
+``swarm log`` uses) and by the ``mcap`` package's reader, and compared message for
+message with the baseline's file.
 
 Pinned to one core, written to a temporary directory.
 """
@@ -53,12 +59,70 @@ from swarm_core.frames import quat_enu_flu  # noqa: E402
 from swarm_mavlink.geo import Home  # noqa: E402
 
 
-class SdkRecorder:
-    """The recorder's write interface over foxglove-sdk's MCAP writer (for this comparison).
+class McapRecorder:
+    """The recorder before foxglove-sdk: the ``mcap`` package's writer (the baseline).
 
-    One Context per file, so its channels reach this writer only. Flushes the
-    chunk in progress every ``flush_period_s`` like :class:`Recorder` (the crash
-    bound), so the two do the same work.
+    The write path of the old :class:`~flightlog.recorder.Recorder`: one schema
+    per name, one channel per topic, a sequence over all topics, the chunk in
+    progress flushed every ``flush_period_s``.
+    """
+
+    def __init__(self, path: Path, *, flush_period_s: float = 1.0) -> None:
+        from mcap.writer import CompressionType, Writer
+
+        self._file = path.open("wb")
+        self._writer = Writer(self._file, chunk_size=1 << 20, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library="swarm-gcs")
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._flush_period_s = flush_period_s
+        self._last_flush = time.monotonic()
+        self.messages_written = 0
+
+    def write(self, topic: str, schema_name: str, log_time_ns: int, message: dict) -> None:
+        channel_id = self._channels.get(topic)
+        if channel_id is None:
+            schema_id = self._schemas.get(schema_name)
+            if schema_id is None:
+                schema_id = self._writer.register_schema(
+                    name=schema_name, encoding="jsonschema", data=schema_text(schema_name)
+                )
+                self._schemas[schema_name] = schema_id
+            channel_id = self._writer.register_channel(
+                topic=topic, message_encoding="json", schema_id=schema_id
+            )
+            self._channels[topic] = channel_id
+        self._writer.add_message(
+            channel_id=channel_id,
+            log_time=int(log_time_ns),
+            publish_time=int(log_time_ns),
+            data=encode_message(message),
+            sequence=self.messages_written,
+        )
+        self.messages_written += 1
+        if time.monotonic() - self._last_flush >= self._flush_period_s:
+            self.flush()
+
+    def flush(self) -> None:
+        self._writer.flush()
+        self._last_flush = time.monotonic()
+
+    def close(self) -> None:
+        self._writer.finish()
+        self._file.close()
+
+    def __enter__(self) -> "McapRecorder":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class SdkThreadedRecorder:
+    """foxglove-sdk's MCAP writer with its default compression threads (for this comparison).
+
+    Otherwise as :class:`~flightlog.recorder.Recorder`: a Context of its own,
+    one channel per topic with the same JSON schemas, flushed every ``flush_period_s``.
     """
 
     def __init__(self, path: Path, *, flush_period_s: float = 1.0) -> None:
@@ -97,18 +161,22 @@ class SdkRecorder:
             channel.close()
             foxglove.channel._channels_by_id.pop(channel.id(), None)
 
-    def __enter__(self) -> "SdkRecorder":
+    def __enter__(self) -> "SdkThreadedRecorder":
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
 
 
-WRITERS: dict[str, Callable[[Path], Any]] = {"recorder": Recorder.create, "sdk": SdkRecorder}
+WRITERS: dict[str, Callable[[Path], Any]] = {
+    "mcap": McapRecorder,
+    "recorder": Recorder.create,
+    "sdk_threads": SdkThreadedRecorder,
+}
 """Each writer by name: called with a path, it gives a recorder-like ``with`` object."""
 
 
-def bench_raw(directory: Path, count: int, writer: str = "recorder") -> float:
+def bench_raw(directory: Path, count: int, writer: str = "recorder") -> dict:
     with WRITERS[writer](directory / f"raw_{writer}.mcap") as rec:
         msg = {
             "timestamp": {"sec": 0, "nsec": 0},
@@ -118,11 +186,14 @@ def bench_raw(directory: Path, count: int, writer: str = "recorder") -> float:
             "file": "",
             "line": 0,
         }
+        cpu = time.process_time()
         t = time.perf_counter()
         for k in range(count):
             rec.write("/events", "foxglove.Log", k * 1000, msg)
         rec.flush()
-        return count / (time.perf_counter() - t)
+        wall = time.perf_counter() - t
+        cpu = time.process_time() - cpu
+        return {"msgs_per_s": count / wall, "cpu_s_per_wall_s": cpu / wall}
 
 
 def bench_telemetry(
@@ -174,7 +245,7 @@ def bench_telemetry(
 
 
 def same_reading(ours: Path, sdk: Path) -> dict:
-    """Read the SDK's file with our reader and the mcap package's; compare with the recorder's."""
+    """Read an SDK file with our reader and the mcap package's; compare with the baseline's."""
     from mcap.reader import make_reader
 
     from flightlog.logfile import read_run
@@ -192,8 +263,8 @@ def same_reading(ours: Path, sdk: Path) -> dict:
         summary = make_reader(f).get_summary()
     return {
         "mcap_reader_messages": len(b),
-        "same_messages_as_recorder": sorted(a) == sorted(b),
-        "same_order_as_recorder": a == b,
+        "same_messages_as_baseline": sorted(a) == sorted(b),
+        "same_order_as_baseline": a == b,
         "read_run_same_trajectory": bool(
             np.array_equal(run_a.trajectory.pos_enu_m, run_b.trajectory.pos_enu_m, equal_nan=True)
             and np.array_equal(run_a.trajectory.ids, run_b.trajectory.ids)
@@ -210,38 +281,47 @@ def main() -> int:
     print("recorder benchmark")
     print_machine()
     print(f"  pinned  : core {CPU}")
+    sdk_writers = [w for w in WRITERS if w != "mcap"]
     with tempfile.TemporaryDirectory() as d:
         raw = {w: bench_raw(Path(d), 200_000, w) for w in WRITERS}
         rows = [bench_telemetry(Path(d), n, 30.0, writer=w) for n in (3, 10, 100) for w in WRITERS]
         by = {(r["vehicles"], r["writer"]): r for r in rows}
         reading = {
-            n: same_reading(Path(by[n, "recorder"]["path"]), Path(by[n, "sdk"]["path"]))
+            f"{n} {w}": same_reading(Path(by[n, "mcap"]["path"]), Path(by[n, w]["path"]))
             for n in (3, 10, 100)
+            for w in sdk_writers
         }
     for r in rows:
         del r["path"]
-    print("\nraw small messages: " + ", ".join(f"{w} {v:,.0f} msgs/s" for w, v in raw.items()))
-    print(f"\n{'vehicles':>8} {'writer':>9} {'msgs/s':>10} {'CPU share':>10} {'MB/min':>8}  target")
+    print(
+        "\nraw small messages: "
+        + ", ".join(
+            f"{w} {v['msgs_per_s']:,.0f} msgs/s ({v['cpu_s_per_wall_s']:.2f} CPU s/s)"
+            for w, v in raw.items()
+        )
+    )
+    head = f"{'vehicles':>8} {'writer':>11} {'msgs/s':>10} {'CPU share':>10} {'MB/min':>8}"
+    print(f"\n{head}  target")
     for r in rows:
         target = "< 5%" if r["vehicles"] == 100 else ""
         verdict = ("PASS" if r["cpu_share_of_one_core"] < 0.05 else "MISS") if target else ""
         print(
-            f"{r['vehicles']:>8} {r['writer']:>9} {r['messages_per_s']:>10,.0f} "
+            f"{r['vehicles']:>8} {r['writer']:>11} {r['messages_per_s']:>10,.0f} "
             f"{100 * r['cpu_share_of_one_core']:>9.2f}% "
             f"{r['bytes_per_mission_s'] * 60 / 1e6:>8.2f}  {target} {verdict}"
         )
-    print("\nthe SDK's files, read back:")
-    for n, check in reading.items():
-        print(f"  {n:>3} vehicles: " + ", ".join(f"{k}={v}" for k, v in check.items()))
+    print("\nthe SDK's files, read back against the baseline's:")
+    for key, check in reading.items():
+        print(f"  {key:>15}: " + ", ".join(f"{k}={v}" for k, v in check.items()))
     out = write_json(
         args.json,
         {
             "machine": machine(),
-            "raw_msgs_per_s": raw["recorder"],
-            "raw_msgs_per_s_by_writer": raw,
+            "raw_msgs_per_s": raw["recorder"]["msgs_per_s"],
+            "raw_by_writer": raw,
             "telemetry": [r for r in rows if r["writer"] == "recorder"],
-            "telemetry_sdk": [r for r in rows if r["writer"] == "sdk"],
-            "sdk_files_read_back": {str(n): c for n, c in reading.items()},
+            "telemetry_by_writer": rows,
+            "sdk_files_read_back": reading,
         },
     )
     print(f"\nresults written to {out}")
