@@ -7,7 +7,10 @@ and :meth:`SwarmService.abort` queue work for the loop, and
 :meth:`SwarmService.vehicles` returns snapshots the loop publishes ten times
 a second. Missions and their progress are kept in a
 :class:`~gcs.history.MissionHistory`; each mission records
-``<runs_dir>/<id>/run.mcap`` with its vehicles' MAVLink packets.
+``<runs_dir>/<id>/run.mcap`` with its vehicles' MAVLink packets, and its
+topics go to :attr:`SwarmService.live` (a :class:`~flightlog.live.LiveBus`)
+as they are written, with the fleet's poses: what the web console, /metrics
+and a Foxglove live server read.
 
 Safety: a vehicle of a flying mission found outside the geofence aborts
 that mission to a hold; when the service stops, flying vehicles are braked
