@@ -9,7 +9,7 @@ a second. Missions and their progress are kept in a
 :class:`~gcs.history.MissionHistory`; each mission records
 ``<runs_dir>/<id>/run.mcap`` with its vehicles' MAVLink packets, and its
 topics go to :attr:`SwarmService.live` (a :class:`~flightlog.live.LiveBus`)
-as they are written, with the fleet's poses: what the web console, /metrics
+as they are written, with the fleet's poses: what the web console
 and a Foxglove live server read.
 
 Safety: a vehicle of a flying mission found outside the geofence aborts
