@@ -1,4 +1,5 @@
-"""``swarm log``: review recorded runs (info, plot, export, compare) and recover killed ones."""
+"""``swarm log``: review recorded runs (info, plot, export, compare), recover killed ones, and
+write the Foxglove layout that shows them (and the live swarm)."""
 
 from __future__ import annotations
 
@@ -32,6 +33,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     recover.add_argument("src", metavar="IN")
     recover.add_argument("dst", metavar="OUT")
     recover.set_defaults(handler=_recover)
+    layout = verbs.add_parser(
+        "layout",
+        help="the Foxglove layout of our topics (3D, map, plots, events, mission), as JSON",
+    )
+    layout.add_argument(
+        "-o", "--out", metavar="FILE", help="write it to FILE (default: standard output)"
+    )
+    layout.set_defaults(handler=_layout)
 
 
 def _fmt(value, unit: str = "", digits: int = 2) -> str:
@@ -167,3 +176,42 @@ def _recover(args: argparse.Namespace) -> int:
     print(f"{args.dst}: {report.messages} messages recovered")
     print(f"  {state}; reading stopped at {report.stopped_at}")
     return 0
+
+
+def _layout(args: argparse.Namespace) -> int:
+    import sys
+
+    from flightlog.foxglove_layout import layout_json
+
+    text = layout_json()
+    if args.out is None:
+        sys.stdout.write(text)
+        return 0
+    _write_whole(args.out, text)
+    print(args.out)
+    return 0
+
+
+def _write_whole(path: str, text: str) -> None:
+    """Write ``text`` to ``path`` all at once or not at all: a temporary file beside it
+    (made with the umask, like any file the user writes), renamed over it. A path that
+    cannot be written is one FlightLogError naming it, and leaves nothing behind."""
+    import contextlib
+    import os
+
+    from flightlog.errors import FlightLogError
+
+    tmp = f"{path}.{os.getpid()}.tmp"
+    made = False
+    try:
+        with open(tmp, "x", encoding="utf-8") as f:
+            made = True
+            f.write(text)
+        os.replace(tmp, path)
+        made = False
+    except OSError as e:
+        raise FlightLogError(f"cannot write the layout to {path}: {e.strerror or e}") from None
+    finally:
+        if made:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
