@@ -187,31 +187,47 @@ def _layout(args: argparse.Namespace) -> int:
     if args.out is None:
         sys.stdout.write(text)
         return 0
-    _write_whole(args.out, text)
-    print(args.out)
+    if _write_whole(args.out, text):  # a file: say where (not into /dev/stdout itself)
+        print(args.out)
     return 0
 
 
-def _write_whole(path: str, text: str) -> None:
-    """Write ``text`` to ``path`` all at once or not at all: a temporary file beside it
-    (made with the umask, like any file the user writes), renamed over it. A path that
-    cannot be written is one FlightLogError naming it, and leaves nothing behind."""
+def _write_whole(path: str, text: str) -> bool:
+    """Write ``text`` to ``path`` all at once or not at all, and name the path in one
+    FlightLogError when it cannot be written.
+
+    A file (or a link to one) gets a temporary file beside it, made with the umask like
+    any file the user writes, renamed over it: a failure leaves the old file as it was
+    and no temporary behind. Anything else that exists (``/dev/stdout``, a pipe) is
+    written in place, never renamed over; a directory is an error. True for a file."""
     import contextlib
     import os
 
     from flightlog.errors import FlightLogError
 
-    tmp = f"{path}.{os.getpid()}.tmp"
+    def fail(e: OSError) -> FlightLogError:
+        return FlightLogError(f"cannot write the layout to {path}: {e.strerror or e}")
+
+    if os.path.exists(path) and not os.path.isfile(path):
+        try:
+            with open(path, "w", encoding="utf-8") as f:
+                f.write(text)
+        except OSError as e:
+            raise fail(e) from None
+        return False
+    real = os.path.realpath(path)
+    tmp = f"{real}.{os.getpid()}.tmp"
     made = False
     try:
         with open(tmp, "x", encoding="utf-8") as f:
             made = True
             f.write(text)
-        os.replace(tmp, path)
+        os.replace(tmp, real)
         made = False
     except OSError as e:
-        raise FlightLogError(f"cannot write the layout to {path}: {e.strerror or e}") from None
+        raise fail(e) from None
     finally:
         if made:
             with contextlib.suppress(OSError):
                 os.unlink(tmp)
+    return True

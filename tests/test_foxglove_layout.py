@@ -1,6 +1,7 @@
 """The Foxglove layout: it names only topics, fields and frames a recorded run has,
 and ``swarm log layout`` writes it whole or reports one clear error."""
 
+import errno
 import json
 import math
 import os
@@ -194,3 +195,36 @@ def test_cli_bad_out_path_is_one_line_and_exit_2(tmp_path, capsys, where):
     assert lines[0].startswith("swarm log: error: cannot write the layout to ")
     assert str(target) in lines[0]
     assert sorted(p.name for p in tmp_path.rglob("*")) == before  # nothing half-written
+
+
+def test_cli_failed_write_keeps_the_old_file(tmp_path, capsys, monkeypatch):
+    out = tmp_path / "swarm.json"
+    out.write_text("the operator's edited layout")
+
+    def full_disk(src, dst):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(os, "replace", full_disk)
+    assert main(["log", "layout", "-o", str(out)]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert err == [f"swarm log: error: cannot write the layout to {out}: No space left on device"]
+    assert out.read_text() == "the operator's edited layout"
+    assert sorted(os.listdir(tmp_path)) == ["swarm.json"]
+
+
+def test_cli_writes_through_a_link_and_into_a_device(tmp_path, capsys):
+    real = tmp_path / "real.json"
+    real.write_text("old")
+    (tmp_path / "link.json").symlink_to(real)
+    assert main(["log", "layout", "-o", str(tmp_path / "link.json")]) == 0
+    assert (tmp_path / "link.json").is_symlink()  # the link kept, its file replaced
+    assert real.read_text() == layout_json()
+    capsys.readouterr()
+    if not os.path.exists("/dev/full"):
+        pytest.skip("no /dev/full on this machine")
+    # a device is written in place (never renamed over), and its failure is one line
+    assert main(["log", "layout", "-o", "/dev/full"]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert err == [
+        "swarm log: error: cannot write the layout to /dev/full: No space left on device"
+    ]
