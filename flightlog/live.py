@@ -74,6 +74,22 @@ class Tee:
             sink.write(topic, schema_name, log_time_ns, message)
         self.recorder.write(topic, schema_name, log_time_ns, message)
 
+    def live_only(self) -> LiveOnly:
+        """The live sinks without the recorder: where a mission's topics go on once its disk
+        failed, so the operator keeps seeing the mission (and hears why it is not recorded)."""
+        return LiveOnly(self.live)
+
+
+class LiveOnly:
+    """Writes each message to the live sinks of a :class:`Tee` whose recorder failed."""
+
+    def __init__(self, live: tuple[TopicSink, ...]) -> None:
+        self.live = live
+
+    def write(self, topic: str, schema_name: str, log_time_ns: int, message: dict) -> None:
+        for sink in self.live:
+            sink.write(topic, schema_name, log_time_ns, message)
+
 
 class LiveBus:
     """The latest message of each topic per mission, the recent events, and subscribers."""

@@ -18,7 +18,7 @@ from typing import cast
 import numpy as np
 
 from flightlog import foxglove as fx
-from flightlog.live import TopicSink
+from flightlog.live import Tee, TopicSink
 from flightlog.recorder import (
     TOPIC_EVENTS,
     TOPIC_METRICS,
@@ -114,6 +114,15 @@ class SwarmTelemetry:
     def alarms(self) -> int:
         """Separation alarms raised so far (one per episode, not per tick)."""
         return self._alarm.count
+
+    def live_only(self) -> bool:
+        """Write on to the live sinks only, the recorder having failed; False (and nothing
+        changed) when this telemetry has no live sinks."""
+        sink = self._rec
+        if isinstance(sink, Tee) and sink.live:
+            self._rec = sink.live_only()
+            return True
+        return False
 
     def _t_ns(self, t_s: float) -> int:
         return self.start_ns + round(t_s * 1e9)

@@ -95,6 +95,9 @@ class RunLog:
             except FlightLogError as e:
                 mission.log_error = str(e)
         else:
+            live = mission.recording.live  # the live view hears the end all the same
+            if live is not None:
+                live.finish(mission.clock_s, aborted=aborted)
             with contextlib.suppress(FlightLogError):  # recording already failed and was reported
                 self.recorder.close()
 

@@ -369,8 +369,11 @@ class SwarmService:
         m = live.mission
         result = m.finish()
         state, reason = state or result.state, reason if reason is not None else result.reason
+        aborted = None if state == "done" else reason or state
         if live.log is not None:
-            live.log.finish(m, aborted=None if state == "done" else reason or state)
+            live.log.finish(m, aborted=aborted)
+        elif m.telemetry is not None:  # unrecorded, live only: the console hears the end
+            m.telemetry.finish(m.clock_s, aborted=aborted)
         self._live.pop(live.row_id, None)
         self.live.end(live.row_id)
         self.totals.ended(m, live.log)

@@ -155,3 +155,59 @@ def test_recorder_counts_the_bytes_it_wrote(tmp_path):
     assert 0 < recorder.bytes_written <= path.stat().st_size
     recorder.close()
     assert recorder.bytes_written == path.stat().st_size
+
+
+class _DiskFullAfter:
+    """A recorder whose disk fills after ``n`` messages."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.closed = False
+
+    def write(self, *_args) -> None:
+        if self.n <= 0:
+            raise RecorderError("cannot write log file run.mcap: No space left on device")
+        self.n -= 1
+
+    def close(self) -> None:
+        self.closed = True
+        raise RecorderError("cannot finish log file run.mcap: No space left on device")
+
+
+def test_a_full_disk_stops_the_recording_not_the_live_view():
+    from types import SimpleNamespace
+
+    from gcs.mission.recording import MissionRecording
+    from gcs.runlog import RunLog
+
+    bus = LiveBus()
+    disk = _DiskFullAfter(3)  # the mission record and the start line, then one more
+    telemetry = _telemetry(Tee(disk, bus.sink("m")))
+    recording = MissionRecording(telemetry, "m")
+    recording.event(0.5, fx.LOG_INFO, "first")
+    recording.event(1.0, fx.LOG_INFO, "the disk is full now")  # the recorder raises
+    assert recording.telemetry is None  # not recording: RawLog and the log's end know it
+    assert "No space left" in recording.error
+    recording.event(2.0, fx.LOG_WARNING, "vehicle 2 lost contact with the swarm")
+    messages = [e["message"] for e in bus.events()]
+    assert messages[-3:] == [
+        "the disk is full now",  # the live part had it before the disk refused it
+        "recording stopped: cannot write log file run.mcap: No space left on device",
+        "vehicle 2 lost contact with the swarm",
+    ]
+    assert disk.n == 0  # nothing more reached the recorder
+    mission = SimpleNamespace(telemetry=None, recording=recording, clock_s=3.0, log_error="x")
+    RunLog(disk, telemetry).finish(mission, aborted="aborted by the operator")
+    assert bus.events()[-1]["message"] == "aborted at 3.00 s: aborted by the operator"
+    assert disk.closed
+
+
+def test_recording_without_live_sinks_stops_whole():
+    from gcs.mission.recording import MissionRecording
+
+    recording = MissionRecording(_telemetry(_DiskFullAfter(2)), "m")
+    recording.event(1.0, fx.LOG_INFO, "refused")
+    assert recording.telemetry is None
+    assert recording.live is None
+    assert recording.writer is None
+    recording.event(2.0, fx.LOG_INFO, "dropped")  # nothing to write to: no error either

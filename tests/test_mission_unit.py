@@ -330,6 +330,9 @@ class _FullDisk:
     def event(self, *args):
         self.write_mavlink()
 
+    def live_only(self) -> bool:
+        return False  # a telemetry with no live view: recording stops whole
+
 
 def test_raw_mavlink_stops_at_the_first_failed_write_and_says_so_once(caplog):
     disk, failures = _FullDisk(), []

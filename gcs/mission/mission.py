@@ -176,7 +176,7 @@ class SwarmMission:
     def recording_stopped(self, error: str) -> None:
         """Another writer of the mission's log (its /mavlink/raw, which said so) failed: the
         disk, not the flight. Keep why, record no more, fly on."""
-        self.recording.stop(error, said=True)
+        self.recording.stop(error, self.clock_s, said=True)
 
     @property
     def separation_alarms(self) -> int:

@@ -4,7 +4,10 @@ The mission records through a :class:`~flightlog.telemetry.SwarmTelemetry`
 (optional). A failing disk must not stop a flight: the first RecorderError
 is logged once, kept as the mission's ``log_error`` (the service and the CLI
 report it), and nothing more is recorded. /mavlink/raw stops with it
-(:class:`gcs.rawlog.RawLog` checks ``telemetry``).
+(:class:`gcs.rawlog.RawLog` checks ``telemetry``). A live ground station's
+telemetry also feeds the live bus (a :class:`~flightlog.live.Tee`); that part
+goes on (``live``), so the operator's console and Foxglove still see the
+mission, its alarms and why it is no longer recorded.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ from typing import cast
 
 import numpy as np
 
+from flightlog import foxglove as fx
 from flightlog.errors import RecorderError
 from gcs.frame import MissionFrame
 from gcs.mission.member import Member
@@ -31,22 +35,35 @@ class MissionRecording:
         self.mission_id = mission_id
         self.error = ""
         """Why recording stopped mid-mission, if it did (the mission flies on)."""
+        self.live = None
+        """Once recording stopped: the same telemetry, writing to the live sinks only (None
+        when it has none)."""
 
-    def stop(self, error: str, *, said: bool = False) -> None:
-        """The disk, not the flight: say so once (unless the caller ``said`` it), record no
-        more, fly on."""
-        if self.telemetry is not None and not said:
+    def stop(self, error: str, t_s: float, *, said: bool = False) -> None:
+        """The disk, not the flight, at mission time ``t_s``: say so once (unless the caller
+        ``said`` it), record no more, fly on; the live view goes on and is told."""
+        telemetry = self.telemetry
+        if telemetry is not None and not said:
             log.error("mission %s: recording stopped: %s", self.mission_id, error)
         self.error, self.telemetry = error, None
+        if telemetry is not None and telemetry.live_only():
+            self.live = telemetry
+            telemetry.event(t_s, fx.LOG_ERROR, f"recording stopped: {error}")
+
+    @property
+    def writer(self):
+        """Where ticks and events go: the recording telemetry, else its live part, else None."""
+        return self.telemetry if self.telemetry is not None else self.live
 
     def event(self, t: float, level: int, text: str) -> None:
-        """An event on /events (when recording)."""
-        if self.telemetry is None:
+        """An event on /events (when recording, or live)."""
+        writer = self.writer
+        if writer is None:
             return
         try:
-            self.telemetry.event(t, level, text)
+            writer.event(t, level, text)
         except RecorderError as e:
-            self.stop(str(e))
+            self.stop(str(e), t)
 
     def tick(
         self,
@@ -61,7 +78,8 @@ class MissionRecording:
 
         ``with_law``: the law's commands before the safety filter are recorded too.
         """
-        if self.telemetry is None or not live:
+        writer = self.writer
+        if writer is None or not live:
             return
         commands = [m.agent.command for m in live]
         stacked = SwarmCommand(
@@ -74,7 +92,7 @@ class MissionRecording:
         quat = np.zeros((len(live), 4))
         quat[:, 0] = 1.0  # attitude is not in the registry: identity, nose east
         try:
-            self.telemetry.tick(
+            writer.tick(
                 t,
                 np.array([frame.position_enu_m(m.vehicle) for m in live]),
                 # Live members have reported a velocity.
@@ -88,4 +106,4 @@ class MissionRecording:
                 law_cmd_enu_mps=law,
             )
         except RecorderError as e:
-            self.stop(str(e))
+            self.stop(str(e), t)
