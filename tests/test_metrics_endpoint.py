@@ -441,10 +441,17 @@ def test_metrics_of_a_real_service_during_a_mission_and_after_it(tmp_path):
             assert after[("swarm_recorder_bytes_total", ())] > 0
             assert after[("swarm_recorder_errors_total", ())] == 0
             assert after[("swarm_mesh_dropped_total", (("reason", "bad_size"),))] == 0
+            assert not [k for k in after if k[0] == "swarm_control_command_rate_ratio"]
+            # The vehicles are released in the next fleet snapshot (at most 0.1 s after "done").
+            wait_until(
+                lambda: by_label(metrics(), "swarm_vehicles", "state")["in_mission"] == 0,
+                5,
+                "the vehicles released by the ended mission",
+                step_s=0.05,
+            )
             vehicles = client.get("/vehicles", headers=AUTH).json()
-            states = by_label(after, "swarm_vehicles", "state")
+            states = by_label(metrics(), "swarm_vehicles", "state")
             assert sum(states.values()) == len(vehicles) == 3
             assert states["in_mission"] == 0
-            assert not [k for k in after if k[0] == "swarm_control_command_rate_ratio"]
     finally:
         stop(host)
