@@ -27,10 +27,11 @@ from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
 from importlib.util import find_spec
 from pathlib import Path
+from urllib.parse import urlsplit
 
 import httpx
 import pytest
-from browser import chromium, chromium_or_skip
+from browser import chromium, chromium_or_skip, is_loopback_url
 from fastapi import FastAPI
 from fastapi.responses import HTMLResponse
 from fastapi.routing import APIRoute
@@ -273,7 +274,10 @@ class _QuietFiles(SimpleHTTPRequestHandler):
 
 @pytest.mark.timeout(300)  # a dozen pages that each parse mermaid.js (3.6 MB): slow under load
 def test_docs_site_renders_offline(tmp_path: Path) -> None:
-    """The built docs site: every page loads from loopback alone, its mermaid diagrams drawn.
+    """The built docs site: no page names anything beyond loopback to load, and the pages
+    that do more than show text (the home page, every page with a diagram) load from loopback
+    alone in the browser, their mermaid diagrams drawn. (The pages are one template: the
+    browser's time goes where a page can fetch more than its HTML says.)
 
     mkdocs-material fetches mermaid.js from unpkg.com unless the page already has it;
     the site ships it (docs/javascripts/mermaid). A diagram is drawn when the theme has
@@ -299,6 +303,18 @@ def test_docs_site_renders_offline(tmp_path: Path) -> None:
         for page in sorted(site.glob("*.html"))
     }
     assert diagrams.get("architecture.html", 0) >= 2, diagrams
+    for page in sorted(site.glob("*.html")):
+        loads = re.findall(r'<(?:script|img|iframe)[^>]*\ssrc="([^"]+)"', page.read_text())
+        loads += re.findall(r'<link[^>]*\shref="([^"]+)"', page.read_text())
+        offsite = [
+            u
+            for u in loads
+            if urlsplit(u).scheme in ("http", "https", "")
+            and urlsplit(u).netloc
+            and not is_loopback_url(u)
+        ]
+        assert not offsite, f"{page.name} loads from beyond loopback: {offsite}"
+    rendered = {n: c for n, c in diagrams.items() if c or n == "index.html"}
     handler = functools.partial(_QuietFiles, directory=str(site))
     server = ThreadingHTTPServer(("127.0.0.1", 0), handler)
     thread = threading.Thread(target=server.serve_forever, name="docs-site", daemon=True)
@@ -306,7 +322,7 @@ def test_docs_site_renders_offline(tmp_path: Path) -> None:
     base_url = f"http://127.0.0.1:{server.server_address[1]}"
     try:
         with chromium(viewport={"width": 1280, "height": 900}) as context:
-            for name, count in diagrams.items():
+            for name, count in rendered.items():
                 page = context.new_page()
                 watch = Watch(page)
                 page.goto(f"{base_url}/{name}", wait_until="load")
