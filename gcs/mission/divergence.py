@@ -9,7 +9,10 @@ vertical acceleration, our stabilizer to 1 m/s^2), and in a large swarm the
 law's vertical command turns over faster than any vehicle follows it (found
 by the 100-vehicle soak); the geofence's floor and ceiling bound altitude.
 The mission holds such a vehicle, logs an ERROR event, and the others re-form
-without it (:mod:`gcs.mission.mission`). Pure: judged from what is passed in.
+without it (:mod:`gcs.mission.mission`). A silent vehicle is not judged
+(:data:`SILENT_S`): at a sped-up SITL's clock the window is shorter in wall
+time than the loss timeout, and a vehicle that died mid-flight was taken for
+one that would not follow. Pure: judged from what is passed in.
 """
 
 from __future__ import annotations
@@ -27,6 +30,9 @@ DIVERGE_VMAX_MPS = 5.0
 """Commands are judged as if clipped to this horizontal speed, which any quadrotor flies, m/s."""
 DIVERGE_MIN_M = 20.0
 """Commanded horizontal travel in the window below which no judgement is made, m."""
+SILENT_S = 1.0
+"""A vehicle not heard for this long (ground-station time, s) is not judged: its position
+is old news, not a path, and loss detection takes it out if the silence goes on."""
 
 
 def left_guided(v: VehicleRecord) -> str | None:

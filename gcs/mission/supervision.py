@@ -19,7 +19,7 @@ import numpy as np
 from flightlog import foxglove as fx
 from gcs.mavlink import packets
 from gcs.mission.arrival import judge_swarm
-from gcs.mission.divergence import left_guided, off_track
+from gcs.mission.divergence import SILENT_S, left_guided, off_track
 from gcs.mission.member import Member
 from gcs.mission.states import MissionState, Phase
 from swarm_core import ObstacleSet, Sphere
@@ -97,10 +97,11 @@ class Supervisor:
 
     def check_divergence(self, t: float) -> None:
         """A vehicle that does not follow its commands is held out of the swarm."""
+        now_s = self.m.gs.now_s()
         for member in self.m.flying():
             cmd = member.agent.command
             pos = self.m.frame.position_enu_m(member.vehicle)
-            if cmd is None or pos is None:
+            if cmd is None or pos is None or now_s - member.vehicle.last_heard_s > SILENT_S:
                 continue
             why = left_guided(member.vehicle)
             if why is None:
