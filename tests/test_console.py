@@ -363,10 +363,11 @@ def _drawn_enu(page) -> dict[int, tuple[float, float]]:
 
 
 def _check_drawn_against_the_page_frame(page) -> None:
-    """Each marker is exactly where the view puts the frame's position (to 0.01 px)."""
+    """Each marker is exactly where the view puts its frame's position (to 0.01 px): the frame
+    it was drawn from, since a newer one may have come and wait for the next animation frame."""
     worst = page.evaluate(
         "(() => { const c = window.__console; let worst = 0;"
-        " for (const v of c.model.frame.vehicles) { const d = c.drawn[v.id];"
+        " for (const v of c.drawnFrame.vehicles) { const d = c.drawn[v.id];"
         "   const s = c.enuToScreen(v.position_enu_m[0], v.position_enu_m[1]);"
         "   worst = Math.max(worst, Math.hypot(d.x - s.x, d.y - s.y)); } return worst; })()"
     )

@@ -236,6 +236,7 @@ function askAbort(id) {
 window.__console = {
   model, map, stream,
   get drawn() { return map.drawn; },
+  get drawnFrame() { return map.drawnFrame; },
   get view() { return map.view; },
   enuToScreen(e, n) { return map.view.toScreen(e, n); },
   screenToEnu(x, y) { return map.view.toEnu(x, y); },

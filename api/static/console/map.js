@@ -154,6 +154,7 @@ export class MapView {
     if (this.model.pick) this._pick(this.model.pick);
     this._scaleBar(); this._north();
     this.drawn = drawn;
+    this.drawnFrame = frame;        // the frame those markers came from (a newer may be waiting)
     this.draws += 1;
     const ms = performance.now() - t0;
     this.drawMs.push(ms); if (this.drawMs.length > 600) this.drawMs.shift();
