@@ -10,7 +10,10 @@ a scenario the same way. Kept apart from ``helpers`` because it imports ``gcs``
 
 from __future__ import annotations
 
+import contextlib
 import subprocess
+from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 from sitl_client import FLIGHT_SPEEDUP, start_host
@@ -63,3 +66,38 @@ def scenario_mission(gs, mesh, vehicles, s, **overrides: Any) -> SwarmMission:
     }
     kwargs.update(overrides)
     return SwarmMission(gs, mesh, vehicles, **kwargs)
+
+
+@contextlib.contextmanager
+def api_stack(data_dir: Path, token: str) -> Iterator[tuple[Any, Any]]:
+    """Three case II SITL vehicles (sped up) and a SwarmService behind a TestClient with
+    ``token``, its history and logs in ``data_dir``: yields (client, scenario); the SITL
+    host is ended on the way out."""
+    from fastapi.testclient import TestClient
+    from helpers import tcp_endpoint
+    from sitl_client import free_ports, stop
+
+    from api.app import create_app
+    from api.settings import Settings
+    from gcs.geofence import Geofence
+    from gcs.history import MissionHistory
+    from gcs.service import SwarmService
+    from scenarios import load_scenario
+
+    s = load_scenario("case2")
+    base = free_ports(3)
+    host = start_fleet(base, 3, "--scenario", "case2", duration_s=300)
+    try:
+        service = SwarmService(
+            [f"udpout:127.0.0.1:{base}-{base + 2}"],
+            history=MissionHistory(data_dir / "missions.sqlite3"),
+            runs_dir=data_dir,
+            zenoh_listen=[tcp_endpoint()],
+            home=s.home,
+            geofence=Geofence(radius_m=400.0, max_alt_m=100.0),
+        )
+        app = create_app(service, Settings(token=token, data_dir=data_dir))
+        with TestClient(app) as client:
+            yield client, s
+    finally:
+        stop(host)

@@ -39,43 +39,20 @@ def test_settings_refuse_what_they_must():
 @pytest.fixture(scope="module")
 def stack(tmp_path_factory):
     """Three SITL vehicles (2x speed) and the service behind a TestClient."""
-    from fastapi.testclient import TestClient
-
-    from api.app import create_app
-    from api.settings import Settings
-    from gcs.geofence import Geofence
-    from gcs.history import MissionHistory
-    from gcs.service import SwarmService
+    from flights import api_stack
 
     data = tmp_path_factory.mktemp("api")
-    s = load_scenario("case2")
-    base = free_ports(3)
-    host = start_fleet(base, 3, "--scenario", "case2", duration_s=300)
-    try:
-        service = SwarmService(
-            [f"udpout:127.0.0.1:{base}-{base + 2}"],
-            history=MissionHistory(data / "missions.sqlite3"),
-            runs_dir=data,
-            zenoh_listen=[tcp_endpoint()],
-            home=s.home,
-            geofence=Geofence(radius_m=400.0, max_alt_m=100.0),
+    with api_stack(data, TOKEN) as (client, s):
+        wait_until(
+            lambda: (
+                [v for v in client.get("/vehicles", headers=AUTH).json() if v["ready"]].__len__()
+                == 3
+            ),
+            60,
+            "three ready vehicles",
+            step_s=0.2,
         )
-        app = create_app(service, Settings(token=TOKEN, data_dir=data))
-        with TestClient(app) as client:
-            wait_until(
-                lambda: (
-                    [
-                        v for v in client.get("/vehicles", headers=AUTH).json() if v["ready"]
-                    ].__len__()
-                    == 3
-                ),
-                60,
-                "three ready vehicles",
-                step_s=0.2,
-            )
-            yield client, s, data
-    finally:
-        stop(host)
+        yield client, s, data
 
 
 PUBLIC = {"/healthz", "/", "/docs", "/docs/oauth2-redirect", "/redoc", "/openapi.json"}

@@ -354,104 +354,83 @@ def test_the_route_needs_the_token_and_each_app_has_its_own_registry(stand_in, t
 @pytest.mark.e2e
 def test_metrics_of_a_real_service_during_a_mission_and_after_it(tmp_path):
     """Three SITL vehicles (sped up) behind a SwarmService and its app: scraped as it flies."""
-    from fastapi.testclient import TestClient
-    from flights import start_fleet
-    from helpers import tcp_endpoint, wait_until
-    from sitl_client import free_ports, stop
+    from flights import api_stack
+    from helpers import wait_until
 
-    from api.app import create_app
     from api.client import mission_body
-    from api.settings import Settings
-    from gcs.geofence import Geofence
-    from gcs.service import SwarmService
 
-    s = load_scenario("case2")
-    base = free_ports(3)
-    host = start_fleet(base, 3, "--scenario", "case2", duration_s=300)
-    try:
-        service = SwarmService(
-            [f"udpout:127.0.0.1:{base}-{base + 2}"],
-            history=MissionHistory(tmp_path / "missions.sqlite3"),
-            runs_dir=tmp_path,
-            zenoh_listen=[tcp_endpoint()],
-            home=s.home,
-            geofence=Geofence(radius_m=400.0, max_alt_m=100.0),
+    with api_stack(tmp_path, TOKEN) as (client, s):
+
+        def metrics() -> dict:
+            r = client.get("/metrics", headers=AUTH)
+            assert r.status_code == 200, r.text
+            return parse(r.text)
+
+        def ready() -> bool:
+            vehicles = client.get("/vehicles", headers=AUTH).json()
+            return sum(v["ready"] for v in vehicles) == 3
+
+        wait_until(ready, 60, "three ready vehicles", step_s=0.2)
+        assert client.get("/metrics").status_code == 401
+        m = metrics()
+        assert by_label(m, "swarm_vehicles", "state") == {
+            "lost": 0,
+            "in_mission": 0,
+            "ready": 3,
+            "not_ready": 0,
+        }
+        assert m[("swarm_mavlink_packets_received_total", ())] > 0
+        r = client.post("/missions", headers=AUTH, json=mission_body(s, on_arrival="hold"))
+        assert r.status_code == 202, r.text
+        mission_id = r.json()["id"]
+
+        def state() -> str:
+            return client.get(f"/missions/{mission_id}", headers=AUTH).json()["state"]
+
+        wait_until(lambda: state() == "flying", 90, "the mission flying", step_s=0.2)
+        flying = metrics()
+        assert by_label(flying, "swarm_missions", "state")["flying"] == 1
+        vehicles = client.get("/vehicles", headers=AUTH).json()
+        states = by_label(flying, "swarm_vehicles", "state")
+        assert sum(states.values()) == len(vehicles) == 3
+        assert states["in_mission"] == 3
+        sent = flying[("swarm_commands_sent_total", ())]
+        wait_until(
+            lambda: metrics()[("swarm_commands_sent_total", ())] > sent,
+            30,
+            "more commands sent",
+            step_s=0.2,
         )
-        app = create_app(service, Settings(token=TOKEN, data_dir=tmp_path))
-        with TestClient(app) as client:
-
-            def metrics() -> dict:
-                r = client.get("/metrics", headers=AUTH)
-                assert r.status_code == 200, r.text
-                return parse(r.text)
-
-            def ready() -> bool:
-                vehicles = client.get("/vehicles", headers=AUTH).json()
-                return sum(v["ready"] for v in vehicles) == 3
-
-            wait_until(ready, 60, "three ready vehicles", step_s=0.2)
-            assert client.get("/metrics").status_code == 401
-            m = metrics()
-            assert by_label(m, "swarm_vehicles", "state") == {
-                "lost": 0,
-                "in_mission": 0,
-                "ready": 3,
-                "not_ready": 0,
-            }
-            assert m[("swarm_mavlink_packets_received_total", ())] > 0
-            r = client.post("/missions", headers=AUTH, json=mission_body(s, on_arrival="hold"))
-            assert r.status_code == 202, r.text
-            mission_id = r.json()["id"]
-
-            def state() -> str:
-                return client.get(f"/missions/{mission_id}", headers=AUTH).json()["state"]
-
-            wait_until(lambda: state() == "flying", 90, "the mission flying", step_s=0.2)
-            flying = metrics()
-            assert by_label(flying, "swarm_missions", "state")["flying"] == 1
-            vehicles = client.get("/vehicles", headers=AUTH).json()
-            states = by_label(flying, "swarm_vehicles", "state")
-            assert sum(states.values()) == len(vehicles) == 3
-            assert states["in_mission"] == 3
-            sent = flying[("swarm_commands_sent_total", ())]
-            wait_until(
-                lambda: metrics()[("swarm_commands_sent_total", ())] > sent,
-                30,
-                "more commands sent",
-                step_s=0.2,
-            )
-            buckets, count, total_s = histogram(metrics(), "swarm_control_latency_seconds")
-            assert count > 0
-            assert count == buckets[math.inf]
-            assert total_s > 0
-            wait_until(
-                lambda: state() in ENDED,
-                150,
-                "the mission's end",
-                step_s=0.5,
-            )
-            assert state() == "done"
-            after = metrics()
-            missions = by_label(after, "swarm_missions", "state")
-            assert (missions["flying"], missions["done"]) == (0, 1)
-            commands = after[("swarm_commands_sent_total", ())]
-            assert commands > sent
-            buckets, count, _ = histogram(after, "swarm_control_latency_seconds")
-            assert count == buckets[math.inf] == commands  # one latency per command, all ended
-            assert after[("swarm_recorder_bytes_total", ())] > 0
-            assert after[("swarm_recorder_errors_total", ())] == 0
-            assert after[("swarm_mesh_dropped_total", (("reason", "bad_size"),))] == 0
-            assert not [k for k in after if k[0] == "swarm_control_command_rate_ratio"]
-            # The vehicles are released in the next fleet snapshot (at most 0.1 s after "done").
-            wait_until(
-                lambda: by_label(metrics(), "swarm_vehicles", "state")["in_mission"] == 0,
-                5,
-                "the vehicles released by the ended mission",
-                step_s=0.05,
-            )
-            vehicles = client.get("/vehicles", headers=AUTH).json()
-            states = by_label(metrics(), "swarm_vehicles", "state")
-            assert sum(states.values()) == len(vehicles) == 3
-            assert states["in_mission"] == 0
-    finally:
-        stop(host)
+        buckets, count, total_s = histogram(metrics(), "swarm_control_latency_seconds")
+        assert count > 0
+        assert count == buckets[math.inf]
+        assert total_s > 0
+        wait_until(
+            lambda: state() in ENDED,
+            150,
+            "the mission's end",
+            step_s=0.5,
+        )
+        assert state() == "done"
+        after = metrics()
+        missions = by_label(after, "swarm_missions", "state")
+        assert (missions["flying"], missions["done"]) == (0, 1)
+        commands = after[("swarm_commands_sent_total", ())]
+        assert commands > sent
+        buckets, count, _ = histogram(after, "swarm_control_latency_seconds")
+        assert count == buckets[math.inf] == commands  # one latency per command, all ended
+        assert after[("swarm_recorder_bytes_total", ())] > 0
+        assert after[("swarm_recorder_errors_total", ())] == 0
+        assert after[("swarm_mesh_dropped_total", (("reason", "bad_size"),))] == 0
+        assert not [k for k in after if k[0] == "swarm_control_command_rate_ratio"]
+        # The vehicles are released in the next fleet snapshot (at most 0.1 s after "done").
+        wait_until(
+            lambda: by_label(metrics(), "swarm_vehicles", "state")["in_mission"] == 0,
+            5,
+            "the vehicles released by the ended mission",
+            step_s=0.05,
+        )
+        vehicles = client.get("/vehicles", headers=AUTH).json()
+        states = by_label(metrics(), "swarm_vehicles", "state")
+        assert sum(states.values()) == len(vehicles) == 3
+        assert states["in_mission"] == 0
