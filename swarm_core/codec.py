@@ -8,8 +8,9 @@ field names of the dataclasses) and an :class:`ObstacleSet` as a list of shape r
 (``{"shape": "sphere", "centre_enu_m": [...], "radius_m": 0.0}``). Written once here,
 they cannot drift apart: a field added to a dataclass reaches every format, and every
 format refuses a misspelled key the same way.
-The goal has its record here too, and :func:`dataclass_to_record` /
-:func:`dataclass_from_record` serve any other flat dataclass (the home position).
+The goal and a path mission's waypoints have their records here too, and
+:func:`dataclass_to_record` / :func:`dataclass_from_record` serve any other flat
+dataclass (the home position).
 
 Records are plain: dicts, lists, floats, ints, bools, strings and ``None``, ready for
 JSON or TOML (numpy arrays become lists of floats, which orjson writes byte for byte as it
@@ -34,6 +35,7 @@ import numpy as np
 from swarm_core.errors import ParameterError
 from swarm_core.obstacles import Box, Cylinder, ObstacleSet, Shape, Sphere
 from swarm_core.params import PARAM_GROUPS, Goal, SwarmParams
+from swarm_core.path import PathShaping, PathSpec, Waypoint
 
 Record = dict[str, Any]
 """A plain record: field name -> plain value."""
@@ -89,6 +91,14 @@ def params_to_record(params: SwarmParams) -> dict[str, Record]:
 def goal_to_record(goal: Goal) -> Record:
     """The goal: ``position_enu_m`` and ``velocity_enu_mps`` as lists, m and m/s."""
     return dataclass_to_record(goal)
+
+
+def path_to_record(spec: PathSpec) -> Record:
+    """A path: ``waypoints`` (position, speed, loiter each) and ``shaping``."""
+    return {
+        "waypoints": [dataclass_to_record(w) for w in spec.waypoints],
+        "shaping": dataclass_to_record(spec.shaping),
+    }
 
 
 def shape_to_record(shape: Shape) -> Record:
@@ -182,6 +192,23 @@ def params_from_record(record: Any, where: str = "params") -> SwarmParams:
 def goal_from_record(record: Any, where: str = "goal") -> Goal:
     """The goal from its record; an omitted velocity is zero (a fixed goal)."""
     return dataclass_from_record(Goal, record, where)
+
+
+def path_from_record(record: Any, where: str = "path") -> PathSpec:
+    """A PathSpec from its record; omitted shaping takes the defaults."""
+    table = _mapping(record, where)
+    check_keys(table, ("waypoints", "shaping"), where)
+    points = table.get("waypoints")
+    if not isinstance(points, list | tuple) or not points:
+        raise RecordError(f"{where}.waypoints", "must be a non-empty list of waypoint records")
+    waypoints = tuple(
+        dataclass_from_record(Waypoint, w, f"{where}.waypoints[{i}]") for i, w in enumerate(points)
+    )
+    shaping = dataclass_from_record(PathShaping, table.get("shaping", {}), f"{where}.shaping")
+    try:
+        return PathSpec(waypoints, shaping)
+    except ParameterError as e:
+        raise RecordError(where, str(e)) from e
 
 
 def shape_from_record(record: Any, where: str) -> Shape:

@@ -308,3 +308,38 @@ def test_a_bad_goal_says_what_is_wrong(record, said):
 def test_obstacles_must_be_a_list(records):
     with pytest.raises(RecordError, match="obstacles: must be a list"):
         obstacles_from_records(records)
+
+
+def test_a_path_survives_json():
+    from swarm_core.codec import path_from_record, path_to_record
+    from swarm_core.path import PathShaping, PathSpec, Waypoint
+
+    spec = PathSpec(
+        (Waypoint([1.0, 2.0, 3.0], speed_mps=2.0), Waypoint([5.0, 2.0, 3.0], loiter_s=3.0)),
+        PathShaping(cruise_mps=2.5, corner_m=1.0),
+    )
+    record = orjson.loads(orjson.dumps(path_to_record(spec)))
+    again = path_from_record(record)
+    assert path_to_record(again) == record
+    assert again.waypoints[1].loiter_s == 3.0
+    assert again.shaping.corner_m == 1.0
+
+
+@pytest.mark.parametrize(
+    ("record", "where"),
+    [
+        ({"waypoints": [{"position_enu_m": [1, 2]}]}, r"path\.waypoints\[0\]: .*3 components"),
+        ({"waypoints": [{"pos": [1, 2, 3]}]}, r"path\.waypoints\[0\]: unknown key 'pos'"),
+        ({"waypoints": []}, r"path\.waypoints: must be a non-empty list"),
+        ({"waypoints": [{"position_enu_m": [1, 2, 3]}], "speed": 2}, "unknown key 'speed'"),
+        (
+            {"waypoints": [{"position_enu_m": [1, 2, 3]}], "shaping": {"cruise_mps": -1}},
+            r"path\.shaping: .*cruise_mps must be > 0",
+        ),
+    ],
+)
+def test_a_bad_path_record_names_where(record, where):
+    from swarm_core.codec import path_from_record
+
+    with pytest.raises(RecordError, match=where):
+        path_from_record(record)
