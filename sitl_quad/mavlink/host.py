@@ -25,6 +25,13 @@ all see the noisy position, as an autopilot flying on its EKF does; the
 velocities stay true (GPS Doppler velocity is good to about 0.1 m/s), and the
 land detector senses real ground contact (ArduCopter's uses thrust and
 acceleration, not the GPS).
+
+Batteries (:mod:`sitl_quad.battery`): every vehicle has a LiPo pack, 3S 3300
+mAh and full by default (``battery``, ``battery_mah``, ``battery_start_pct``:
+one value for all or one per vehicle), drained once per logic tick by the
+thrust its rotors gave at the end of the tick; its vehicle reports it and
+runs ArduCopter's battery failsafe on it
+(:mod:`~sitl_quad.mavlink.battery_monitor`).
 """
 
 from __future__ import annotations
@@ -38,6 +45,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sitl_quad import _kernels as k
+from sitl_quad.battery import Batteries, BatteryPack, BatteryReading, packs_for
 from sitl_quad.errors import SitlError
 from sitl_quad.gps import GpsNoise, GpsNoiseParams
 from sitl_quad.mavlink.endpoint import Endpoint
@@ -100,6 +108,9 @@ class SitlHost:
         wind: Wind | None = None,
         gps: GpsNoiseParams | None = None,
         seed: int = 0,
+        battery: BatteryPack | None = None,
+        battery_mah=None,
+        battery_start_pct=None,
     ) -> None:
         spawn = np.atleast_2d(np.asarray(spawn_enu_m, dtype=float))
         n = spawn.shape[0]
@@ -130,6 +141,9 @@ class SitlHost:
         self._nav_m = np.zeros((n, 3)) if self.gps is None else self.gps.offsets_enu_m
         if self.gps is not None:
             self.fleet.nav_error_enu_m = self._nav_m
+        packs = packs_for(n, battery or BatteryPack(), battery_mah, battery_start_pct)
+        self.batteries = Batteries(packs)
+        """Every vehicle's pack (stepped with the logic ticks)."""
         self.vehicles = [
             SimVehicle(
                 sysid_of(sysid_start, i),
@@ -139,6 +153,8 @@ class SitlHost:
                 settle_s=settle_s,
                 mass_kg=self.airframe.mass_kg,
                 gps=None if self.gps is None else self.gps.params,
+                batt_capacity_mah=packs[i].capacity_mah,
+                batt_cells=packs[i].cells,
             )
             for i in range(n)
         ]
@@ -150,6 +166,8 @@ class SitlHost:
                 except ParamError as e:
                     raise SitlError(f"parameter {name}={value}: {e}") from None
                 v.gains_changed = v.gains_changed or name in GAIN_PARAMS
+        for v, pack in zip(self.vehicles, packs, strict=True):
+            v.reset_battery_monitor(pack.start_pct)  # with BATT_CAPACITY as now set
         self.steps_per_tick = max(1, round(physics_rate_hz / logic_rate_hz))
         self.tick_s = self.steps_per_tick * self.fleet.dt_s
         self.counters = HostCounters()
@@ -292,9 +310,12 @@ class SitlHost:
             euler_rad=x[EULER],
             rates_flu_rps=x[RATES],
             thrust_n=float(self.fleet.forces_n[i].sum()),
+            battery=self.batteries.reading(i),
         )
 
-    def _view(self, i: int, vel: np.ndarray, geo=None, pos=None) -> VehicleView:
+    def _view(
+        self, i: int, vel: np.ndarray, geo=None, pos=None, batt: tuple | None = None
+    ) -> VehicleView:
         x = self.fleet.x[i]
         return VehicleView(
             pos_enu_m=x[POS] if pos is None else pos[i],
@@ -306,6 +327,9 @@ class SitlHost:
             geodetic=None
             if geo is None
             else (float(geo[0][i]), float(geo[1][i]), float(geo[2][i])),
+            battery=self.batteries.reading(i)
+            if batt is None
+            else BatteryReading(batt[0][i], batt[1][i], batt[2][i], batt[3][i], batt[4][i]),
         )
 
     def _apply(self, i: int, v: SimVehicle, view: VehicleView) -> None:
@@ -328,8 +352,22 @@ class SitlHost:
             v.gains_changed = False
             f.set_gains(v.params.gains(self.gains), rows=[i])
 
+    def _battery_columns(self) -> tuple:
+        """Every pack's reading as Python lists, so each vehicle's view costs no numpy call."""
+        b = self.batteries
+        return (
+            b.voltage_v.tolist(),
+            b.current_a.tolist(),
+            b.used_mah.tolist(),
+            b.used_wh.tolist(),
+            b.r0_ohm.tolist(),
+        )
+
     def _tick(self) -> None:
         self.fleet.step(self.steps_per_tick)
+        armed = np.fromiter((v.armed for v in self.vehicles), dtype=bool, count=self.n)
+        self.batteries.step(self.tick_s, self.fleet.forces_n, armed)
+        batt = self._battery_columns()
         self.counters.ticks += 1
         now = self.sim_time_s
         vel = self.fleet.vel_enu_mps
@@ -343,7 +381,7 @@ class SitlHost:
         # Geodesy once for the whole fleet (pymap3d is iterative and costly per call).
         geo = enu_to_geodetic(self.fleet.x[:, POS] if pos is None else pos, self.home)
         for i, v in enumerate(self.vehicles):
-            view = self._view(i, vel, geo, pos)
+            view = self._view(i, vel, geo, pos, batt)
             ep = self._endpoints[i]
             try:
                 for m in v.update(now, self.tick_s, view, float(impacts[i])):

@@ -3,7 +3,8 @@
 :meth:`FlightLogic.update` advances the state as time passes (not as
 messages arrive): it completes take-offs, brakes a GUIDED vehicle whose
 velocity target lapsed, walks RTL through climb, return and land, detects
-landing and hard landings, disarms, and starts the GCS failsafe.
+landing and hard landings, disarms, and starts the GCS and battery failsafes
+(the battery's in :mod:`~sitl_quad.mavlink.battery_monitor`).
 """
 
 from __future__ import annotations
@@ -11,7 +12,8 @@ from __future__ import annotations
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from sitl_quad.mavlink.vehicle_state import VehicleCore, VehicleView
+from sitl_quad.mavlink.battery_monitor import BatteryMonitor
+from sitl_quad.mavlink.vehicle_state import VehicleView
 from swarm_core import frames
 from swarm_mavlink import ardupilot as ap
 
@@ -29,7 +31,7 @@ BRAKE_MAX_S = 3.0
 at a drift: a vehicle braking from 6 m/s is below BRAKED_MPS within 2 s in still air)."""
 
 
-class FlightLogic(VehicleCore):
+class FlightLogic(BatteryMonitor):
     """What changes with time alone."""
 
     def update(self, now_s: float, dt_s: float, view: VehicleView, impact_mps: float) -> list:
@@ -50,6 +52,9 @@ class FlightLogic(VehicleCore):
         if not self.armed:
             return out
         out += self._check_gcs_failsafe(now_s, view)
+        out += self._check_battery_failsafe(now_s, view)
+        if not self.armed:  # the battery failsafe disarmed it (landed, or terminate)
+            return out
         if self._yaw_rate_rps and self._yaw_rad is not None:
             self._yaw_rad = float(frames.wrap_pi(self._yaw_rad + self._yaw_rate_rps * dt_s))
         if self.mode == ap.GUIDED and self._target == "vel":

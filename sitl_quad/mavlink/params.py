@@ -3,8 +3,16 @@
 ArduPilot encodes integer parameters "C-cast": the float field carries the
 number itself, not its bit pattern, and says so in AUTOPILOT_VERSION
 (PARAM_ENCODE_C_CAST). Names follow ArduCopter where it has one
-(SYSID_THISMAV, GUID_TIMEOUT, LAND_SPEED, RTL_ALT, DISARM_DELAY); our
+(SYSID_THISMAV, GUID_TIMEOUT, LAND_SPEED, RTL_ALT, DISARM_DELAY, BATT_*); our
 stabilizer's gains are under SQ_* and the readiness delay under SIM_SETTLE_S.
+
+The battery monitor's parameters are ArduCopter's with its defaults
+(libraries/AP_BattMonitor/AP_BattMonitor_Params.cpp): BATT_LOW_VOLT 10.5 V,
+BATT_LOW_TIMER 10 s, BATT_FS_VOLTSRC 0 (raw voltage), every other threshold and
+both actions 0 (off: a failsafe only warns). Two start from the simulated
+pack instead, as an operator would set them: BATT_CAPACITY is the pack's
+capacity, and BATT_LOW_VOLT is 3.5 V per cell (ArduCopter's 10.5 V is that
+for a 3S pack, the default one).
 """
 
 from __future__ import annotations
@@ -17,6 +25,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from sitl_quad.params import StabilizerGains
 
 INT = mav.MAV_PARAM_TYPE_INT16
+INT32 = mav.MAV_PARAM_TYPE_INT32
 REAL = mav.MAV_PARAM_TYPE_REAL32
 
 # name -> (StabilizerGains field) for the stabilizer's gains and limits.
@@ -48,7 +57,20 @@ _RANGES = {
     "SYSID_MYGCS": (1, 255),
     "FS_GCS_ENABLE": (0, 7),
     "FS_GCS_TIMEOUT": (2.0, 120.0),
+    "BATT_MONITOR": (4, 4),  # analog voltage and current, the only monitor simulated
+    "BATT_CAPACITY": (0, 1_000_000),
+    "BATT_LOW_TIMER": (0, 120),
+    "BATT_FS_VOLTSRC": (0, 1),
+    "BATT_LOW_VOLT": (0.0, 1000.0),
+    "BATT_CRT_VOLT": (0.0, 1000.0),
+    "BATT_LOW_MAH": (0.0, 1_000_000.0),
+    "BATT_CRT_MAH": (0.0, 1_000_000.0),
+    "BATT_FS_LOW_ACT": (0, 7),
+    "BATT_FS_CRT_ACT": (0, 7),
 }
+
+LOW_VOLT_PER_CELL_V = 3.5
+"""BATT_LOW_VOLT per cell at start: ArduCopter's default 10.5 V over the three cells of 3S."""
 
 
 class ParamError(ValueError):
@@ -58,7 +80,15 @@ class ParamError(ValueError):
 class ParamTable:
     """Ordered parameters with their MAVLink types; values are floats."""
 
-    def __init__(self, sysid: int, gains: StabilizerGains, settle_s: float) -> None:
+    def __init__(
+        self,
+        sysid: int,
+        gains: StabilizerGains,
+        settle_s: float,
+        *,
+        batt_capacity_mah: float = 3300.0,
+        batt_cells: int = 3,
+    ) -> None:
         self._types: dict[str, int] = {}
         self._values: dict[str, float] = {}
         self._add("SYSID_THISMAV", sysid, INT)
@@ -74,6 +104,18 @@ class ParamTable:
         self._add("FS_GCS_TIMEOUT", 10.0, REAL)  # s
         self._add("ARMING_CHECK", 1, INT)  # all pre-arm checks on (ArduCopter's default)
         self._add("SIM_SETTLE_S", settle_s, REAL)
+        self._add("BATT_MONITOR", 4, INT)
+        self._add("BATT_CAPACITY", round(batt_capacity_mah), INT32)  # mAh
+        self._add("BATT_LOW_TIMER", 10, INT)  # s
+        self._add("BATT_FS_VOLTSRC", 0, INT)  # 0 raw, 1 sag compensated
+        self._add("BATT_LOW_VOLT", round(LOW_VOLT_PER_CELL_V * batt_cells, 2), REAL)  # V
+        self._add("BATT_CRT_VOLT", 0.0, REAL)  # V, 0 off
+        self._add("BATT_LOW_MAH", 0.0, REAL)  # mAh left, 0 off
+        self._add("BATT_CRT_MAH", 0.0, REAL)
+        # 0 none, 1 land, 2 RTL, 3 SmartRTL or RTL, 4 SmartRTL or land, 5 terminate,
+        # 6 DO_LAND_START or RTL, 7 brake or land (ArduCopter's numbers).
+        self._add("BATT_FS_LOW_ACT", 0, INT)
+        self._add("BATT_FS_CRT_ACT", 0, INT)
         for name, attr in GAIN_PARAMS.items():
             self._add(name, getattr(gains, attr), REAL)
 
@@ -109,7 +151,7 @@ class ParamTable:
             raise ParamError(f"{name} must be in [{low:g}, {high:g}], got {value:g}")
         if name == "SYSID_THISMAV" and not 1 <= value <= 254:
             raise ParamError("SYSID_THISMAV must be in 1..254")
-        if self._types[name] == INT:
+        if self._types[name] in (INT, INT32):
             value = float(round(value))
         self._values[name] = float(value)
         return self._values[name]

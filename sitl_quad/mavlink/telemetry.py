@@ -15,7 +15,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from sitl_quad.gps import GpsNoiseParams
 from sitl_quad.mavlink import status_bits as bits
-from sitl_quad.mavlink.vehicle_state import VehicleCore, VehicleView
+from sitl_quad.mavlink.battery_monitor import CHARGE_STATES, BatteryMonitor
+from sitl_quad.mavlink.vehicle_state import VehicleView
 from swarm_core import frames
 from swarm_mavlink import ardupilot as ap
 from swarm_mavlink.geo import enu_to_geodetic
@@ -33,11 +34,11 @@ EKF_QUIET_RATIO = 0.05
 """The innovation test ratio reported when nothing disturbs the estimate."""
 
 
-class Telemetry(VehicleCore):
+class Telemetry(BatteryMonitor):
     """Builders of every message the vehicle streams or sends on request."""
 
     def heartbeat(self, now_s: float):
-        if self.crashed or self.gcs_failsafe:
+        if self.crashed or self.gcs_failsafe or self.batt_failsafe:
             status = mav.MAV_STATE_CRITICAL
         elif not self.armed:
             status = mav.MAV_STATE_STANDBY
@@ -122,17 +123,31 @@ class Telemetry(VehicleCore):
         )
 
     def _msg_sys_status(self, now_s: float, view: VehicleView):
-        # GEOFENCE healthy (no breach) is a health bit only, as ArduPilot reports it.
+        # GEOFENCE healthy (no breach) is a health bit only, as ArduPilot reports it. The
+        # battery is healthy until a battery failsafe has triggered (ArduPilot's
+        # update_sensor_status_flags); without a battery it is present, not enabled.
         prearm = bits.PREARM if self.ready(now_s) else 0
+        enabled = bits.SENSORS | bits.PREARM
         health = bits.SENSORS | mav.MAV_SYS_STATUS_GEOFENCE | prearm
+        reading = view.battery
+        volts_mv, current_ca, remaining = 0xFFFF, -1, -1
+        if reading is None:
+            enabled &= ~mav.MAV_SYS_STATUS_SENSOR_BATTERY
+            health &= ~mav.MAV_SYS_STATUS_SENSOR_BATTERY
+        else:
+            volts_mv = min(max(round(reading.voltage_v * 1000), 0), 0xFFFF)
+            current_ca = _centiamps(reading.current_a)
+            remaining = self.battery_remaining_pct(reading)
+            if self.batt_failsafe:
+                health &= ~mav.MAV_SYS_STATUS_SENSOR_BATTERY
         return mav.MAVLink_sys_status_message(
             bits.SENSORS | bits.PREARM,
-            bits.SENSORS | bits.PREARM,
+            enabled,
             health,
             250,
-            12600,
-            500,
-            95,  # battery remaining, %
+            volts_mv,
+            current_ca,
+            remaining,
             0,  # drop_rate_comm
             min(self.counters.rx_errors, 0xFFFF),  # errors_comm: what did not parse
             0,
@@ -183,16 +198,37 @@ class Telemetry(VehicleCore):
         return mav.MAVLink_extended_sys_state_message(mav.MAV_VTOL_STATE_MC, landed)
 
     def _msg_battery_status(self, now_s: float, view: VehicleView):
+        """BATTERY_STATUS as GCS_MAVLINK::send_battery_status fills it for an analog monitor.
+
+        No cell voltages: the pack voltage goes in voltages[0] (spilling into the
+        next fields past 65.534 V), the rest are UINT16_MAX and voltages_ext 0;
+        function and type unknown, no temperature (INT16_MAX), and no time
+        remaining (0: an analog monitor has no estimate). energy_consumed counts
+        from start (hJ = 36 x Wh).
+        """
+        reading = view.battery
+        if reading is None:
+            return None
+        cells = []
+        left_mv = reading.voltage_v * 1000.0
+        for _ in range(10):
+            cells.append(0xFFFF if left_mv < 0.001 else int(min(left_mv, 0xFFFE)))
+            left_mv -= 0xFFFE
         return mav.MAVLink_battery_status_message(
             0,
-            mav.MAV_BATTERY_FUNCTION_ALL,
-            mav.MAV_BATTERY_TYPE_LIPO,
-            2500,
-            [4200, 4200, 4200] + [65535] * 7,
-            500,
-            -1,
-            -1,
-            95,
+            mav.MAV_BATTERY_FUNCTION_UNKNOWN,
+            mav.MAV_BATTERY_TYPE_UNKNOWN,
+            0x7FFF,
+            cells,
+            _centiamps(reading.current_a),
+            round(self.battery_consumed_mah(reading)),
+            round(reading.used_wh * 36.0),
+            self.battery_remaining_pct(reading),
+            0,
+            CHARGE_STATES[self.batt_failsafe],
+            [0, 0, 0, 0],
+            0,
+            0,
         )
 
     def _msg_vfr_hud(self, now_s: float, view: VehicleView):
@@ -237,6 +273,11 @@ class Telemetry(VehicleCore):
             float(frames.yaw_enu_to_ned(sp.yaw_rad)),
             0.0,
         )
+
+
+def _centiamps(current_a: float) -> int:
+    """A current in cA as MAVLink's int16 carries it."""
+    return min(max(round(current_a * 100), -0x7FFF), 0x7FFF)
 
 
 def _time_ms(now_s: float) -> int:

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from sitl_quad.battery import BatteryReading
 from sitl_quad.gps import GpsNoiseParams
 from sitl_quad.mavlink import status_bits as bits
 from sitl_quad.mavlink.params import ParamTable
@@ -57,6 +58,8 @@ class VehicleView:
     agl_m: float | None = None
     """True height above home, m, for the land detector (which senses ground contact through
     thrust and acceleration, not the GPS); None: judged from ``pos_enu_m``."""
+    battery: BatteryReading | None = None
+    """What the battery monitor measures now (None: no battery simulated, nothing reported)."""
 
 
 @dataclass
@@ -101,13 +104,17 @@ class VehicleCore:
         settle_s: float = 3.0,
         mass_kg: float = 0.65,
         gps: GpsNoiseParams | None = None,
+        batt_capacity_mah: float = 3300.0,
+        batt_cells: int = 3,
     ) -> None:
         self.sysid = int(sysid)
         self.spawn_enu_m = np.asarray(spawn_enu_m, dtype=float).copy()
         lat, lon, alt = enu_to_geodetic(self.spawn_enu_m, host_home)
         self.home = Home(float(lat), float(lon), float(alt))
         self.host_home = host_home
-        self.params = ParamTable(sysid, gains, settle_s)
+        self.params = ParamTable(
+            sysid, gains, settle_s, batt_capacity_mah=batt_capacity_mah, batt_cells=batt_cells
+        )
         self.mode = ap.STABILIZE
         self.armed = False
         self.in_air = False
@@ -132,6 +139,14 @@ class VehicleCore:
         self.last_gcs_s: float | None = None
         """Vehicle time of the last ground-station HEARTBEAT (None: never heard one)."""
         self.gcs_failsafe = False
+        self.batt_offset_mah = 0.0
+        """Charge the monitor counts as used before start (see ``reset_battery_monitor``)."""
+        self.batt_failsafe = 0
+        """Battery failsafe level reached: 0 none, 1 low, 2 critical (it only escalates)."""
+        self._batt_priority = math.inf
+        """Priority of the last battery failsafe action taken (lower is stronger)."""
+        self._batt_low_since: float | None = None
+        self._batt_crt_since: float | None = None
 
     def ready(self, now_s: float) -> bool:
         """GPS 3D fix, EKF position flags and pre-arm checks all good."""
