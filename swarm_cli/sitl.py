@@ -49,6 +49,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="start every vehicle with this parameter (repeatable; e.g. FS_GCS_TIMEOUT=30)",
     )
     add_wind_args(p)
+    add_battery_args(p)
     g = p.add_argument_group("GPS noise (all 0 by default: exact positions)")
     g.add_argument(
         "--gps-sigma-h-m", type=float, default=0.0, help="white noise per horizontal axis, m"
@@ -70,6 +71,49 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--gps-walk-tau-s", type=float, default=60.0, help="correlation time of the bias, s"
     )
     p.set_defaults(handler=run)
+
+
+def add_battery_args(p: argparse.ArgumentParser) -> None:
+    """The simulated packs: capacity, charge at start, cells (BATT_* parameters via --param)."""
+    g = p.add_argument_group("batteries (default: a full 3S 3300 mAh LiPo per vehicle)")
+    g.add_argument(
+        "--battery-mah",
+        metavar="MAH[,MAH...]",
+        help="pack capacity, mAh: one for all or one per vehicle (BATT_CAPACITY starts at it)",
+    )
+    g.add_argument(
+        "--battery-start-pct",
+        metavar="PCT[,PCT...]",
+        help="charge at start, %% of capacity: one for all or one per vehicle (default 100)",
+    )
+    g.add_argument(
+        "--battery-cells",
+        type=int,
+        default=3,
+        help="cells in series (default 3; BATT_LOW_VOLT starts at 3.5 V per cell)",
+    )
+
+
+def _number_list(text: str | None, flag: str) -> list[float] | None:
+    from sitl_quad.errors import SitlError
+
+    if text is None:
+        return None
+    try:
+        return [float(v) for v in text.split(",")]
+    except ValueError:
+        raise SitlError(f"{flag} must be numbers separated by commas, got {text!r}") from None
+
+
+def battery_from_args(args: argparse.Namespace) -> dict:
+    """The SitlHost keyword arguments of the battery flags."""
+    from sitl_quad.battery import BatteryPack
+
+    return {
+        "battery": BatteryPack(cells=args.battery_cells),
+        "battery_mah": _number_list(args.battery_mah, "--battery-mah"),
+        "battery_start_pct": _number_list(args.battery_start_pct, "--battery-start-pct"),
+    }
 
 
 _GPS_FLAGS = {
@@ -186,6 +230,7 @@ def run(args: argparse.Namespace) -> int:
         wind=wind_from_args(args),
         gps=_gps_from_args(args),
         seed=args.seed,
+        **battery_from_args(args),
     )
     stop = []
     signal.signal(signal.SIGTERM, lambda *_: stop.append("SIGTERM"))

@@ -39,6 +39,15 @@ def add_up_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT")
     p.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT")
     p.add_argument("--rate", type=float, default=10.0, help="control rate, Hz (default 10)")
+    p.add_argument("--battery-mah", metavar="MAH[,MAH...]", help="SITL pack capacity (swarm sitl)")
+    p.add_argument("--battery-start-pct", metavar="PCT[,PCT...]", help="SITL charge at start, %%")
+    p.add_argument(
+        "--sitl-param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="SITL start-up parameter, as swarm sitl --param (e.g. BATT_FS_LOW_ACT=2)",
+    )
 
 
 def sitl_command(args: argparse.Namespace) -> list[str]:
@@ -53,6 +62,13 @@ def sitl_command(args: argparse.Namespace) -> list[str]:
         *("--count", str(args.count), "--base-port", str(args.base_port)),
         *("--scenario", args.scenario, "--speedup", f"{args.speedup:g}"),
         *(("--signing-key", args.signing_key) if getattr(args, "signing_key", None) else ()),
+        *(("--battery-mah", args.battery_mah) if getattr(args, "battery_mah", None) else ()),
+        *(
+            ("--battery-start-pct", args.battery_start_pct)
+            if getattr(args, "battery_start_pct", None)
+            else ()
+        ),
+        *(a for item in getattr(args, "sitl_param", []) for a in ("--param", item)),
     ]
 
 

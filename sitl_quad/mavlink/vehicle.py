@@ -18,7 +18,8 @@ One job per module, put together here as mixins over one state
 - ``setpoints``: SET_POSITION_TARGET_LOCAL_NED and _GLOBAL_INT;
 - ``streams`` and ``telemetry``: which messages are due and how each is built;
 - ``param_protocol``: PARAM_* (and the MAVFTP refusal);
-- ``modes``: what changes with time alone (take-off, brake, RTL, land, failsafe).
+- ``modes``: what changes with time alone (take-off, brake, RTL, land, failsafe);
+- ``battery_monitor``: consumed charge, remaining %, the battery failsafe.
 
 What the vehicle answers is in two tables here: :attr:`SimVehicle.COMMANDS`
 (MAV_CMD -> handler) and ``_HANDLERS`` (message type -> handler).
