@@ -28,6 +28,7 @@ from flightlog.trajectory import Trajectory
 from swarm_core import ObstacleSet, SwarmParams
 from swarm_core.metrics import formation_error
 from swarm_core.obstacles import surface_geometry
+from swarm_core.path import PathReference
 from swarm_core.potential import pair_potential
 
 FORMATION_TOLERANCE = 0.05
@@ -171,8 +172,30 @@ def summary(tr: Trajectory, params: SwarmParams, goal_enu_m, obstacles: Obstacle
         "path_turning_rad": path_turning_rad(tr),
         "max_line_deviation_m": max_line_deviation_m(tr, goal),
         "max_speed_mps": float(np.nanmax(np.linalg.norm(tr.vel_enu_mps, axis=2))),
+        "max_outer_axis_mps": float(np.nanmax(np.abs(tr.outer_enu_mps))),
+        "max_outer_mps": float(np.nanmax(np.linalg.norm(tr.outer_enu_mps, axis=2))),
     }
     return plain(figures)
+
+
+def path_figures(tr: Trajectory, path: PathReference, start_s: float = 0.0) -> dict:
+    """How well the swarm centre followed a path: cross-track error (max, mean, RMS), its
+    lag behind the reference at the end of each leg, and when the reference finished."""
+    centre = tr.centre_enu_m
+    progress = [path.progress(c, t - start_s) for c, t in zip(centre, tr.t_s, strict=True)]
+    cross = np.array([p.cross_track_m for p in progress])
+    lag = np.array([p.lag_m for p in progress])
+    return plain(
+        {
+            "path_length_m": path.length_m,
+            "path_legs": path.legs,
+            "reference_duration_s": path.duration_s,
+            "max_cross_track_m": float(cross.max()),
+            "mean_cross_track_m": float(cross.mean()),
+            "rms_cross_track_m": float(np.sqrt(np.mean(cross**2))),
+            "max_lag_m": float(np.abs(lag).max()),
+        }
+    )
 
 
 def plain(value):

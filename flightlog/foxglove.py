@@ -179,10 +179,14 @@ def scene_update(
     goal_enu_m: np.ndarray,
     *,
     vehicle_diameter_m: float = 1.0,
+    path_enu_m: np.ndarray | None = None,
+    reference_enu_m: np.ndarray | None = None,
 ) -> dict:
     """foxglove.SceneUpdate: vehicles, command arrows, neighbour links, obstacles and the goal.
 
     ``links`` (P, 2) are row pairs that hear each other (only those are drawn).
+    A path mission adds its rounded path (``path_enu_m``, (M, 3), a line strip) and
+    the reference the swarm centre follows now (``reference_enu_m``, a small ball).
     Entities are replaced by id on every update, so the static ones (obstacles,
     goal) survive a seek in the player.
     """
@@ -219,13 +223,27 @@ def scene_update(
     goal_color = {"r": 0.1, "g": 0.8, "b": 0.2, "a": 0.6}
     goal = {"pose": _pose(goal_enu_m), "size": _vec((1.5, 1.5, 1.5)), "color": goal_color}
     obstacle_color = {"r": 0.3, "g": 0.3, "b": 0.3, "a": 0.7}
-    return {
-        "deletions": [],
-        "entities": [
-            _entity(t_ns, "vehicles", spheres=spheres),
-            _entity(t_ns, "commands", arrows=arrows),
-            _entity(t_ns, "links", lines=[line] if points else []),
-            _entity(t_ns, "goal", cubes=[goal]),
-            _entity(t_ns, "obstacles", **_obstacle_primitives(obstacles, obstacle_color)),
-        ],
-    }
+    entities = [
+        _entity(t_ns, "vehicles", spheres=spheres),
+        _entity(t_ns, "commands", arrows=arrows),
+        _entity(t_ns, "links", lines=[line] if points else []),
+        _entity(t_ns, "goal", cubes=[goal]),
+        _entity(t_ns, "obstacles", **_obstacle_primitives(obstacles, obstacle_color)),
+    ]
+    if path_enu_m is not None:
+        strip = {
+            **line,
+            "type": 0,  # LINE_STRIP: the path as flown by the reference
+            "thickness": 0.2,
+            "points": [_vec(p) for p in np.asarray(path_enu_m, dtype=float)],
+            "color": {"r": 0.1, "g": 0.6, "b": 0.9, "a": 0.8},
+        }
+        entities.append(_entity(t_ns, "path", lines=[strip]))
+    if reference_enu_m is not None:
+        ball = {
+            "pose": _pose(reference_enu_m),
+            "size": _vec((0.8, 0.8, 0.8)),
+            "color": {"r": 0.1, "g": 0.6, "b": 0.9, "a": 0.9},
+        }
+        entities.append(_entity(t_ns, "reference", spheres=[ball]))
+    return {"deletions": [], "entities": entities}

@@ -36,10 +36,12 @@ from swarm_core.codec import (
     goal_to_record,
     obstacles_to_records,
     params_to_record,
+    path_to_record,
 )
 from swarm_core.frames import enu_to_ned
 from swarm_core.metrics import closest_pair, formation_error, min_separation, total_potential
 from swarm_core.neighbours import range_pairs
+from swarm_core.path import PathReference
 from swarm_core.potential import pair_potential
 from swarm_mavlink.geo import Home, enu_to_geodetic
 
@@ -70,6 +72,7 @@ class SwarmTelemetry:
         control_rate_hz: float = 20.0,
         view_rate_hz: float = 5.0,
         safety_m: float | None = None,
+        path: PathReference | None = None,
     ) -> None:
         self._rec = recorder
         self.ids = np.asarray(ids).astype(int)
@@ -86,6 +89,10 @@ class SwarmTelemetry:
         self._alarm = (
             SeparationAlarm.for_params(params) if safety_m is None else SeparationAlarm(safety_m)
         )
+        self.path = path
+        """The path the swarm centre follows (None: A to B); begun at ``path_start_s``."""
+        self.path_start_s = 0.0
+        self._path_line: np.ndarray | None = None
         mission = {
             "timestamp": fx.stamp(self.start_ns),
             "name": name,
@@ -99,9 +106,28 @@ class SwarmTelemetry:
             "params": params_to_record(params),
             "obstacles": obstacles_to_records(obstacles),
         }
+        self._mission = mission
+        if path is not None:
+            self._path_line = path.polyline_enu_m()
+            mission["path"] = path_record(path, 0.0)
         self._rec.write(TOPIC_MISSION, "swarm.Mission", self.start_ns, mission)
         self.event(
             0.0, fx.LOG_INFO, f"mission {name or 'unnamed'} started with {len(self.ids)} vehicles"
+        )
+
+    def begin_path(self, path: PathReference, t_s: float) -> None:
+        """The swarm centre follows ``path`` from mission time ``t_s``: /swarm/mission is
+        written again with it (a live mission learns where its path starts only when
+        its vehicles are up), and /events says so."""
+        self.path, self.path_start_s = path, float(t_s)
+        self._path_line = path.polyline_enu_m()
+        self._mission = {**self._mission, "path": path_record(path, t_s)}
+        self._rec.write(TOPIC_MISSION, "swarm.Mission", self._t_ns(t_s), self._mission)
+        self.event(
+            t_s,
+            fx.LOG_INFO,
+            f"path begun: {path.legs} legs, {path.length_m:.0f} m, about "
+            f"{path.duration_s:.0f} s at up to {path.spec.shaping.cruise_mps:g} m/s",
         )
 
     @property
@@ -214,7 +240,16 @@ class SwarmTelemetry:
                 "foxglove.SceneUpdate",
                 t_ns,
                 fx.scene_update(
-                    t_ns, pos_enu_m, cmd, links, self.obstacles.shapes, self.goal.position_enu_m
+                    t_ns,
+                    pos_enu_m,
+                    cmd,
+                    links,
+                    self.obstacles.shapes,
+                    self.goal.position_enu_m,
+                    path_enu_m=self._path_line,
+                    reference_enu_m=None
+                    if self.path is None
+                    else self.path.goal_at(t_s - self.path_start_s).position_enu_m,
                 ),
             )
             lat, lon, alt = enu_to_geodetic(pos_enu_m, self.home)
@@ -292,9 +327,20 @@ class SwarmTelemetry:
             message["loop"] = loop
         if safety is not None:
             message["safety"] = safety
+        done = True
+        if self.path is not None:
+            progress = self.path.progress(centre, t_s - self.path_start_s)
+            done = progress.done
+            message["path"] = {
+                "leg": progress.leg,
+                "along_m": progress.along_m,
+                "cross_track_m": progress.cross_track_m,
+                "lag_m": progress.lag_m,
+                "reference_enu_m": self.path.goal_at(t_s - self.path_start_s).position_enu_m,
+            }
         self._rec.write(TOPIC_METRICS, "swarm.Metrics", t_ns, message)
         self._separation_alarm(t_s, ids, pos, sep)
-        if message["distance_to_goal_m"] < ARRIVAL_M and not self._arrived:
+        if message["distance_to_goal_m"] < ARRIVAL_M and done and not self._arrived:
             self._arrived = True
             self.event(
                 t_s,
@@ -345,3 +391,16 @@ class SwarmTelemetry:
             self.event(t_s, fx.LOG_ERROR, f"aborted at {t_s:.2f} s: {aborted}")
         else:
             self.event(t_s, fx.LOG_INFO, f"mission finished at {t_s:.2f} s")
+
+
+def path_record(path: PathReference, start_s: float) -> dict:
+    """The path in /swarm/mission: as asked (waypoints, shaping), where and when it began,
+    and the rounded line it flies (thinned to about 2 m), so a review can draw it."""
+    return {
+        **path_to_record(path.spec),
+        "start_enu_m": path.start_enu_m,
+        "start_s": float(start_s),
+        "length_m": path.length_m,
+        "duration_s": path.duration_s,
+        "polyline_enu_m": path.polyline_enu_m(),
+    }

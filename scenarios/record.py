@@ -16,9 +16,10 @@ from flightlog.foxglove import LOG_ERROR
 from flightlog.recorder import Recorder
 from flightlog.telemetry import SwarmTelemetry
 from flightlog.trajectory import Trajectory
-from scenarios.runner import run_scenario
+from scenarios.runner import begin_path, run_scenario
 from scenarios.schema import Scenario
 from swarm_core import SwarmParams
+from swarm_core.path import PathReference
 
 
 class Terminated(Exception):  # noqa: N818 (a signal, not an error)
@@ -34,12 +35,14 @@ def scenario_telemetry(
     params: SwarmParams | None = None,
     ids=None,
     control_rate_hz: float | None = None,
+    path: PathReference | None = None,
 ) -> SwarmTelemetry:
     """The telemetry of one run of ``scenario``, offline or live: its mission record
     carries the scenario's goal, obstacles, home, name, description and file.
 
     ``params`` (default the scenario's), ``ids`` (default the scenario's agents) and
-    ``control_rate_hz`` (default 1 / the scenario's dt_s) are what the run really flies.
+    ``control_rate_hz`` (default 1 / the scenario's dt_s) are what the run really flies;
+    ``path``, the reference of a path scenario as flown (begun at t = 0).
     """
     return SwarmTelemetry(
         recorder,
@@ -54,6 +57,7 @@ def scenario_telemetry(
         source=str(scenario.source),
         backend=backend,
         control_rate_hz=1.0 / scenario.dt_s if control_rate_hz is None else control_rate_hz,
+        path=path,
     )
 
 
@@ -79,8 +83,11 @@ def recorded_run(
     params = params if params is not None else scenario.params
     start_ns = time.time_ns() if start_ns is None else int(start_ns)
     last_t = [0.0]
+    reference = begin_path(scenario.path, scenario.state.pos_enu_m, params)
     with Recorder.create(path) as rec:
-        tel = scenario_telemetry(rec, scenario, params=params, start_ns=start_ns, backend=backend)
+        tel = scenario_telemetry(
+            rec, scenario, params=params, start_ns=start_ns, backend=backend, path=reference
+        )
 
         def observe(t_s, pos, vel, quat, command, *, law_cmd_enu_mps=None) -> None:
             reason = should_stop()
@@ -91,7 +98,12 @@ def recorded_run(
 
         try:
             tr = run_scenario(
-                scenario, backend=backend, params=params, duration_s=duration_s, observer=observe
+                scenario,
+                backend=backend,
+                params=params,
+                duration_s=duration_s,
+                observer=observe,
+                path=reference,
             )
         except Terminated as stop:
             tel.finish(last_t[0], aborted=str(stop))

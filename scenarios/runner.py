@@ -26,6 +26,7 @@ from scenarios.schema import Scenario
 from sitl_quad import Airframe, Fleet, ModelOptions, StabilizerGains
 from swarm_core import Goal, ObstacleSet, SwarmParams, SwarmState, swarm_command
 from swarm_core.frames import quat_enu_flu
+from swarm_core.path import PathReference, PathSpec, max_path_speed_mps
 from swarm_core.safety import filter_swarm
 
 BACKENDS = ("quad", "point-mass")
@@ -120,11 +121,14 @@ def fly(
     duration_s: float,
     control_rate_hz: float = DEFAULT_CONTROL_RATE_HZ,
     observer: Observer | None = None,
+    path: PathSpec | PathReference | None = None,
 ) -> Trajectory:
     """Run the closed loop for ``duration_s`` at ``control_rate_hz``; one sample per period.
 
     ``observer`` (the telemetry recorder) sees every tick as it happens, so a
-    run killed half way has already left its record.
+    run killed half way has already left its record. With a ``path`` the goal
+    is its reference at each tick, begun from the swarm's centre at t = 0 (a
+    PathSpec), or as given (a PathReference, already begun).
     """
     if not (np.isfinite(duration_s) and duration_s > 0):
         raise ScenarioError(f"duration_s must be a positive number, got {duration_s}")
@@ -145,11 +149,12 @@ def fly(
     rotors = np.zeros((steps + 1, n, 4)) if quad else None
     law = np.zeros(shape3)
     centre_prev = pos_prev = None  # the lattice law's consensus on the swarm centre
+    reference = begin_path(path, backend.read()[0], params)
     for k in range(steps + 1):
         pos, vel = backend.read()
         c = swarm_command(
             SwarmState(ids, pos, vel, valid),
-            goal,
+            goal if reference is None else reference.goal_at(k * dt_s),
             params,
             obstacles,
             centre_prev_enu_m=centre_prev,
@@ -189,6 +194,16 @@ def fly(
     )
 
 
+def begin_path(
+    path: PathSpec | PathReference | None, pos_enu_m: np.ndarray, params: SwarmParams
+) -> PathReference | None:
+    """The reference of a path flown from the swarm's centre now (None: no path)."""
+    if path is None or isinstance(path, PathReference):
+        return path
+    centre = np.asarray(pos_enu_m, dtype=float).mean(axis=0)
+    return PathReference(centre, path, limit_mps=max_path_speed_mps(params.saturation))
+
+
 def make_backend(
     name: str,
     pos_enu_m: np.ndarray,
@@ -214,8 +229,12 @@ def run_scenario(
     duration_s: float | None = None,
     options: ModelOptions | None = None,
     observer: Observer | None = None,
+    path: PathReference | None = None,
 ) -> Trajectory:
-    """Fly a loaded scenario; ``params`` and the rates override the file's for experiments."""
+    """Fly a loaded scenario; ``params`` and the rates override the file's for experiments.
+
+    A scenario with a ``[[path]]`` flies it from its start centre; ``path`` (a reference
+    already begun, as the recorder makes to log it) takes its place."""
     rate = control_rate_hz if control_rate_hz is not None else 1.0 / scenario.dt_s
     return fly(
         make_backend(backend, scenario.state.pos_enu_m, options=options),
@@ -226,4 +245,5 @@ def run_scenario(
         duration_s=duration_s if duration_s is not None else scenario.duration_s,
         control_rate_hz=rate,
         observer=observer,
+        path=path if path is not None else scenario.path,
     )

@@ -11,6 +11,9 @@ Layout (all positions ENU: x east, y north, z up, metres)::
     [gains]      -> swarm_core.GainParams
     [saturation] -> swarm_core.SaturationParams
     [goal]       -> swarm_core.Goal (position_enu_m, velocity_enu_mps)
+    [[path]]     a path mission instead of [goal]: waypoints (position_enu_m, and optional
+                 speed_mps, loiter_s) -> swarm_core.path.Waypoint; the goal is the last one
+    [path_shaping] -> swarm_core.path.PathShaping (speeds and accelerations along the path)
     [home]       -> swarm_mavlink.geo.Home (lat_deg, lon_deg, alt_m; default ArduPilot's SITL field)
     [[obstacles]] shape = "sphere" | "cylinder" | "box", plus that shape's fields
     [agents]     positions_enu_m = [[x, y, z], ...] (required), ids (default 1..N)
@@ -50,17 +53,32 @@ from swarm_core.codec import (
     goal_from_record,
     obstacles_from_records,
 )
+from swarm_core.path import PathShaping, PathSpec, Waypoint
 from swarm_mavlink.geo import Home
 
 SCENARIO_DIR = Path(__file__).resolve().parent
-"""Where the shipped scenario files live (installed as package data)."""
+"""Where the shipped scenario files of the paper live (installed as package data)."""
+MISSION_DIR = SCENARIO_DIR / "missions"
+"""Shipped scenarios beyond the paper: path missions and the planner's cases. Kept apart so
+the paper's cases stay exactly the set every reproduction test walks."""
 
 DEFAULT_DT_S = 0.05
 """Control period of the runners when ``[run]`` omits ``dt_s``, s (20 Hz, a ground station's)."""
 
 _RUN_KEYS = ("duration_s", "dt_s")
 _AGENT_KEYS = ("positions_enu_m", "ids")
-_TOP_KEYS = ("name", "description", "run", *PARAM_GROUPS, "goal", "home", "obstacles", "agents")
+_TOP_KEYS = (
+    "name",
+    "description",
+    "run",
+    *PARAM_GROUPS,
+    "goal",
+    "path",
+    "path_shaping",
+    "home",
+    "obstacles",
+    "agents",
+)
 _TOP = "top level"
 
 
@@ -92,6 +110,8 @@ class Scenario:
     """Obstacles, in file order."""
     state: SwarmState
     """Initial state: the file's positions, zero velocities, every agent valid."""
+    path: PathSpec | None = None
+    """A path mission's waypoints (the goal is then the last one); None: fly A to B."""
 
 
 class _ParseError(Exception):
@@ -108,16 +128,23 @@ class _ParseError(Exception):
 
 
 def list_scenarios() -> list[str]:
-    """Names of the shipped scenarios, sorted."""
+    """Names of the shipped scenarios of the paper (Cases I-V), sorted."""
     return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
 
 
+def list_missions() -> list[str]:
+    """Names of the shipped missions beyond the paper (paths, planner cases), sorted."""
+    return sorted(p.stem for p in MISSION_DIR.glob("*.toml"))
+
+
 def scenario_path(name: str) -> Path:
-    """The file of the shipped scenario ``name``; ScenarioError if there is none."""
-    shipped = list_scenarios()
-    if name not in shipped:
-        raise ScenarioError(f"unknown scenario {name!r}; shipped: {', '.join(shipped)}")
-    return SCENARIO_DIR / f"{name}.toml"
+    """The file of the shipped scenario or mission ``name``; ScenarioError if there is none."""
+    if name in list_scenarios():
+        return SCENARIO_DIR / f"{name}.toml"
+    if name in list_missions():
+        return MISSION_DIR / f"{name}.toml"
+    shipped = list_scenarios() + list_missions()
+    raise ScenarioError(f"unknown scenario {name!r}; shipped: {', '.join(shipped)}")
 
 
 def load_scenario(name_or_path: str | os.PathLike[str]) -> Scenario:
@@ -160,7 +187,12 @@ def _parse(doc: dict[str, Any], path: Path) -> Scenario:
             for key, cls in PARAM_GROUPS.items()
         }
     )
-    goal = goal_from_record(doc.get("goal", {}), "[goal]")
+    waypoints = _path(doc)
+    goal = (
+        goal_from_record(doc.get("goal", {}), "[goal]")
+        if waypoints is None
+        else Goal(waypoints.waypoints[-1].position_enu_m)
+    )
     home = dataclass_from_record(Home, doc.get("home", {}), "[home]")
     entries = doc.get("obstacles", [])
     if not isinstance(entries, list):
@@ -177,7 +209,32 @@ def _parse(doc: dict[str, Any], path: Path) -> Scenario:
         home=home,
         obstacles=obstacles,
         state=_agents(doc.get("agents", {})),
+        path=waypoints,
     )
+
+
+def _path(doc: dict[str, Any]) -> PathSpec | None:
+    """The ``[[path]]`` waypoints and ``[path_shaping]``, or None for an A-to-B scenario."""
+    if "path" not in doc:
+        if "path_shaping" in doc:
+            raise _ParseError("[path_shaping]", "given without a [[path]] to shape")
+        return None
+    if "goal" in doc:
+        raise _ParseError(_TOP, "give [goal] or [[path]], not both: a path ends at its goal")
+    entries = doc["path"]
+    if not isinstance(entries, list):
+        raise _ParseError(_TOP, "'path' must be an array of tables ([[path]])")
+    if not entries:
+        raise _ParseError(_TOP, "'path' has no waypoints")
+    waypoints = tuple(
+        dataclass_from_record(Waypoint, e, f"[[path]] number {k + 1}")
+        for k, e in enumerate(entries)
+    )
+    shaping = dataclass_from_record(PathShaping, doc.get("path_shaping", {}), "[path_shaping]")
+    try:
+        return PathSpec(waypoints, shaping)
+    except ValueError as e:  # ParameterError: too many waypoints
+        raise _ParseError("[[path]]", str(e)) from e
 
 
 def _table(value: Any, where: str) -> dict[str, Any]:

@@ -162,6 +162,26 @@ def _run(args: argparse.Namespace) -> int:
     print(f"  closest to obstacle   {_fmt(fig['min_obstacle_distance_m'], 'm')}")
     print(f"  path turning          {_fmt(fig['path_turning_rad'], 'rad')} per agent")
     print(f"  off the straight line {_fmt(fig['max_line_deviation_m'], 'm')} (centre)")
+    limit = params.saturation.outer_max_mps
+    print(
+        f"  largest outer command {_fmt(fig['max_outer_axis_mps'], 'm/s')} on an axis, "
+        f"{_fmt(fig['max_outer_mps'], 'm/s')} in norm (limit {limit:g} m/s)"
+    )
+    if s.path is not None:
+        from flightlog.analysis import path_figures
+        from scenarios.runner import begin_path
+
+        reference = begin_path(s.path, s.state.pos_enu_m, params)
+        assert reference is not None  # the scenario has a path
+        fig.update(path_figures(tr, reference))
+        print(
+            f"  path                  {fig['path_legs']} legs, {_fmt(fig['path_length_m'], 'm', 1)}"
+            f", the reference takes {_fmt(fig['reference_duration_s'], 's', 1)}"
+        )
+        print(
+            f"  cross-track error     {_fmt(fig['max_cross_track_m'], 'm')} at most, "
+            f"{_fmt(fig['rms_cross_track_m'], 'm')} RMS (centre to path)"
+        )
     if out is not None:
         tmp = out / "summary.json.part"
         tmp.write_text(json.dumps(fig, indent=2) + "\n")
