@@ -200,7 +200,11 @@ def blocking_reason(
        obstacle's repulsion pushes the swarm aside, as in the paper's Case IV.
        Anything else is a reason: a wider obstacle (a wall), several merged
        obstacles (a barrier, a U-shaped trap, a ring around the goal), or a
-       keep-out zone (the field does not know fences).
+       keep-out zone (the field does not know fences). Several obstacles are
+       called a trap when the line runs into a pocket of theirs (it enters
+       their convex hull more than the clearance before it meets them), a ring
+       when their hull holds the goal, a barrier otherwise: words for the
+       message only, every one of them is a reason.
     3. The segment leaving ``keep_in`` (shrunk by the clearance) is a reason.
 
     ``field_reach_m`` is how far sideways the field steers around an obstacle:
@@ -299,6 +303,50 @@ def _circumscribe(quad_segs: int) -> float:
     return 1.0 / math.cos(math.pi / (4.0 * quad_segs))
 
 
+def _gon(radius_m: float) -> np.ndarray:
+    """Vertices of the regular 4 * QUAD_SEGS-gon whose edges touch the circle of radius_m.
+
+    Its edges face east, north, west and south among others, so a box grown by it
+    keeps its sides at exactly the clearance; only the rounded corners sit out,
+    by at most 3.5 % of the clearance.
+    """
+    n = 4 * QUAD_SEGS
+    angles = (np.arange(n) + 0.5) * (2.0 * math.pi / n)
+    scale = radius_m * _circumscribe(QUAD_SEGS)
+    gon: np.ndarray = scale * np.c_[np.cos(angles), np.sin(angles)]
+    return gon
+
+
+def _edge_hulls(geom: Any, dist_m: float) -> Any:
+    """Every boundary edge of ``geom`` swept by the gon of radius ``dist_m`` (convex pieces)."""
+    gon = _gon(dist_m)
+    pieces = []
+    for ring in [geom.exterior, *geom.interiors]:
+        xy = np.asarray(ring.coords)[:, :2]
+        ends = np.concatenate([xy[:-1, None, :] + gon, xy[1:, None, :] + gon], axis=1)
+        pieces.append(ends)
+    ends = np.concatenate(pieces)
+    hulls = shapely.convex_hull(shapely.multipoints(ends))
+    return shapely.union_all(hulls)
+
+
+def _dilate(geom: Any, dist_m: float) -> Any:
+    """``geom`` (a Point or Polygon) grown by the gon of radius ``dist_m``: it holds every
+    point within dist_m of ``geom`` (the Minkowski sum, for any polygon, convex or not)."""
+    if geom.geom_type == "Point":
+        return Polygon(np.array([geom.x, geom.y]) + _gon(dist_m))
+    if dist_m <= 0.0:
+        return geom
+    return shapely.union(geom, _edge_hulls(geom, dist_m))
+
+
+def _erode(geom: Any, dist_m: float) -> Any:
+    """The points of polygon ``geom`` that are further than ``dist_m`` from its boundary."""
+    if dist_m <= 0.0:
+        return geom
+    return shapely.difference(geom, _edge_hulls(geom, dist_m))
+
+
 def _tangent(at: np.ndarray, d: np.ndarray, prev: np.ndarray, nxt: np.ndarray) -> np.ndarray:
     """Whether the line through ``at`` along ``d`` leaves both ring neighbours on one side.
 
@@ -388,8 +436,6 @@ class _CSpace:
         self.start_xy, self.goal_xy = start[:2].copy(), goal[:2].copy()
         self.start_z, self.goal = float(start[2]), goal
         self.clearance = clearance_m
-        grown = clearance_m * _circumscribe(QUAD_SEGS)
-        self.grown = grown
         self.labels = [f"obstacle {f.index} ({f.kind})" for f in prints]
         self.indices: list[int | None] = [f.index for f in prints]
         self.kinds = [f.kind for f in prints]
@@ -401,14 +447,12 @@ class _CSpace:
             self.kinds.append("keep-out")
             self.raw.append(zone)
             self.discs.append(None)
-        self.solid = [self._grow(k, grown) for k in range(len(self.raw))]
-        self.outer = [self._grow(k, grown + NODE_EPS_M) for k in range(len(self.raw))]
+        self.solid = [self._grow(k, clearance_m) for k in range(len(self.raw))]
+        self.outer = [self._grow(k, clearance_m + NODE_EPS_M) for k in range(len(self.raw))]
         self.tree = shapely.STRtree(self.solid)
         shapely.prepare(self.solid)
-        self.keep_in = None if keep_in is None else keep_in.buffer(-grown, quad_segs=QUAD_SEGS)
-        self.keep_in_nodes = (
-            None if keep_in is None else keep_in.buffer(-grown - NODE_EPS_M, quad_segs=QUAD_SEGS)
-        )
+        self.keep_in = None if keep_in is None else _erode(keep_in, clearance_m)
+        self.keep_in_nodes = None if keep_in is None else _erode(keep_in, clearance_m + NODE_EPS_M)
         if self.keep_in is not None:
             shapely.prepare(self.keep_in)
 
@@ -429,10 +473,8 @@ class _CSpace:
     def _grow(self, k: int, dist: float) -> Any:
         disc = self.discs[k]
         if disc is not None:
-            return Point(disc[0], disc[1]).buffer(
-                disc[2] * _circumscribe(QUAD_SEGS) + dist, quad_segs=QUAD_SEGS
-            )
-        return self.raw[k].buffer(dist, quad_segs=QUAD_SEGS)
+            return Polygon(np.array(disc[:2]) + _gon(disc[2] + dist))
+        return _dilate(self.raw[k], dist)
 
     def hits(self, geom: Any) -> list[int]:
         """Indices (into labels) of the grown obstacles that ``geom`` touches."""
@@ -500,7 +542,7 @@ class _CSpace:
             hull = comp.convex_hull
             if hull.contains(Point(self.goal_xy)):
                 what = "surround the goal"
-            elif float(start.distance(hull.intersection(line))) < enter - 1e-6:
+            elif float(start.distance(hull.intersection(line))) < enter - self.clearance:
                 what = f"form a {width:.0f} m trap across the line"
             else:
                 what = f"form a {width:.0f} m barrier across the line"
