@@ -21,6 +21,8 @@ from swarm_mavlink.geo import Home
 LOST_AFTER_S = 3.0
 """A vehicle silent this long is lost; when it speaks again it is back."""
 _EKF_POSITION = mav.EKF_POS_HORIZ_ABS | mav.EKF_POS_VERT_ABS
+_UINT16_UNKNOWN = 0xFFFF
+"""A uint16 battery field (SYS_STATUS.voltage_battery, a BATTERY_STATUS cell) not in use."""
 _HEADING_UNKNOWN = 65535
 """GLOBAL_POSITION_INT.hdg when the vehicle does not know its heading (cdeg otherwise)."""
 
@@ -54,6 +56,18 @@ class VehicleRecord:
     heading_deg: float | None = None
     """Heading from the last GLOBAL_POSITION_INT, deg clockwise from north (None: unknown)."""
     battery_pct: int | None = None
+    """Remaining charge it reports, % (SYS_STATUS or BATTERY_STATUS; None: it does not know)."""
+    battery_voltage_v: float | None = None
+    """Pack voltage it reports, V (None: unknown)."""
+    battery_current_a: float | None = None
+    """Current it reports drawing, A (None: it does not measure current)."""
+    battery_consumed_mah: float | None = None
+    """Charge it counts as used, mAh (BATTERY_STATUS; None: no estimate)."""
+    battery_charge_state: int | None = None
+    """BATTERY_STATUS.charge_state (MAV_BATTERY_CHARGE_STATE_OK, _LOW, _CRITICAL...; None:
+    not reported)."""
+    battery_s: float | None = None
+    """Ground-station clock when a battery report (SYS_STATUS or BATTERY_STATUS) last came."""
     gps_fix: int = 0
     pos_sigma_m: float = 0.0
     """Horizontal position uncertainty it reports, one sigma, m (GPS_RAW_INT h_acc); 0 when
@@ -138,6 +152,8 @@ class FleetRegistry:
             handler(rec, msg)
             if kind == "HEARTBEAT":
                 rec.heartbeat_s = now_s
+            elif kind in ("SYS_STATUS", "BATTERY_STATUS"):
+                rec.battery_s = now_s
         return rec
 
     def check_lost(self, now_s: float) -> list[VehicleRecord]:
@@ -177,6 +193,24 @@ def _global_position(rec: VehicleRecord, m) -> None:
 def _sys_status(rec: VehicleRecord, m) -> None:
     rec.prearm_ok = bool(m.onboard_control_sensors_health & mav.MAV_SYS_STATUS_PREARM_CHECK)
     rec.battery_pct = m.battery_remaining if m.battery_remaining >= 0 else None
+    volts_mv = m.voltage_battery
+    rec.battery_voltage_v = None if volts_mv == _UINT16_UNKNOWN else volts_mv / 1e3
+    rec.battery_current_a = None if m.current_battery < 0 else m.current_battery / 100.0
+
+
+def _battery_status(rec: VehicleRecord, m) -> None:
+    if m.id != 0:
+        return  # the primary battery only, the one SYS_STATUS speaks of
+    # Cell voltages, or the pack's in the first fields (ArduPilot without cell monitoring):
+    # the pack is the sum of the fields in use, UINT16_MAX (and 0 in voltages_ext) unused.
+    cells = [v for v in m.voltages if v != _UINT16_UNKNOWN]
+    cells += [v for v in getattr(m, "voltages_ext", ()) or () if v not in (0, _UINT16_UNKNOWN)]
+    rec.battery_voltage_v = sum(cells) / 1e3 if cells else None
+    rec.battery_current_a = None if m.current_battery < 0 else m.current_battery / 100.0
+    rec.battery_consumed_mah = None if m.current_consumed < 0 else float(m.current_consumed)
+    rec.battery_pct = m.battery_remaining if m.battery_remaining >= 0 else None
+    state = getattr(m, "charge_state", 0)
+    rec.battery_charge_state = state if state else None
 
 
 def _gps(rec: VehicleRecord, m) -> None:
@@ -202,6 +236,7 @@ _FOLD = {
     "HOME_POSITION": _home,
     "GLOBAL_POSITION_INT": _global_position,
     "SYS_STATUS": _sys_status,
+    "BATTERY_STATUS": _battery_status,
     "GPS_RAW_INT": _gps,
     "EKF_STATUS_REPORT": _ekf,
     "STATUSTEXT": _statustext,

@@ -1,0 +1,252 @@
+"""Can a vehicle fly this mission on what its battery reports? A pure estimate, no I/O.
+
+The charge a mission takes is its flight time times the current the vehicle
+draws: (path length / cruise speed + extra time) x current. The current is
+the one the vehicle reports while flying (a multirotor cruising at a few m/s
+draws about its hover current: the thrust barely changes), else a stated
+default, :data:`DEFAULT_CURRENT_A`. What is available is the remaining charge
+the vehicle reports, less a reserve kept for landing: by default 20 % of the
+capacity, the share the ArduPilot wiki suggests for BATT_LOW_MAH ("20% of the
+battery's full capacity is a good choice"), so a plan that passes lands
+before ArduCopter's capacity failsafe would fire.
+
+Percentages are of the pack's capacity. The capacity is taken as given, or
+recovered from what ArduPilot reports, since it computes remaining % as
+(BATT_CAPACITY - consumed) / BATT_CAPACITY: capacity = consumed / (1 - pct),
+once at most 90 % is left (the % is a whole number, so its error is then
+under a tenth of 1 - pct).
+A vehicle that reports neither is not judged (``known`` False, ``enough``
+True: there is nothing to refuse on), and the reason says so.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+from gcs.errors import GcsError
+
+DEFAULT_CURRENT_A = 5.0
+"""Cruise current when the vehicle has reported none in flight, A: the simulated OS4 airframe
+hovers on 4.4-4.9 A from its 3S pack (sitl_quad.battery), rounded up."""
+
+DEFAULT_RESERVE_PCT = 20.0
+"""Charge kept for landing, % of capacity (the ArduPilot wiki's suggested BATT_LOW_MAH)."""
+
+MIN_FLYING_CURRENT_A = 1.0
+"""A reported current below this is avionics only (a vehicle idling or on the ground), not a
+cruise current, A."""
+
+
+RECOVER_CAPACITY_BELOW_PCT = 90.0
+"""The capacity is recovered from remaining % and consumed mAh only at or below this %."""
+
+
+class EnergyError(GcsError, ValueError):
+    """An energy estimate was asked with impossible inputs (negative length, zero speed...)."""
+
+
+@dataclass(frozen=True, slots=True)
+class EnergyEstimate:
+    """What a mission needs against what the battery has, in % of capacity and mAh."""
+
+    enough: bool
+    """The remaining charge covers the mission and the reserve (True when not ``known``)."""
+    known: bool
+    """The battery reported enough to judge (remaining %, or consumed mAh and a capacity)."""
+    flight_time_s: float
+    """Path time at cruise speed plus the extra time, s."""
+    current_a: float
+    """The current the estimate assumes, A."""
+    current_source: str
+    """``"reported"`` (the vehicle's own draw in flight) or ``"default"``."""
+    needed_mah: float
+    """Charge the mission takes, mAh."""
+    needed_pct: float | None
+    """The same in % of capacity (None when the capacity is unknown)."""
+    available_pct: float | None
+    """Remaining charge, % of capacity (None: not reported)."""
+    reserve_pct: float
+    """The reserve held back, % of capacity."""
+    margin_pct: float | None
+    """available - reserve - needed, % (None when not known); negative means short."""
+    capacity_mah: float | None
+    """The pack's capacity used, mAh (given, or recovered from the reports; None: unknown)."""
+    why: str
+    """One line for the operator: the figures and the verdict."""
+
+
+class BatteryReport(Protocol):
+    """What the estimate reads of a vehicle (gcs.mavlink.fleet.VehicleRecord has it)."""
+
+    battery_pct: int | None
+    battery_consumed_mah: float | None
+    battery_current_a: float | None
+
+
+def capacity_from_reports(remaining_pct: float | None, consumed_mah: float | None) -> float | None:
+    """The capacity, mAh, that ArduPilot's remaining % and consumed mAh imply (None if they
+    cannot: nothing used yet, an empty report, or above 90 % left, where a whole-number %
+    leaves the ratio too uncertain)."""
+    if remaining_pct is None or consumed_mah is None:
+        return None
+    if not (0.0 < remaining_pct <= RECOVER_CAPACITY_BELOW_PCT) or consumed_mah <= 0.0:
+        return None
+    return consumed_mah / (1.0 - remaining_pct / 100.0)
+
+
+def cruise_current(reported_a: float | None, flying: bool) -> tuple[float, str]:
+    """The current to plan with and where it came from: the vehicle's own while it flies."""
+    if flying and reported_a is not None and reported_a >= MIN_FLYING_CURRENT_A:
+        return float(reported_a), "reported"
+    return DEFAULT_CURRENT_A, "default"
+
+
+def estimate(
+    *,
+    path_length_m: float,
+    cruise_speed_mps: float,
+    remaining_pct: float | None = None,
+    consumed_mah: float | None = None,
+    capacity_mah: float | None = None,
+    current_a: float | None = None,
+    current_source: str = "given",
+    reserve_pct: float = DEFAULT_RESERVE_PCT,
+    reserve_mah: float | None = None,
+    extra_time_s: float = 0.0,
+) -> EnergyEstimate:
+    """Whether the battery covers ``path_length_m`` at ``cruise_speed_mps`` plus a reserve.
+
+    ``remaining_pct`` is what the vehicle reports; without it, ``consumed_mah``
+    and ``capacity_mah`` give it. ``current_a`` defaults to
+    :data:`DEFAULT_CURRENT_A`. The reserve is ``reserve_pct`` of capacity, or
+    ``reserve_mah`` (ArduCopter's BATT_LOW_MAH) when given and the capacity is
+    known. ``extra_time_s`` covers climbs, loiters and the landing.
+    """
+    _check(
+        _finite(
+            path_length_m,
+            cruise_speed_mps,
+            remaining_pct,
+            consumed_mah,
+            capacity_mah,
+            current_a,
+            reserve_pct,
+            reserve_mah,
+            extra_time_s,
+        ),
+        "energy estimate inputs must be finite numbers",
+    )
+    _check(path_length_m >= 0, f"path_length_m must be >= 0, got {path_length_m}")
+    _check(cruise_speed_mps > 0, f"cruise_speed_mps must be > 0, got {cruise_speed_mps}")
+    _check(extra_time_s >= 0, f"extra_time_s must be >= 0, got {extra_time_s}")
+    _check(0 <= reserve_pct < 100, f"reserve_pct must be in 0..100, got {reserve_pct}")
+    if current_a is None:
+        current_a, current_source = DEFAULT_CURRENT_A, "default"
+    _check(current_a >= 0, f"current_a must be >= 0, got {current_a}")
+    if capacity_mah is not None:
+        _check(capacity_mah > 0, f"capacity_mah must be > 0, got {capacity_mah}")
+    else:
+        capacity_mah = capacity_from_reports(remaining_pct, consumed_mah)
+    if remaining_pct is None and consumed_mah is not None and capacity_mah is not None:
+        remaining_pct = 100.0 * (capacity_mah - consumed_mah) / capacity_mah
+    available = None if remaining_pct is None else min(max(float(remaining_pct), 0.0), 100.0)
+
+    flight_s = path_length_m / cruise_speed_mps + extra_time_s
+    needed_mah = current_a * flight_s / 3.6
+    reserve = reserve_pct
+    if reserve_mah is not None and capacity_mah is not None:
+        _check(reserve_mah >= 0, f"reserve_mah must be >= 0, got {reserve_mah}")
+        reserve = 100.0 * reserve_mah / capacity_mah
+    needed_pct = None if capacity_mah is None else 100.0 * needed_mah / capacity_mah
+    flight = (
+        f"{path_length_m:.0f} m at {cruise_speed_mps:g} m/s ({flight_s / 60:.1f} min) "
+        f"at {current_a:.1f} A ({current_source})"
+    )
+    if available is None or needed_pct is None:
+        missing = "remaining charge" if available is None else "pack capacity"
+        return EnergyEstimate(
+            enough=True,
+            known=False,
+            flight_time_s=flight_s,
+            current_a=current_a,
+            current_source=current_source,
+            needed_mah=needed_mah,
+            needed_pct=needed_pct,
+            available_pct=available,
+            reserve_pct=reserve,
+            margin_pct=None,
+            capacity_mah=capacity_mah,
+            why=f"not checked: no {missing} reported; {flight} takes {needed_mah:.0f} mAh",
+        )
+    margin = available - reserve - needed_pct
+    enough = margin >= 0.0
+    verdict = f"{margin:.0f}% to spare" if enough else f"short by {-margin:.0f}%"
+    return EnergyEstimate(
+        enough=enough,
+        known=True,
+        flight_time_s=flight_s,
+        current_a=current_a,
+        current_source=current_source,
+        needed_mah=needed_mah,
+        needed_pct=needed_pct,
+        available_pct=available,
+        reserve_pct=reserve,
+        margin_pct=margin,
+        capacity_mah=capacity_mah,
+        why=(
+            f"needs {needed_pct:.0f}% ({needed_mah:.0f} mAh) for {flight}; has {available:.0f}%"
+            f" with {reserve:.0f}% reserve: {verdict}"
+        ),
+    )
+
+
+def estimate_for(
+    vehicle: BatteryReport,
+    *,
+    path_length_m: float,
+    cruise_speed_mps: float,
+    flying: bool,
+    capacity_mah: float | None = None,
+    reserve_pct: float = DEFAULT_RESERVE_PCT,
+    reserve_mah: float | None = None,
+    extra_time_s: float = 0.0,
+) -> EnergyEstimate:
+    """:func:`estimate` from what a vehicle last reported (``flying``: its current is a cruise
+    current, e.g. armed and in the air)."""
+    current, source = cruise_current(vehicle.battery_current_a, flying)
+    return estimate(
+        path_length_m=path_length_m,
+        cruise_speed_mps=cruise_speed_mps,
+        remaining_pct=None if vehicle.battery_pct is None else float(vehicle.battery_pct),
+        consumed_mah=vehicle.battery_consumed_mah,
+        capacity_mah=capacity_mah,
+        current_a=current,
+        current_source=source,
+        reserve_pct=reserve_pct,
+        reserve_mah=reserve_mah,
+        extra_time_s=extra_time_s,
+    )
+
+
+def _check(ok: bool, message: str) -> None:
+    if not ok:
+        raise EnergyError(message)
+
+
+def _finite(*values: float | None) -> bool:
+    return all(v is None or math.isfinite(v) for v in values)
+
+
+__all__ = [
+    "DEFAULT_CURRENT_A",
+    "DEFAULT_RESERVE_PCT",
+    "BatteryReport",
+    "EnergyError",
+    "EnergyEstimate",
+    "capacity_from_reports",
+    "cruise_current",
+    "estimate",
+    "estimate_for",
+]
