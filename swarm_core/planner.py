@@ -330,13 +330,16 @@ def _edge_hulls(geom: Any, dist_m: float) -> Any:
     return shapely.union_all(hulls)
 
 
-def _dilate(geom: Any, dist_m: float) -> Any:
+def _dilate(geom: Any, dist_m: float, *, convex: bool = False) -> Any:
     """``geom`` (a Point or Polygon) grown by the gon of radius ``dist_m``: it holds every
     point within dist_m of ``geom`` (the Minkowski sum, for any polygon, convex or not)."""
     if geom.geom_type == "Point":
         return Polygon(np.array([geom.x, geom.y]) + _gon(dist_m))
     if dist_m <= 0.0:
         return geom
+    if convex:  # the hull of every vertex moved by every gon vertex: one call, no union
+        xy = np.asarray(geom.exterior.coords)[:-1, None, :2] + _gon(dist_m)
+        return shapely.convex_hull(shapely.multipoints(xy.reshape(-1, 2)))
     return shapely.union(geom, _edge_hulls(geom, dist_m))
 
 
@@ -474,7 +477,7 @@ class _CSpace:
         disc = self.discs[k]
         if disc is not None:
             return Polygon(np.array(disc[:2]) + _gon(disc[2] + dist))
-        return _dilate(self.raw[k], dist)
+        return _dilate(self.raw[k], dist, convex=self.kinds[k] == "box")
 
     def hits(self, geom: Any) -> list[int]:
         """Indices (into labels) of the grown obstacles that ``geom`` touches."""
