@@ -18,10 +18,12 @@ the configuration space obstacles. The path is a shortest path in the
 visibility graph of their vertices.
 
 Shapely does the geometry and networkx the graph search; this module only
-builds the one and the other. Circles are polygons with ``quad_segs`` vertices
-per quarter turn, drawn around the true circle (vertices pushed out by
-1 / cos(pi / (4 quad_segs))), so a path that clears the polygon clears the true
-shape by at least the clearance.
+builds the one and the other. Growing a shape by the clearance is its Minkowski
+sum with a regular 12-gon drawn around the circle of that radius (its edges touch
+the circle), so a path clear of the grown polygon is clear of the true shape by
+at least the clearance; the polygon reaches at most 3.5 % further, at its corners
+(the sides of a box stay at exactly the clearance). Fences (``keep_out``,
+``keep_in``) are shapely Polygons in (east, north), m.
 """
 
 from __future__ import annotations
@@ -215,8 +217,10 @@ def blocking_reason(
     goal's pull balances it: the local minimum.
 
     A goal inside a grown obstacle cannot be reached at all: PlanError, naming the
-    obstacle. A start inside one is allowed (the swarm may already be near an
-    obstacle); the rule above applies as for any other start.
+    obstacle and its true distance (the grown polygon reaches up to 3.5 % past the
+    clearance at its corners, so that distance can be a little over it). A start
+    inside one is allowed (the swarm may already be near an obstacle); the rule
+    above applies as for any other start.
     """
     cs = _cspace(start_enu_m, goal_enu_m, obstacles, clearance_m, keep_out, keep_in, band_margin_m)
     reach = v.non_negative("blocking_reason", "field_reach_m", field_reach_m)
