@@ -256,7 +256,7 @@ def plan_path(
     swarm that way anyway.
 
     ``reason`` is stored in the plan; by default it names every obstacle the
-    straight line crosses (:func:`blocking_reason` with a field reach of 0), or
+    straight line crosses (:func:`blocking_reason` leaving nothing to the field), or
     says the line is clear. PlanError when the goal is inside a grown obstacle or
     out of ``keep_in``, or when no path exists (the goal enclosed with no gap as
     wide as twice the clearance).
@@ -264,7 +264,7 @@ def plan_path(
     cs = _cspace(start_enu_m, goal_enu_m, obstacles, clearance_m, keep_out, keep_in, band_margin_m)
     cs.check_goal()
     if reason is None:
-        reason = cs.reason(0.0) or "the straight line is clear"
+        reason = cs.reason(-math.inf) or "the straight line is clear"
     start_xy = cs.start_xy
     points = [start_xy]
     if not cs.is_free(start_xy):
@@ -337,10 +337,10 @@ def _edge_hulls(geom: Any, dist_m: float) -> Any:
 def _dilate(geom: Any, dist_m: float, *, convex: bool = False) -> Any:
     """``geom`` (a Point or Polygon) grown by the gon of radius ``dist_m``: it holds every
     point within dist_m of ``geom`` (the Minkowski sum, for any polygon, convex or not)."""
-    if geom.geom_type == "Point":
-        return Polygon(np.array([geom.x, geom.y]) + _gon(dist_m))
     if dist_m <= 0.0:
         return geom
+    if geom.geom_type == "Point":
+        return Polygon(np.array([geom.x, geom.y]) + _gon(dist_m))
     if convex:  # the hull of every vertex moved by every gon vertex: one call, no union
         xy = np.asarray(geom.exterior.coords)[:-1, None, :2] + _gon(dist_m)
         return shapely.convex_hull(shapely.multipoints(xy.reshape(-1, 2)))
@@ -479,8 +479,10 @@ class _CSpace:
 
     def _grow(self, k: int, dist: float) -> Any:
         disc = self.discs[k]
-        if disc is not None:
+        if disc is not None and disc[2] + dist > 0.0:
             return Polygon(np.array(disc[:2]) + _gon(disc[2] + dist))
+        if disc is not None:  # a point threat and no clearance: the point itself
+            return Point(disc[0], disc[1])
         return _dilate(self.raw[k], dist, convex=self.kinds[k] == "box")
 
     def hits(self, geom: Any) -> list[int]:

@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 from shapely.geometry import LineString, Point, Polygon
 
 from scenarios import list_scenarios, load_scenario
+from swarm_core.errors import SwarmCoreError
 from swarm_core.obstacles import Box, Cylinder, ObstacleSet, Sphere
 from swarm_core.planner import (
     PlanError,
@@ -178,6 +179,7 @@ def test_ring_whose_gap_is_narrower_than_twice_the_clearance_has_no_path():
     assert "enclose the goal" in str(e.value)
     assert f"obstacles 0-{len(obstacles) - 1} " in str(e.value)
     assert isinstance(e.value, ValueError)
+    assert isinstance(e.value, SwarmCoreError)
 
 
 # -- what the field handles is left alone --------------------------------------------------
@@ -382,6 +384,24 @@ def test_altitude_goes_from_start_to_goal_along_the_path():
     run = np.cumsum(np.linalg.norm(np.diff(xy, axis=0), axis=1))
     np.testing.assert_allclose(plan.waypoints_enu_m[:, 2], 10.0 + 20.0 * run / run[-1])
     np.testing.assert_allclose(plan.waypoints_enu_m[-1], goal)
+
+
+def test_start_at_the_goal_is_a_path_of_one_point():
+    plan = plan_path(GOAL, GOAL, _wall(), clearance_m=CLEARANCE_M)
+    np.testing.assert_allclose(plan.waypoints_enu_m, [GOAL])
+    assert plan.length_m == 0.0
+
+
+def test_point_threat_on_the_line_blocks_a_plan_even_without_clearance():
+    point = ObstacleSet((Sphere([50.0, 0.0, 10.0]),))
+    plan = plan_path(START, GOAL, point, clearance_m=0.0)
+    assert plan.reason.startswith("obstacle 0 (sphere, 0 m across the line)")
+    turns = plan.waypoints_enu_m[:-1, :2]
+    assert len(turns) >= 1  # round the point, just off it
+    assert np.all(np.linalg.norm(turns - [50.0, 0.0], axis=1) <= 0.011)
+    assert np.all(np.abs(turns[:, 1]) > 0.0)
+    plan = plan_path(START, GOAL, point, clearance_m=2.0)
+    _assert_clear(START, plan.waypoints_enu_m, point, 2.0)
 
 
 # -- property: a returned path keeps the clearance -----------------------------------------
