@@ -1,0 +1,179 @@
+"""The ground station's energy estimate, and the battery as its fleet registry reads it."""
+
+import math
+import os
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import ardupilotmega as M  # noqa: N812
+
+from gcs.energy import (
+    DEFAULT_CURRENT_A,
+    DEFAULT_RESERVE_PCT,
+    EnergyError,
+    capacity_from_reports,
+    cruise_current,
+    estimate,
+    estimate_for,
+)
+from gcs.errors import GcsError
+from gcs.mavlink.fleet import FleetRegistry, VehicleRecord
+
+
+def test_a_mission_that_fits_and_one_that_does_not():
+    # 3 km at 5 m/s is 10 min; at 4.8 A that is 800 mAh, 24.2 % of 3300 mAh.
+    ok = estimate(
+        path_length_m=3000, cruise_speed_mps=5, remaining_pct=60, capacity_mah=3300, current_a=4.8
+    )
+    assert ok.known
+    assert ok.enough
+    assert ok.flight_time_s == pytest.approx(600.0)
+    assert ok.needed_mah == pytest.approx(800.0)
+    assert ok.needed_pct == pytest.approx(800 / 33)
+    assert ok.margin_pct == pytest.approx(60 - 20 - 800 / 33)
+    assert "to spare" in ok.why
+    short = estimate(
+        path_length_m=3000, cruise_speed_mps=5, remaining_pct=40, capacity_mah=3300, current_a=4.8
+    )
+    assert not short.enough
+    assert short.margin_pct == pytest.approx(40 - 20 - 800 / 33)
+    assert short.why.endswith("short by 4%")
+    assert "needs 24% (800 mAh) for 3000 m at 5 m/s (10.0 min) at 4.8 A (given)" in short.why
+
+
+def test_the_reserve_can_be_arducopters_batt_low_mah_and_extra_time_counts():
+    base = {"path_length_m": 1800, "cruise_speed_mps": 6, "capacity_mah": 5000, "current_a": 6.0}
+    e = estimate(**base, remaining_pct=30, reserve_mah=1000, extra_time_s=60)
+    assert e.reserve_pct == pytest.approx(20.0)
+    assert e.flight_time_s == pytest.approx(360.0)
+    assert e.needed_mah == pytest.approx(600.0)
+    assert e.margin_pct == pytest.approx(30 - 20 - 12)
+    assert not e.enough
+    assert estimate(**base, remaining_pct=30, reserve_pct=10).enough
+
+
+def test_remaining_from_consumed_and_capacity_and_capacity_from_the_reports():
+    e = estimate(path_length_m=0, cruise_speed_mps=1, consumed_mah=2310, capacity_mah=3300)
+    assert e.available_pct == pytest.approx(30.0)
+    # ArduPilot reports remaining = (capacity - consumed) / capacity: the ratio gives it back.
+    assert capacity_from_reports(30, 2310) == pytest.approx(3300)
+    assert capacity_from_reports(95, 100) is None  # a whole % near full says too little
+    assert capacity_from_reports(50, 0) is None
+    assert capacity_from_reports(None, 100) is None
+    e = estimate(path_length_m=600, cruise_speed_mps=5, remaining_pct=30, consumed_mah=2310)
+    assert e.capacity_mah == pytest.approx(3300)
+    assert e.known
+
+
+def test_without_a_report_it_says_it_cannot_judge():
+    e = estimate(path_length_m=1200, cruise_speed_mps=5)
+    assert not e.known
+    assert e.enough  # nothing to refuse on
+    assert e.current_source == "default"
+    assert e.current_a == DEFAULT_CURRENT_A
+    assert e.margin_pct is None
+    assert e.why.startswith("not checked: no remaining charge reported")
+    e = estimate(path_length_m=1200, cruise_speed_mps=5, remaining_pct=98)
+    assert not e.known
+    assert "no pack capacity" in e.why
+
+
+def test_the_current_is_the_vehicles_own_only_when_it_flies():
+    assert cruise_current(4.7, flying=True) == (4.7, "reported")
+    assert cruise_current(4.7, flying=False) == (DEFAULT_CURRENT_A, "default")
+    assert cruise_current(0.3, flying=True) == (DEFAULT_CURRENT_A, "default")  # avionics only
+    assert cruise_current(None, flying=True) == (DEFAULT_CURRENT_A, "default")
+
+
+def test_bad_inputs_are_refused_with_the_reason():
+    good = {"path_length_m": 100, "cruise_speed_mps": 5, "remaining_pct": 50, "capacity_mah": 1}
+    for change, match in (
+        ({"path_length_m": -1}, "path_length_m"),
+        ({"cruise_speed_mps": 0}, "cruise_speed_mps"),
+        ({"capacity_mah": 0}, "capacity_mah"),
+        ({"remaining_pct": math.nan}, "finite"),
+        ({"reserve_pct": 100}, "reserve_pct"),
+        ({"current_a": -1}, "current_a"),
+    ):
+        with pytest.raises(EnergyError, match=match):
+            estimate(**{**good, **change})
+    assert issubclass(EnergyError, GcsError)
+
+
+@settings(max_examples=40)
+@given(
+    length=st.floats(0, 20_000),
+    speed=st.floats(0.5, 15),
+    pct=st.floats(0, 100),
+    current=st.floats(0, 40),
+)
+def test_more_path_never_makes_a_mission_fit(length, speed, pct, current):
+    kw = {"cruise_speed_mps": speed, "remaining_pct": pct, "capacity_mah": 3300}
+    a = estimate(path_length_m=length, current_a=current, **kw)
+    b = estimate(path_length_m=length * 1.5 + 10, current_a=current, **kw)
+    assert b.needed_mah >= a.needed_mah
+    assert b.margin_pct <= a.margin_pct
+    assert not (b.enough and not a.enough)
+    assert a.enough == (pct - DEFAULT_RESERVE_PCT - a.needed_pct >= 0)
+
+
+def _parsed(msg):
+    packer = M.MAVLink(None, srcSystem=3, srcComponent=1)
+    return M.MAVLink(None).parse_buffer(msg.pack(packer))[0]
+
+
+def _registry_with_vehicle():
+    reg = FleetRegistry()
+    hb = M.MAVLink_heartbeat_message(
+        M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 4, M.MAV_STATE_ACTIVE, 3
+    )
+    reg.on_message("udpout:127.0.0.1:14560", _parsed(hb), 0.0)
+    return reg
+
+
+def _sys_status(volts_mv, current_ca, remaining):
+    return M.MAVLink_sys_status_message(
+        0, 0, 0, 0, volts_mv, current_ca, remaining, 0, 0, 0, 0, 0, 0
+    )
+
+
+def test_the_registry_keeps_the_battery_as_reported():
+    reg = _registry_with_vehicle()
+    rec = reg.on_message("udpout:127.0.0.1:14560", _parsed(_sys_status(11620, 482, 56)), 1.0)
+    assert (rec.battery_voltage_v, rec.battery_current_a, rec.battery_pct) == (11.62, 4.82, 56)
+    assert rec.battery_s == 1.0
+    assert rec.battery_consumed_mah is None  # SYS_STATUS does not say
+    assert rec.battery_charge_state is None
+    unknown = _parsed(_sys_status(0xFFFF, -1, -1))
+    rec = reg.on_message("udpout:127.0.0.1:14560", unknown, 2.0)
+    assert (rec.battery_voltage_v, rec.battery_current_a, rec.battery_pct) == (None, None, None)
+    # BATTERY_STATUS with cell voltages: the pack is their sum; with the pack in the first
+    # field (ArduPilot without cell monitoring) it is that field.
+    cells = M.MAVLink_battery_status_message(
+        0, 0, 0, 0x7FFF, [3900, 3910, 3905, 3895] + [0xFFFF] * 6, 1210, 1450, 600, 55, 0,
+        M.MAV_BATTERY_CHARGE_STATE_LOW, [0, 0, 0, 0],
+    )  # fmt: skip
+    rec = reg.on_message("udpout:127.0.0.1:14560", _parsed(cells), 3.0)
+    assert rec.battery_voltage_v == pytest.approx(15.61)
+    assert (rec.battery_current_a, rec.battery_consumed_mah, rec.battery_pct) == (12.1, 1450, 55)
+    assert rec.battery_charge_state == M.MAV_BATTERY_CHARGE_STATE_LOW
+    assert rec.battery_s == 3.0
+    other = M.MAVLink_battery_status_message(1, 0, 0, 0x7FFF, [5000] + [0xFFFF] * 9, 100, 10, 1, 99)
+    rec = reg.on_message("udpout:127.0.0.1:14560", _parsed(other), 4.0)
+    assert rec.battery_voltage_v == pytest.approx(15.61)  # battery 2 is not the primary
+
+
+def test_an_estimate_from_a_record():
+    rec = VehicleRecord(link="x", sysid=1)
+    assert not estimate_for(rec, path_length_m=500, cruise_speed_mps=5, flying=False).known
+    rec.battery_pct, rec.battery_consumed_mah, rec.battery_current_a = 30, 2310.0, 4.9
+    e = estimate_for(rec, path_length_m=1000, cruise_speed_mps=5, flying=True)
+    assert e.current_source == "reported"
+    assert e.capacity_mah == pytest.approx(3300)
+    assert e.needed_mah == pytest.approx(4.9 * 200 / 3.6)
+    assert e.enough  # 30 - 20 - 8.2
+    e = estimate_for(rec, path_length_m=3000, cruise_speed_mps=5, flying=True)
+    assert not e.enough
