@@ -29,7 +29,7 @@ from gcs.errors import GcsError
 
 DEFAULT_CURRENT_A = 5.0
 """Cruise current when the vehicle has reported none in flight, A: the simulated OS4 airframe
-hovers on 4.4-4.9 A from its 3S pack (sitl_quad.battery), rounded up."""
+hovers on 4.3-4.9 A from its 3S pack (sitl_quad.battery), rounded up."""
 
 DEFAULT_RESERVE_PCT = 20.0
 """Charge kept for landing, % of capacity (the ArduPilot wiki's suggested BATT_LOW_MAH)."""

@@ -66,7 +66,7 @@ class BatteryPack:
 
     3S 3300 mAh because it is the pack ArduCopter's defaults describe
     (BATT_CAPACITY 3300 mAh, BATT_LOW_VOLT 10.5 V = 3.5 V per cell of 3S), and
-    it suits a 0.65 kg quadrotor (some 270 g of LiPo); it hovers some 33 min
+    it suits a 0.65 kg quadrotor (some 270 g of LiPo); it hovers 34 min
     down to 20 % left.
     """
 
