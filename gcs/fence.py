@@ -614,27 +614,33 @@ class FenceFrame:
     ``check_path``, ``keep_in`` and ``keep_out`` keep the fence's margin.
     """
 
-    __slots__ = ("_hard", "_safe", "_union_safe", "fence", "home")
+    __slots__ = ("_hard", "_safe", "_union_hard", "_union_safe", "fence", "home")
 
     def __init__(self, fence: Fence, home: Home) -> None:
         self.fence = fence
         self.home = home
         self._hard = self._regions(0.0)
         self._safe = self._regions(fence.margin_m)
-        self._union_safe: BaseGeometry | None = None
-        inclusions = [r for r in self._safe if r.inclusion and r.is_zone]
-        for region in inclusions:
-            if region.shape.is_empty:
+        self._union_hard = self._union(self._hard)
+        self._union_safe = self._union(self._safe)
+        for region in self._safe:
+            if region.inclusion and region.is_zone and region.shape.is_empty:
                 raise FenceError(
                     f"{region.label} is too narrow to keep the {fence.margin_m:g} m margin"
                 )
-        if fence.inclusion_union and inclusions:
-            self._union_safe = shapely.union_all([r.shape for r in inclusions])
         keep_in = self.keep_in
         if keep_in is not None and keep_in.is_empty:
             raise FenceError(
                 f"the fence allows nowhere: its inclusion areas do not overlap ({fence.describe()})"
             )
+
+    def _union(self, regions: tuple[_Region, ...]) -> BaseGeometry | None:
+        """The inclusion zones' union (FENCE_OPTIONS bit 1), or None when they intersect."""
+        shapes = [r.shape for r in regions if r.inclusion and r.is_zone]
+        if not (self.fence.inclusion_union and shapes):
+            return None
+        union: BaseGeometry = shapely.union_all(shapes)
+        return union
 
     def _regions(self, margin: float) -> tuple[_Region, ...]:
         f = self.fence
@@ -737,16 +743,41 @@ class FenceFrame:
                 f"the goal {np.round(g, 1).tolist()} (ENU m from home) is outside the fence: {why}"
             )
 
-    def check_path(self, points_enu_m: Any) -> None:
+    def _leg_why(self, a: np.ndarray, b: np.ndarray, hard: bool) -> str | None:
+        regions, union = (self._hard, self._union_hard) if hard else (self._safe, self._union_safe)
+        margin = 0.0 if hard else self.fence.margin_m
+        keep = f" with its {margin:g} m margin" if margin else ""
+        for region in regions:
+            if union is not None and region.inclusion and region.is_zone:
+                continue
+            if not region.ok_leg(a, b):
+                verb = "leaves" if region.inclusion else "crosses"
+                return f"{verb} {region.label}{keep}"
+        leg = LineString([a, b]) if (a != b).any() else Point(a)
+        if union is not None and not union.covers(leg):
+            return f"leaves the union of the inclusion zones{keep}"
+        return None
+
+    def check_path(self, points_enu_m: Any, *, start_enu_m: Any = None) -> None:
         """FenceError naming the first waypoint or leg that leaves the fence (margin kept).
 
-        ``points_enu_m`` (K, 3) is the polyline: waypoint 0 is where it starts,
-        leg k joins waypoint k-1 to waypoint k. Altitude varies linearly along a
-        leg, so its ends decide it; zones are tested along the whole segment.
+        ``points_enu_m`` (K, 3) is the polyline: leg k joins waypoint k-1 to
+        waypoint k. Altitude varies linearly along a leg, so its ends decide it;
+        zones are tested along the whole segment. ``start_enu_m``, where the
+        swarm is now, adds "leg 0" from it to waypoint 0; the start and that
+        leg need only be inside the fence itself, not its margin, so a swarm
+        held near an edge can still be sent back inwards.
         """
         p = np.asarray(points_enu_m, dtype=float).reshape(-1, 3)
         margin = self.fence.margin_m
-        keep = f" with its {margin:g} m margin" if margin else ""
+        if start_enu_m is not None:
+            s = np.asarray(start_enu_m, dtype=float).reshape(3)
+            why = self._why(s, self._hard, 0.0)
+            if why is not None:
+                raise FenceError(
+                    f"the start {np.round(s, 1).tolist()} (ENU m from home) is outside "
+                    f"the fence: {why}"
+                )
         for k in range(len(p)):
             why = self._why(p[k], self._safe, margin)
             if why is not None:
@@ -754,18 +785,18 @@ class FenceFrame:
                     f"waypoint {k} {np.round(p[k], 1).tolist()} (ENU m from home) is outside "
                     f"the fence: {why}"
                 )
-            if k == 0:
+            if k == 0 and start_enu_m is None:
                 continue
-            a, b = p[k - 1, :2], p[k, :2]
-            leg = f"leg {k} (from waypoint {k - 1} to {k})"
-            for region in self._safe:
-                if self._union_safe is not None and region.inclusion and region.is_zone:
-                    continue
-                if not region.ok_leg(a, b):
-                    verb = "leaves" if region.inclusion else "crosses"
-                    raise FenceError(f"{leg} {verb} {region.label}{keep}")
-            if self._union_safe is not None and not self._union_safe.covers(LineString([a, b])):
-                raise FenceError(f"{leg} leaves the union of the inclusion zones{keep}")
+            if k == 0:
+                leg, why = (
+                    "leg 0 (from the start to waypoint 0)",
+                    self._leg_why(s[:2], p[0, :2], True),
+                )
+            else:
+                leg = f"leg {k} (from waypoint {k - 1} to {k})"
+                why = self._leg_why(p[k - 1, :2], p[k, :2], False)
+            if why is not None:
+                raise FenceError(f"{leg} {why}")
 
     def check_obstacles(self, obstacles: ObstacleSet) -> None:
         """FenceError naming the first obstacle whose footprint or base lies outside.

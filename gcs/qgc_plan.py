@@ -140,9 +140,17 @@ class RallyPoint:
     """A rally (safe) point kept for RTL."""
 
     lat_deg: float
+    """Latitude, degrees."""
     lon_deg: float
+    """Longitude, degrees."""
     alt_m: float
     """Altitude above home, m."""
+
+    def __post_init__(self) -> None:
+        for name in ("lat_deg", "lon_deg", "alt_m"):
+            object.__setattr__(self, name, _num(f"RallyPoint.{name}", getattr(self, name)))
+        if not -90 <= self.lat_deg <= 90 or not -180 <= self.lon_deg <= 180:
+            raise PlanError(f"RallyPoint: no such place {self.lat_deg}, {self.lon_deg}")
 
 
 @dataclass(frozen=True, slots=True)

@@ -326,6 +326,21 @@ def test_a_path_is_refused_at_the_first_leg_that_leaves_and_named():
         frame.check_path([[0.0, 0.0, 150.0]])
 
 
+def test_a_swarm_held_near_an_edge_may_be_sent_back_inwards():
+    frame = Fence(zones=(CircleZoneEnu(0.0, 50.0, 10.0, inclusion=False),), radius_m=100.0)
+    frame = frame.in_frame(HOME)
+    near_edge = [0.0, 99.0, 10.0]  # inside the fence, within its 2 m margin
+    with pytest.raises(FenceError, match="waypoint 0"):
+        frame.check_path([near_edge, [0.0, 80.0, 10.0]])
+    frame.check_path([[0.0, 80.0, 10.0], [30.0, 80.0, 10.0]], start_enu_m=near_edge)
+    with pytest.raises(FenceError, match=r"^the start \[0.0, 101.0, 10.0\] .* outside the fence"):
+        frame.check_path([[0.0, 80.0, 10.0]], start_enu_m=[0.0, 101.0, 10.0])
+    with pytest.raises(
+        FenceError, match=r"^leg 0 \(from the start to waypoint 0\) crosses exclusion circle zones"
+    ):
+        frame.check_path([[0.0, 30.0, 10.0]], start_enu_m=[0.0, 70.0, 10.0])
+
+
 def test_a_leg_between_two_inside_points_may_still_leave_a_concave_zone():
     u_shape = PolygonZoneEnu(
         (

@@ -377,3 +377,6 @@ def test_a_bad_waypoint_is_refused_naming_the_field(kw, named):
     args = {"lat_deg": -35.36, "lon_deg": 149.16, "alt_m": 10.0} | kw
     with pytest.raises(PlanError, match=named):
         PlanWaypoint(**args)
+    if "speed_mps" not in kw and "loiter_s" not in kw:
+        with pytest.raises(PlanError, match=named):
+            RallyPoint(**args)
