@@ -27,7 +27,7 @@ from fastapi.sse import EventSourceResponse
 from api.console import install_console
 from api.docs import install_docs
 from api.metrics import install_metrics
-from api.models import ErrorOut, GoalGeo, Health, MissionIn, MissionOut, VehicleOut
+from api.models import ErrorOut, GoalGeo, Health, MissionIn, MissionOut, VehicleOut, WaypointGeo
 from api.settings import Settings
 from gcs.geofence import GeofenceError
 from gcs.history import LIVE, MissionRow
@@ -35,6 +35,7 @@ from gcs.mission import MissionError
 from gcs.service import ConflictError, MissionRequest, NotFoundError, RequestError, SwarmService
 from swarm_core import SwarmCoreError
 from swarm_core.codec import RecordError, obstacles_from_records, params_from_record
+from swarm_core.path import PathShaping, PathSpec, Waypoint
 from swarm_mavlink.geo import geodetic_to_enu
 
 Responses = dict[int | str, dict[str, Any]]
@@ -227,16 +228,36 @@ def _out(row: MissionRow) -> dict:
     }
 
 
+def _path(body: MissionIn, home) -> PathSpec:
+    """The body's waypoints in the mission frame (altitudes default to the take-off's)."""
+    points = []
+    for w in body.path or ():
+        alt = body.altitude_m if w.alt_m is None else w.alt_m
+        if isinstance(w, WaypointGeo):
+            enu = geodetic_to_enu(w.lat, w.lon, home.alt_m + alt, home)
+        else:
+            enu = np.array([w.east_m, w.north_m, alt])
+        points.append(Waypoint(enu, speed_mps=w.speed_mps, loiter_s=w.loiter_s))
+    asked = body.path_shaping
+    shaping = PathShaping() if asked is None else PathShaping(**asked.model_dump())
+    return PathSpec(tuple(points), shaping)
+
+
 def _request(service: SwarmService, body: MissionIn) -> MissionRequest:
     """The body as a MissionRequest in the mission frame; the laws' own checks run here."""
     home = service.home
     if home is None:
         raise ConflictError("no vehicle has reported its home yet: the swarm has no frame")
-    g = body.goal
-    if isinstance(g, GoalGeo):
-        goal = geodetic_to_enu(g.lat, g.lon, home.alt_m + g.alt_m, home)
+    path = None
+    if body.path is not None:
+        path = _path(body, home)
+        goal = path.waypoints[-1].position_enu_m
     else:
-        goal = np.array([g.east_m, g.north_m, g.alt_m])
+        g = body.goal
+        if isinstance(g, GoalGeo):
+            goal = geodetic_to_enu(g.lat, g.lon, home.alt_m + g.alt_m, home)
+        elif g is not None:  # the model's validator: one of goal and path
+            goal = np.array([g.east_m, g.north_m, g.alt_m])
     # pydantic has checked types and keys; the codec runs the laws' own checks, its errors
     # naming the group (params.potential: ...) or the obstacle (obstacles[2]: ...).
     try:
@@ -247,6 +268,7 @@ def _request(service: SwarmService, body: MissionIn) -> MissionRequest:
         raise RequestError(str(e)) from e
     return MissionRequest(
         goal_enu_m=goal,
+        path=path,
         params=params,
         obstacles=obstacles,
         vehicles=None if body.vehicles is None else tuple(body.vehicles),

@@ -103,20 +103,39 @@ def mission_body(
     vehicles: list[int] | None = None,
     on_arrival: str = "hold",
     altitude_m: float = 10.0,
+    path: list[dict] | None = None,
 ) -> dict:
     """A POST /missions body with a scenario's parameters, obstacles and (default) goal.
 
     The goal is relative to the swarm's home, which is the scenario's home when
-    the service was started with it (``swarm up --scenario``).
+    the service was started with it (``swarm up --scenario``). ``path`` (waypoints as
+    the API takes them) flies a path instead; so does a scenario with a ``[[path]]``
+    when neither a goal nor a path is given.
     """
     import numpy as np
     import orjson
 
-    from swarm_core.codec import obstacles_to_records, params_to_record
+    from swarm_core.codec import dataclass_to_record, obstacles_to_records, params_to_record
 
-    g = np.asarray(scenario.goal.position_enu_m if goal_enu_m is None else goal_enu_m, float)
-    body = {
-        "goal": {"north_m": float(g[1]), "east_m": float(g[0]), "alt_m": float(g[2])},
+    body: dict = {}
+    if path is None and goal_enu_m is None and scenario.path is not None:
+        path = [
+            {
+                "north_m": float(w.position_enu_m[1]),
+                "east_m": float(w.position_enu_m[0]),
+                "alt_m": float(w.position_enu_m[2]),
+                "speed_mps": w.speed_mps,
+                "loiter_s": w.loiter_s,
+            }
+            for w in scenario.path.waypoints
+        ]
+        body["path_shaping"] = dataclass_to_record(scenario.path.shaping)
+    if path is not None:
+        body["path"] = path
+    else:
+        g = np.asarray(scenario.goal.position_enu_m if goal_enu_m is None else goal_enu_m, float)
+        body["goal"] = {"north_m": float(g[1]), "east_m": float(g[0]), "alt_m": float(g[2])}
+    body |= {
         "params": params_to_record(scenario.params),
         "obstacles": obstacles_to_records(scenario.obstacles),
         "on_arrival": on_arrival,

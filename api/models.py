@@ -13,7 +13,7 @@ import dataclasses
 import typing
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, create_model
+from pydantic import BaseModel, ConfigDict, Field, create_model, model_validator
 
 from swarm_core import (
     GainParams,
@@ -23,6 +23,7 @@ from swarm_core import (
     SaturationParams,
     SensingParams,
 )
+from swarm_core.path import MAX_WAYPOINTS, PathShaping
 
 STRICT = ConfigDict(extra="forbid", allow_inf_nan=False)
 
@@ -40,6 +41,7 @@ SensingIn = _model_of(SensingParams, "SensingIn")
 GainsIn = _model_of(GainParams, "GainsIn")
 SaturationIn = _model_of(SaturationParams, "SaturationIn")
 SafetyIn = _model_of(SafetyParams, "SafetyIn")
+PathShapingIn = _model_of(PathShaping, "PathShapingIn")
 
 
 class ParamsIn(BaseModel):
@@ -71,6 +73,30 @@ class GoalGeo(BaseModel):
     lat: float = Field(ge=-90, le=90)
     lon: float = Field(ge=-180, le=180)
     alt_m: float = Field(gt=0)
+
+
+class WaypointLocal(BaseModel):
+    """A path's waypoint relative to the swarm's home: metres north and east, altitude above
+    home (default: the mission's ``altitude_m``); the speed of the leg that ends here (default
+    the path's cruise speed) and how long to hold here."""
+
+    model_config = STRICT
+    north_m: float
+    east_m: float
+    alt_m: float | None = Field(default=None, gt=0)
+    speed_mps: float | None = Field(default=None, gt=0)
+    loiter_s: float = Field(default=0.0, ge=0, le=3600)
+
+
+class WaypointGeo(BaseModel):
+    """A path's waypoint as WGS84 latitude and longitude, altitude above the swarm's home."""
+
+    model_config = STRICT
+    lat: float = Field(ge=-90, le=90)
+    lon: float = Field(ge=-180, le=180)
+    alt_m: float | None = Field(default=None, gt=0)
+    speed_mps: float | None = Field(default=None, gt=0)
+    loiter_s: float = Field(default=0.0, ge=0, le=3600)
 
 
 Vector3 = Annotated[list[float], Field(min_length=3, max_length=3)]
@@ -110,10 +136,16 @@ ObstacleIn = Annotated[SphereIn | CylinderIn | BoxIn, Field(discriminator="shape
 
 
 class MissionIn(BaseModel):
-    """A mission A to B: the swarm flies from where it is to ``goal``."""
+    """A mission: A to B (the swarm flies from where it is to ``goal``), or a path (its
+    centre follows ``path``'s waypoints at a pace its outer loop can track, then
+    ``on_arrival``). Give one of ``goal`` and ``path``."""
 
     model_config = STRICT
-    goal: GoalLocal | GoalGeo
+    goal: GoalLocal | GoalGeo | None = None
+    path: list[WaypointLocal | WaypointGeo] | None = Field(
+        default=None, min_length=1, max_length=MAX_WAYPOINTS
+    )
+    path_shaping: PathShapingIn | None = None  # type: ignore[valid-type]
     vehicles: list[Annotated[int, Field(ge=1, le=65535)]] | None = Field(
         default=None,
         min_length=1,
@@ -125,6 +157,14 @@ class MissionIn(BaseModel):
     on_arrival: Literal["hold", "land", "rtl"] = "hold"
     altitude_m: float = Field(default=10.0, gt=0, le=1000, description="take-off altitude, m")
     name: str = Field(default="", max_length=200)
+
+    @model_validator(mode="after")
+    def _goal_or_path(self) -> MissionIn:
+        if (self.goal is None) == (self.path is None):
+            raise ValueError("give one of goal (A to B) and path (waypoints), not both or neither")
+        if self.path_shaping is not None and self.path is None:
+            raise ValueError("path_shaping is given without a path")
+        return self
 
 
 class Progress(BaseModel):
@@ -143,6 +183,16 @@ class Progress(BaseModel):
     deviation_energy_m2: float | None = None
     """Olfati-Saber's deviation energy of the formation from a lattice at delta, m^2."""
     vehicles: int | None = None
+    path_leg: int | None = None
+    """A path mission: the leg the swarm centre is on, 0-based (leg k ends at waypoint k)."""
+    path_legs: int | None = None
+    along_path_m: float | None = None
+    """Distance along the path of the point nearest the centre, m."""
+    path_length_m: float | None = None
+    cross_track_m: float | None = None
+    """Distance from the centre to the path, m."""
+    path_lag_m: float | None = None
+    """How far the centre is behind the path's reference, m (negative: ahead)."""
 
 
 class MissionOut(BaseModel):

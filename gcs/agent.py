@@ -21,6 +21,7 @@ import numpy as np
 from gcs.mesh import AgentState
 from gcs.sensing import Heard
 from swarm_core import Goal, ObstacleSet, SwarmCommand, SwarmParams, agents_command
+from swarm_core.path import PathReference
 from swarm_core.safety import SafetyResult, filter_agents
 
 
@@ -68,6 +69,9 @@ class Agents:
         dt_s: float = 0.1,
     ) -> None:
         self.goal, self.params, self.obstacles = goal, params, obstacles
+        self.path: PathReference | None = None
+        """A path mission's reference (None: the fixed ``goal``), begun at ``path_start_s``."""
+        self.path_start_s = 0.0
         self.heard = heard
         self.dt_s = dt_s
         """The control period a command is held for, s (what the safety filter plans over)."""
@@ -110,8 +114,9 @@ class Agents:
             if self.params.potential.law == "lattice"
             else {}  # the paper's law has no consensus state: skip the work
         )
+        goal = self.goal_at(t_s)
         command = agents_command(
-            pos, heard.pos_enu_m, received, self.goal, self.params, self.obstacles, **consensus
+            pos, heard.pos_enu_m, received, goal, self.params, self.obstacles, **consensus
         )
         law = command.vel_cmd_enu_mps
         self.last_safety = None
@@ -140,6 +145,13 @@ class Agents:
                 agent.centre_enu_m = command.centre_enu_m[r].copy()
                 agent.pos_prev_enu_m = pos[r].copy()
         return command.vel_cmd_enu_mps
+
+    def goal_at(self, t_s: float) -> Goal:
+        """What the outer loop steers to at mission time ``t_s``: the path's reference, or
+        the fixed goal."""
+        if self.path is None:
+            return self.goal
+        return self.path.goal_at(t_s - self.path_start_s)
 
     def _consensus(self, agents: list[Agent], pos: np.ndarray, heard, t_s: float) -> dict:
         """The lattice law's consensus inputs for agents_command, brought to ``t_s``.

@@ -14,6 +14,7 @@ import numpy as np
 
 from gcs.errors import GcsError
 from swarm_core import ObstacleSet, SwarmParams
+from swarm_core.path import PathSpec
 
 
 class ConflictError(GcsError):
@@ -33,6 +34,7 @@ class MissionRequest:
     """What a mission needs, in the service's mission frame (ENU from the swarm's home)."""
 
     goal_enu_m: np.ndarray
+    """B; a path's last waypoint."""
     params: SwarmParams
     obstacles: ObstacleSet = field(default_factory=ObstacleSet)
     vehicles: tuple[int, ...] | None = None
@@ -42,6 +44,8 @@ class MissionRequest:
     name: str = ""
     record: dict = field(default_factory=dict)
     """The request as the client sent it (kept in the history)."""
+    path: PathSpec | None = None
+    """A path mission's waypoints in the mission frame; None: A to B."""
 
 
 def choose_vehicles(

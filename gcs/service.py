@@ -41,7 +41,7 @@ from flightlog.errors import FlightLogError
 from flightlog.live import LiveBus
 from gcs.errors import GcsError
 from gcs.frame import MissionFrame
-from gcs.geofence import Geofence
+from gcs.geofence import Geofence, GeofenceError
 from gcs.history import LIVE, MissionHistory, MissionRow
 from gcs.mavlink import packets
 from gcs.mavlink.station import GroundStation
@@ -60,6 +60,7 @@ from gcs.runlog import RunLog, mission_telemetry
 from gcs.snapshot import publish_fleet, vehicle_row
 from gcs.stats import ServiceTotals
 from swarm_core import Goal
+from swarm_core.path import max_path_speed_mps
 from swarm_mavlink.geo import Home
 
 log = logging.getLogger("gcs.service")
@@ -198,6 +199,13 @@ class SwarmService:
         if self._frame is None:
             raise ConflictError("no vehicle has reported its home yet: the swarm has no frame")
         self.geofence.check_goal(req.goal_enu_m)
+        if req.path is not None:
+            req.path.check_speeds(max_path_speed_mps(req.params.saturation))
+            for k, w in enumerate(req.path.waypoints):
+                try:
+                    self.geofence.check_goal(w.position_enu_m)
+                except GeofenceError as e:
+                    raise GeofenceError(f"path waypoint {k}: {e}") from e
         self.geofence.check_obstacles(req.obstacles)
         snapshot = {v["id"]: v for v in self.vehicles()}
         with self._lock:
@@ -345,6 +353,7 @@ class SwarmService:
             mission_id=mission_id,
             name=req.name,
             keep_history=False,
+            path=req.path,
         )
 
     def _poll(self, live: _Live) -> None:

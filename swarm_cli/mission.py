@@ -14,11 +14,22 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--api", metavar="URL", help="the API (default $SWARM_API_URL or :8000)")
     p.add_argument("--token-file", metavar="FILE", help="bearer token (else $SWARM_API_TOKEN)")
     verbs = p.add_subparsers(dest="verb", metavar="VERB", required=True)
-    start = verbs.add_parser("start", help="launch a mission A to B")
+    start = verbs.add_parser("start", help="launch a mission: A to B, or along a path")
     start.add_argument("--scenario", default="case2", help="parameters and obstacles (case2)")
     start.add_argument("--north", type=float, metavar="M", help="goal north of home, m")
     start.add_argument("--east", type=float, metavar="M", help="goal east of home, m")
     start.add_argument("--alt", type=float, metavar="M", help="goal altitude above home, m")
+    start.add_argument(
+        "--path",
+        nargs="+",
+        metavar="N,E[,ALT[,SPEED[,LOITER]]]",
+        help="fly a path instead: waypoints as metres north and east of home, altitude above "
+        "home (default the take-off altitude), the leg's speed m/s and a hold time s "
+        "(e.g. --path 0,120 60,120,15,2 60,60,,,5)",
+    )
+    start.add_argument(
+        "--cruise", type=float, metavar="M/S", help="a path's speed where a leg gives none"
+    )
     start.add_argument(
         "--vehicles",
         metavar="1,2,3",
@@ -68,11 +79,15 @@ def line(m: dict) -> str:
         v = p.get(key)
         return "-" if v is None else f"{v:.2f} m"
 
-    return (
+    text = (
         f"{m['id']}  {m['state']:<11} to goal {fmt('distance_to_goal_m'):>9}  "
         f"formation error {fmt('formation_error_m'):>8}  "
         f"min separation {fmt('min_separation_m'):>8}"
     )
+    if p.get("path_leg") is not None:
+        leg = f"{p['path_leg'] + 1}/{p.get('path_legs')}"
+        text += f"  leg {leg}  cross-track {fmt('cross_track_m')}"
+    return text
 
 
 def follow(client, mission_id: str, *, timeout_s: float = 3600.0, out=None) -> dict:
@@ -105,6 +120,9 @@ def _start(args) -> int:
         if any(v is None for v in given):
             raise ApiError("give all of --north, --east and --alt (or none: the scenario's goal)")
         goal = [args.east, args.north, args.alt]
+    path = None if args.path is None else parse_path(args.path)
+    if path is not None and goal is not None:
+        raise ApiError("give --path or --north/--east/--alt, not both")
     vehicles = None
     if args.vehicles:
         try:
@@ -114,12 +132,40 @@ def _start(args) -> int:
                 f"--vehicles must be vehicle ids like 1,2,3, got {args.vehicles!r}"
             ) from None
     with _client(args) as c:
-        m = c.start(mission_body(s, goal_enu_m=goal, vehicles=vehicles, on_arrival=args.on_arrival))
+        body = mission_body(
+            s, goal_enu_m=goal, vehicles=vehicles, on_arrival=args.on_arrival, path=path
+        )
+        if args.cruise is not None:
+            if "path" not in body:
+                raise ApiError("--cruise is a path's speed: give --path (or a path scenario)")
+            body.setdefault("path_shaping", {})["cruise_mps"] = args.cruise
+        m = c.start(body)
         print(m["id"])
         if args.wait:
             m = follow(c, m["id"])
             return 0 if m["state"] == "done" else 1
     return 0
+
+
+def parse_path(texts: list[str]) -> list[dict]:
+    """``--path`` waypoints (N,E[,ALT[,SPEED[,LOITER]]], empty fields for defaults) as the
+    API's waypoint records; ApiError naming the waypoint that does not parse."""
+    from api.client import ApiError
+
+    keys = ("north_m", "east_m", "alt_m", "speed_mps", "loiter_s")
+    out = []
+    for k, text in enumerate(texts):
+        fields = text.split(",")
+        if not 2 <= len(fields) <= 5 or not all(fields[:2]):
+            raise ApiError(
+                f"--path waypoint {k + 1} {text!r}: give N,E[,ALT[,SPEED[,LOITER]]] in m, m/s, s"
+            )
+        try:
+            values = {key: float(x) for key, x in zip(keys, fields, strict=False) if x != ""}
+        except ValueError:
+            raise ApiError(f"--path waypoint {k + 1} {text!r}: not numbers") from None
+        out.append(values)
+    return out
 
 
 def _status(args) -> int:

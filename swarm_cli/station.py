@@ -178,6 +178,7 @@ def _gcs(args: argparse.Namespace) -> int:
             telemetry=telemetry,
             mission_id=args.swarm_id,
             name=s.name,
+            path=s.path,
         )
         stop = Stop.install(mission.abort)
         try:

@@ -53,7 +53,7 @@ def wait_vehicles(gs, count: int, *, timeout_s: float = 30.0, what: str | None =
 
 
 def scenario_mission(gs, mesh, vehicles, s, **overrides: Any) -> SwarmMission:
-    """A mission flying scenario ``s`` (its goal, params, obstacles, home) at 10 m.
+    """A mission flying scenario ``s`` (its goal or path, params, obstacles, home) at 10 m.
 
     ``overrides``: any other ``SwarmMission`` keyword, or one of those to replace.
     """
@@ -63,6 +63,7 @@ def scenario_mission(gs, mesh, vehicles, s, **overrides: Any) -> SwarmMission:
         "obstacles": s.obstacles,
         "mission_home": s.home,
         "altitude_m": 10.0,
+        "path": s.path,
     }
     kwargs.update(overrides)
     return SwarmMission(gs, mesh, vehicles, **kwargs)

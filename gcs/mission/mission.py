@@ -43,6 +43,7 @@ from gcs.mission.supervision import Supervisor
 from gcs.sensing import Heard, LinkModel
 from swarm_core import Goal, ObstacleSet, SwarmParams
 from swarm_core.alarms import SeparationAlarm
+from swarm_core.path import PathReference, PathSpec, max_path_speed_mps
 from swarm_mavlink.geo import Home
 
 log = logging.getLogger("gcs.mission")
@@ -82,6 +83,7 @@ class SwarmMission:
         name: str = "",
         central: bool = True,
         keep_history: bool = True,
+        path: PathSpec | None = None,
     ) -> None:
         check_settings(
             on_arrival,
@@ -95,6 +97,12 @@ class SwarmMission:
         )
         self.gs, self.mesh = gs, mesh
         self.goal, self.params, self.obstacles = goal, params, obstacles
+        self.path = path
+        """A path mission's waypoints (``goal`` is then the last one); None: A to B."""
+        self.reference: PathReference | None = None
+        """The path's reference, once begun (when the swarm is up: it starts at its centre)."""
+        self.path_start_s = 0.0
+        """Mission time the reference began, s."""
         self.home, self.altitude_m = mission_home, altitude_m
         self.frame = MissionFrame(mission_home)
         self.period_s = 1.0 / rate_hz
@@ -200,6 +208,8 @@ class SwarmMission:
 
     def record(self) -> dict:
         """The mission as the mesh carries it (plain JSON types): all a standalone agent needs."""
+        ref = self.reference
+        begun = None if ref is None else (ref.start_enu_m, self.clock_s - self.path_start_s)
         return mission_record(
             mission_id=self.mission_id,
             name=self.name,
@@ -213,6 +223,8 @@ class SwarmMission:
             arrive_m=self.arrive_m,
             hold_s=self.hold_s,
             on_arrival=self.on_arrival,
+            path=self.path,
+            path_begun=begun,
         )
 
     @classmethod
@@ -295,7 +307,11 @@ class SwarmMission:
             elif m.pending is not None and m.phase == P.LANDING:
                 self._poll_quietly(m)
         if self.state == S.PREPARING and self._initial_ready():
+            if self.path is not None and self.central:
+                self._begin_path()
             self.set_state(S.FLYING)
+        elif self.state == S.FLYING and self.path and self.central and self.reference is None:
+            self._begin_path()  # no position at the transition: as soon as there is one
         wall = self.gs.now_s()
         if self.clock_s >= self._next_tick or wall >= self._next_wall_tick:
             # On the mission clock, and at least once a second of wall time: when no vehicle
@@ -383,11 +399,47 @@ class SwarmMission:
             self.mesh.publish_mission(self.record())
         self.next_publish_s = self.clock_s + 1.0
 
+    def _begin_path(self, start_enu_m: np.ndarray | None = None, elapsed_s: float = 0.0) -> None:
+        """Start the path's reference from the swarm's centre now (the central part), or
+        from where and when the central part started it (a follower)."""
+        assert self.path is not None
+        if start_enu_m is None:
+            up = [
+                m
+                for m in self.members.values()
+                if m.phase in (P.READY, P.FLYING) and not m.vehicle.lost
+            ]
+            pos = [self.frame.position_enu_m(m.vehicle) for m in up]
+            here = [p for p in pos if p is not None]
+            if not here:
+                return  # no position yet: the next pass begins it
+            start_enu_m = np.mean(here, axis=0)
+        limit = max_path_speed_mps(self.params.saturation)
+        self.reference = PathReference(start_enu_m, self.path, limit_mps=limit)
+        self.path_start_s = self.clock_s - elapsed_s
+        self.agents.path, self.agents.path_start_s = self.reference, self.path_start_s
+        self.recording.begin_path(self.reference, self.path_start_s)
+        log.info(
+            "mission %s: path begun, %d legs, %.0f m, about %.0f s",
+            self.mission_id,
+            self.reference.legs,
+            self.reference.length_m,
+            self.reference.duration_s,
+        )
+
     def _on_central(self, record: dict) -> None:
-        """A follower hears the central part: an abort there is an abort here."""
+        """A follower hears the central part: an abort there is an abort here, and its
+        path's start is ours."""
         if not isinstance(record, dict) or record.get("mission_id") != self.mission_id:
             return
         self.central_state = record.get("state")
+        begun = record.get("path") or {}
+        if self.path is not None and self.reference is None and "start_enu_m" in begun:
+            try:
+                start = np.asarray(begun["start_enu_m"], dtype=float).reshape(3)
+                self._begin_path(start, float(begun["elapsed_s"]))
+            except (KeyError, TypeError, ValueError) as e:
+                log.error("mission %s: the central part's path start: %s", self.mission_id, e)
         if (
             self.central_state in (S.ABORTING, S.ABORTED, S.FAILED)
             and self.landing.abort_reason is None

@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 
+import numpy as np
 import orjson
 
 from gcs.mission.result import MissionError
@@ -24,7 +25,10 @@ from swarm_core.codec import (
     obstacles_to_records,
     params_from_record,
     params_to_record,
+    path_from_record,
+    path_to_record,
 )
+from swarm_core.path import PathSpec
 from swarm_mavlink.geo import Home
 
 
@@ -42,8 +46,15 @@ def mission_record(
     arrive_m: float,
     hold_s: float,
     on_arrival: str,
+    path: PathSpec | None = None,
+    path_begun: tuple[np.ndarray, float] | None = None,
 ) -> dict:
-    """All a standalone agent needs, in plain JSON types."""
+    """All a standalone agent needs, in plain JSON types.
+
+    A path mission adds its waypoints and shaping, and once its reference has begun,
+    where (``start_enu_m``) and how long ago (``elapsed_s``, mission time): a follower
+    starts its own reference there, so every agent steers to the same point.
+    """
     record = {
         "mission_id": mission_id,
         "name": name,
@@ -58,6 +69,12 @@ def mission_record(
         "hold_s": hold_s,
         "on_arrival": on_arrival,
     }
+    if path is not None:
+        path_record = path_to_record(path)
+        if path_begun is not None:
+            start, elapsed_s = path_begun
+            path_record.update(start_enu_m=start, elapsed_s=float(elapsed_s))
+        record["path"] = path_record
     return orjson.loads(orjson.dumps(record, option=orjson.OPT_SERIALIZE_NUMPY))
 
 
@@ -87,6 +104,9 @@ def mission_settings(
         settings["on_arrival"] = str(record["on_arrival"])
         settings["mission_id"] = str(record["mission_id"])
         settings["name"] = str(record.get("name", ""))
+        if record.get("path") is not None:
+            spec = {k: v for k, v in record["path"].items() if k in ("waypoints", "shaping")}
+            settings["path"] = path_from_record(spec, "mission record path")
         if adjust_params is not None:
             settings["params"] = adjust_params(params)
     except KeyError as e:

@@ -55,6 +55,17 @@ class MissionRecording:
         """Where ticks and events go: the recording telemetry, else its live part, else None."""
         return self.telemetry if self.telemetry is not None else self.live
 
+    def begin_path(self, reference, t: float) -> None:
+        """The path's reference began at mission time ``t``: the log and the live view get
+        the mission record again, with the path (when recording, or live)."""
+        writer = self.writer
+        if writer is None:
+            return
+        try:
+            writer.begin_path(reference, t)
+        except RecorderError as e:
+            self.stop(str(e), t)
+
     def event(self, t: float, level: int, text: str) -> None:
         """An event on /events (when recording, or live)."""
         writer = self.writer

@@ -18,7 +18,7 @@ import numpy as np
 
 from flightlog import foxglove as fx
 from gcs.mavlink import packets
-from gcs.mission.arrival import judge_swarm
+from gcs.mission.arrival import Judgement, judge_swarm
 from gcs.mission.divergence import SILENT_S, left_guided, off_track
 from gcs.mission.member import Member
 from gcs.mission.states import MissionState, Phase
@@ -178,10 +178,26 @@ class Supervisor:
             return
         own = [x.agent.command for x in commanded]
         residuals = [float(np.linalg.norm(c.r_pot_enu_mps[0])) for c in own if c is not None]
-        judgement = judge_swarm(
+        judged = judge_swarm(
             t, np.array(list(swarm.values())), residuals, goal=m.goal, params=m.params
         )
-        m.progress = judgement.progress
+        m.progress = judged.progress
+        judgement: Judgement | None = judged
+        if m.reference is not None:
+            centre = np.mean(list(swarm.values()), axis=0)
+            along = m.reference.progress(centre, t - m.path_start_s)
+            m.progress.update(
+                path_leg=along.leg,
+                path_legs=m.reference.legs,
+                along_path_m=along.along_m,
+                path_length_m=m.reference.length_m,
+                cross_track_m=along.cross_track_m,
+                path_lag_m=along.lag_m,
+            )
+            if not along.done:  # at B only counts once the reference is there too
+                judgement = None
+        elif m.path is not None:
+            judgement = None  # the path has not begun: not arrived, whatever the distance
         sep = m.progress["min_separation_m"]
         if m.separation.update(sep) is AlarmChange.RAISED:  # once per episode (hysteresis)
             limit = m.separation.limit_m
