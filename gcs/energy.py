@@ -17,13 +17,27 @@ once at most 90 % is left (the % is a whole number, so its error is then
 under a tenth of 1 - pct).
 A vehicle that reports neither is not judged (``known`` False, ``enough``
 True: there is nothing to refuse on), and the reason says so.
+
+A fleet is judged before a mission is accepted (:func:`check_fleet`,
+:func:`refusal`): each chosen vehicle against the route the swarm's centre
+will fly, from the service's fleet snapshot (:func:`gcs.snapshot.vehicle_row`).
+The time is conservative: the route's length at the cruise speed (a path's own
+cruise speed; an A-to-B mission flies at the outer loop's limit, which the
+potential field holds until close to B: case II's 150 m took about 25 s at
+6 m/s), plus the climb to the mission altitude at :data:`CLIMB_MPS`, the time
+the arrival takes to settle (:data:`ARRIVAL_HOLD_S`) and any loiters, and the
+descent at :data:`DESCENT_MPS` when the mission ends with a landing.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike
 
 from gcs.errors import GcsError
 
@@ -41,6 +55,36 @@ cruise current, A."""
 
 RECOVER_CAPACITY_BELOW_PCT = 90.0
 """The capacity is recovered from remaining % and consumed mAh only at or below this %."""
+
+CLIMB_MPS = 1.0
+"""Climb rate counted for the take-off, m/s: slower than ArduCopter's 2.5 m/s WPNAV_SPEED_UP,
+as the take-off is (the sped-up SITL's arm, take-off and climb to 9.5 m took 12 s)."""
+
+DESCENT_MPS = 0.5
+"""Descent rate counted for a landing, m/s: ArduCopter's LAND_SPEED default, its slowest stage."""
+
+ARRIVAL_HOLD_S = 15.0
+"""Time counted at B for the swarm to settle and be judged arrived, s (the field slows the
+last metres down; the arrival is judged over a few seconds of stillness)."""
+
+FLYING_ABOVE_M = 1.0
+"""A vehicle armed and this high in the mission frame is flying: its current is a cruise
+current, m."""
+
+CHARGE_STATE_NAMES = {
+    1: "OK",
+    2: "LOW",
+    3: "CRITICAL",
+    4: "EMERGENCY",
+    5: "FAILED",
+    6: "UNHEALTHY",
+    7: "CHARGING",
+}
+"""MAVLink's MAV_BATTERY_CHARGE_STATE by value (BATTERY_STATUS.charge_state; 0 is undefined)."""
+
+LOW_CHARGE_STATES = frozenset({2, 3, 4})
+"""Charge states ArduPilot reports once a battery failsafe level is reached (LOW, CRITICAL)
+or past it (EMERGENCY)."""
 
 
 class EnergyError(GcsError, ValueError):
@@ -230,6 +274,102 @@ def estimate_for(
     )
 
 
+def route_length_m(route_enu_m: ArrayLike) -> float:
+    """Length of a (K, 3) polyline, m (0 for a single point)."""
+    pts = np.asarray(route_enu_m, dtype=float)
+    _check(
+        pts.ndim == 2 and pts.shape[1] == 3 and len(pts) >= 1,
+        f"route_enu_m must be a (K, 3) polyline, got shape {pts.shape}",
+    )
+    _check(bool(np.isfinite(pts).all()), "route_enu_m must be finite")
+    return float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+
+
+@dataclass(slots=True)
+class _Reported:
+    """A snapshot row read as a :class:`BatteryReport`."""
+
+    battery_pct: int | None
+    battery_consumed_mah: float | None
+    battery_current_a: float | None
+
+
+def check_fleet(
+    rows: Iterable[Mapping[str, Any]],
+    route_enu_m: ArrayLike,
+    cruise_speed_mps: float,
+    *,
+    altitude_m: float = 0.0,
+    hold_s: float = ARRIVAL_HOLD_S,
+    land: bool = False,
+    capacity_mah: float | None = None,
+    reserve_pct: float = DEFAULT_RESERVE_PCT,
+) -> dict[int, EnergyEstimate]:
+    """Each vehicle's estimate for flying ``route_enu_m``, by vehicle id.
+
+    ``rows`` are the service's fleet snapshot rows of the chosen vehicles
+    (:func:`gcs.snapshot.vehicle_row`: ``id``, ``armed``, ``position_enu_m`` and
+    the ``battery_*`` fields). ``route_enu_m`` is the (K, 3) polyline the
+    swarm's centre flies: from the centre straight to B for an A-to-B mission,
+    through the waypoints for a path (and on to home when the mission ends in
+    RTL, with ``land``). The time counted is the route at
+    ``cruise_speed_mps``, the climb from the vehicle's height to ``altitude_m``
+    at :data:`CLIMB_MPS`, ``hold_s`` (settling at B, plus a path's loiters) and,
+    with ``land``, the descent from ``altitude_m`` at :data:`DESCENT_MPS`.
+    The current is the vehicle's own while it flies, else the default.
+    ``capacity_mah``: the packs' capacity when the operator knows it, else each
+    is recovered from its reports.
+
+    A vehicle that reports no remaining charge, or whose capacity cannot be
+    known (a full pack that has used nothing yet, when ``capacity_mah`` is not
+    given), is not judged: its estimate has ``known`` False and ``enough`` True.
+    """
+    length = route_length_m(route_enu_m)
+    _check(math.isfinite(altitude_m), "altitude_m must be finite")
+    _check(math.isfinite(hold_s) and hold_s >= 0, f"hold_s must be >= 0, got {hold_s}")
+    out = {}
+    for row in rows:
+        pos = row.get("position_enu_m")
+        height = None if pos is None else float(pos[2])
+        flying = bool(row.get("armed")) and height is not None and height > FLYING_ABOVE_M
+        climb_m = max(0.0, altitude_m - (height or 0.0))
+        extra = climb_m / CLIMB_MPS + hold_s + (max(altitude_m, 0.0) / DESCENT_MPS if land else 0.0)
+        report = _Reported(
+            row.get("battery_pct"), row.get("battery_consumed_mah"), row.get("battery_current_a")
+        )
+        out[int(row["id"])] = estimate_for(
+            report,
+            path_length_m=length,
+            cruise_speed_mps=cruise_speed_mps,
+            flying=flying,
+            capacity_mah=capacity_mah,
+            reserve_pct=reserve_pct,
+            extra_time_s=extra,
+        )
+    return out
+
+
+def shortfall(vehicle_id: int, e: EnergyEstimate) -> str:
+    """One vehicle's estimate in a line: "vehicle 3: needs ~41% (6.2 min at 12.5 A) + 20%
+    reserve, has 30%"."""
+    needed = "?" if e.needed_pct is None else f"{e.needed_pct:.0f}"
+    has = "?" if e.available_pct is None else f"{e.available_pct:.0f}"
+    assumed = "" if e.current_source == "reported" else f" {e.current_source}"
+    return (
+        f"vehicle {vehicle_id}: needs ~{needed}% ({e.flight_time_s / 60:.1f} min at "
+        f"{e.current_a:.1f} A{assumed}) + {e.reserve_pct:.0f}% reserve, has {has}%"
+    )
+
+
+def refusal(estimates: Mapping[int, EnergyEstimate]) -> str | None:
+    """Why the fleet cannot fly the mission, naming every vehicle short of charge with its
+    estimate; None when every judged vehicle can (the unjudged ones do not refuse)."""
+    short = [shortfall(k, e) for k, e in sorted(estimates.items()) if not e.enough]
+    if not short:
+        return None
+    return "not enough battery to finish the mission: " + "; ".join(short)
+
+
 def _check(ok: bool, message: str) -> None:
     if not ok:
         raise EnergyError(message)
@@ -240,13 +380,22 @@ def _finite(*values: float | None) -> bool:
 
 
 __all__ = [
+    "ARRIVAL_HOLD_S",
+    "CHARGE_STATE_NAMES",
+    "CLIMB_MPS",
     "DEFAULT_CURRENT_A",
     "DEFAULT_RESERVE_PCT",
+    "DESCENT_MPS",
+    "LOW_CHARGE_STATES",
     "BatteryReport",
     "EnergyError",
     "EnergyEstimate",
     "capacity_from_reports",
+    "check_fleet",
     "cruise_current",
     "estimate",
     "estimate_for",
+    "refusal",
+    "route_length_m",
+    "shortfall",
 ]

@@ -11,13 +11,19 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as M  # noqa: N812
 
 from gcs.energy import (
+    ARRIVAL_HOLD_S,
+    CLIMB_MPS,
     DEFAULT_CURRENT_A,
     DEFAULT_RESERVE_PCT,
+    DESCENT_MPS,
     EnergyError,
     capacity_from_reports,
+    check_fleet,
     cruise_current,
     estimate,
     estimate_for,
+    refusal,
+    route_length_m,
 )
 from gcs.errors import GcsError
 from gcs.mavlink.fleet import FleetRegistry, VehicleRecord
@@ -177,3 +183,99 @@ def test_an_estimate_from_a_record():
     assert e.enough  # 30 - 20 - 8.2
     e = estimate_for(rec, path_length_m=3000, cruise_speed_mps=5, flying=True)
     assert not e.enough
+
+
+# ------------------------------------------------------------------ the fleet before a mission
+
+
+def _row(vid, pct=None, used=None, amps=None, *, armed=True, z=10.0):
+    """A service snapshot row with only what the fleet check reads (gcs.snapshot.vehicle_row)."""
+    return {
+        "id": vid,
+        "armed": armed,
+        "position_enu_m": [0.0, 0.0, z],
+        "battery_pct": pct,
+        "battery_consumed_mah": used,
+        "battery_current_a": amps,
+    }
+
+
+# An L: 300 m east then 400 m north, 700 m along (500 m as the crow flies).
+ROUTE = [[0.0, 0.0, 10.0], [300.0, 0.0, 10.0], [300.0, 400.0, 10.0]]
+LONG = [[0.0, 0.0, 10.0], [20_000.0, 0.0, 10.0]]
+"""20 km: more than any of these packs flies."""
+
+
+def test_the_route_is_the_polylines_length():
+    assert route_length_m(ROUTE) == pytest.approx(700.0)
+    assert route_length_m([[1.0, 2.0, 3.0]]) == 0.0
+    for bad in ([1.0, 2.0, 3.0], [[0.0, 0.0]], [[0.0, 0.0, math.nan]]):
+        with pytest.raises(EnergyError, match="route_enu_m"):
+            route_length_m(bad)
+    e = check_fleet([_row(1, 50, 1650.0, 6.0)], ROUTE, 5.0, hold_s=0.0)[1]
+    assert e.flight_time_s == pytest.approx(140.0)  # 700 m, not 500, at 5 m/s
+    assert e.needed_mah == pytest.approx(6.0 * 140.0 / 3.6)
+
+
+def test_a_fleet_with_one_low_vehicle_is_refused_naming_it_with_its_estimate():
+    # Vehicles 1 and 2 full-ish (60 %, capacity 3300 from 1320 mAh used), vehicle 3 at 30 %:
+    # 700 m at 2 m/s + 15 s settling = 365 s at 12 A is 1217 mAh, 36.9 % of 3300.
+    rows = [_row(1, 60, 1320.0, 12.0), _row(2, 80, 660.0, 12.0), _row(3, 30, 2310.0, 12.0)]
+    estimates = check_fleet(rows, ROUTE, 2.0)
+    assert sorted(estimates) == [1, 2, 3]
+    assert estimates[1].enough
+    assert estimates[2].enough
+    e3 = estimates[3]
+    assert not e3.enough
+    assert e3.known
+    assert e3.flight_time_s == pytest.approx(350.0 + ARRIVAL_HOLD_S)
+    assert e3.needed_pct == pytest.approx(100 * 12.0 * 365.0 / 3.6 / 3300)
+    why = refusal(estimates)
+    assert why == (
+        "not enough battery to finish the mission: vehicle 3: needs ~37% (6.1 min at 12.0 A)"
+        " + 20% reserve, has 30%"
+    )
+    # Two short: both named, in id order; a larger reserve refuses vehicle 1 too.
+    why = refusal(check_fleet(rows, ROUTE, 2.0, reserve_pct=30.0))
+    assert why is not None
+    assert "vehicle 1: needs ~37%" in why
+    assert "+ 30% reserve, has 60%" in why
+    assert why.index("vehicle 1") < why.index("vehicle 3")
+    assert "vehicle 2" not in why
+
+
+def test_a_fleet_that_reports_nothing_is_not_judged_and_passes():
+    rows = [_row(k) for k in (1, 2, 3)]
+    estimates = check_fleet(rows, ROUTE, 1.0)
+    assert all(not e.known and e.enough for e in estimates.values())
+    assert "not checked" in estimates[1].why
+    assert refusal(estimates) is None
+    # A full pack that has used nothing: its capacity is unknown, so it is not judged
+    # either, unless the operator gives the capacity.
+    full = [_row(1, 100, 0.0, 5.0)]
+    assert not check_fleet(full, ROUTE, 1.0)[1].known
+    given = check_fleet(full, LONG, 1.0, capacity_mah=3300.0)[1]
+    assert given.known
+    assert not given.enough
+    assert refusal({}) is None
+
+
+def test_climb_descent_and_the_current_on_the_ground_count():
+    # On the ground, disarmed: the default current, the climb to 10 m and, landing, the descent.
+    ground = _row(1, 50, 1650.0, 0.4, armed=False, z=0.0)
+    e = check_fleet([ground], ROUTE, 5.0, altitude_m=10.0, hold_s=0.0, land=True)[1]
+    assert e.current_source == "default"
+    assert e.current_a == DEFAULT_CURRENT_A
+    assert e.flight_time_s == pytest.approx(140.0 + 10.0 / CLIMB_MPS + 10.0 / DESCENT_MPS)
+    why = refusal(check_fleet([ground], LONG, 5.0))
+    assert why is not None
+    assert "at 5.0 A default) + 20% reserve, has 50%" in why
+    # Flying at the mission altitude already: no climb, its own current.
+    e = check_fleet([_row(1, 50, 1650.0, 7.5)], ROUTE, 5.0, altitude_m=10.0, hold_s=0.0)[1]
+    assert e.current_source == "reported"
+    assert e.current_a == 7.5
+    assert e.flight_time_s == pytest.approx(140.0)
+    with pytest.raises(EnergyError, match="hold_s"):
+        check_fleet([ground], ROUTE, 5.0, hold_s=-1.0)
+    with pytest.raises(EnergyError, match="cruise_speed_mps"):
+        check_fleet([ground], ROUTE, 0.0)
