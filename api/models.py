@@ -241,6 +241,18 @@ class VehicleOut(BaseModel):
     """Where the nose points, deg clockwise from north (GLOBAL_POSITION_INT); None: unknown."""
     velocity_enu_mps: list[float] | None
     battery_pct: int | None
+    """Remaining charge, % of capacity (SYS_STATUS or BATTERY_STATUS); None: not reported."""
+    battery_voltage_v: float | None = None
+    """Pack voltage under load, V."""
+    battery_current_a: float | None = None
+    """Current drawn, A."""
+    battery_consumed_mah: float | None = None
+    """Charge used since the pack was reset, mAh (BATTERY_STATUS.current_consumed)."""
+    battery_charge_state: str | None = None
+    """MAVLink's charge state ("OK", "LOW", "CRITICAL"...): LOW or worse once a battery
+    failsafe level is reached; None: not reported."""
+    battery_age_s: float | None = None
+    """Seconds since the last battery report; None: never."""
     link_quality: float
     """Fraction of the vehicle's packets received (from sequence numbers)."""
     last_heard_s: float

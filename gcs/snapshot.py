@@ -14,6 +14,7 @@ import numpy as np
 from flightlog import foxglove as fx
 from flightlog.live import LiveBus
 from flightlog.recorder import TOPIC_POSES, TOPIC_TF, topic_fix
+from gcs.energy import CHARGE_STATE_NAMES
 from gcs.frame import MissionFrame
 from gcs.mavlink import packets
 from gcs.mavlink.fleet import VehicleRecord
@@ -22,7 +23,12 @@ from gcs.mavlink.fleet import VehicleRecord
 def vehicle_row(
     v: VehicleRecord, frame: MissionFrame | None, now_s: float, mission: str | None
 ) -> dict:
-    """The vehicle at ground-station time ``now_s``; positions are None without a frame."""
+    """The vehicle at ground-station time ``now_s``; positions are None without a frame.
+
+    The battery is as last reported (None: never), its charge state by MAVLink's
+    name ("OK", "LOW", "CRITICAL"...): what :func:`gcs.energy.check_fleet` judges
+    a mission on, and what the operator sees before sending one.
+    """
     pos = None if frame is None else frame.position_enu_m(v)
     vel = MissionFrame.velocity_enu_mps(v)
     return {
@@ -41,6 +47,11 @@ def vehicle_row(
         "heading_deg": v.heading_deg,
         "velocity_enu_mps": None if vel is None else vel.tolist(),
         "battery_pct": v.battery_pct,
+        "battery_voltage_v": v.battery_voltage_v,
+        "battery_current_a": v.battery_current_a,
+        "battery_consumed_mah": v.battery_consumed_mah,
+        "battery_charge_state": CHARGE_STATE_NAMES.get(v.battery_charge_state or 0),
+        "battery_age_s": None if v.battery_s is None else max(0.0, now_s - v.battery_s),
         "link_quality": v.link_quality,
         "last_heard_s": max(0.0, now_s - v.last_heard_s),
         "mission": mission,
