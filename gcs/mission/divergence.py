@@ -9,7 +9,12 @@ vertical acceleration, our stabilizer to 1 m/s^2), and in a large swarm the
 law's vertical command turns over faster than any vehicle follows it (found
 by the 100-vehicle soak); the geofence's floor and ceiling bound altitude.
 The mission holds such a vehicle, logs an ERROR event, and the others re-form
-without it (:mod:`gcs.mission.mission`). A silent vehicle is not judged
+without it (:mod:`gcs.mission.mission`). A vehicle that left GUIDED for its
+battery (ArduCopter's battery failsafe: RTL or LAND on BATT_FS_LOW_ACT or
+BATT_FS_CRT_ACT) leaves the swarm the same way, as the paper's case V has a
+vehicle leave, and the reason names the battery (:func:`battery_failsafe`); it
+is not in GUIDED, so it is not held but left to fly home or land on its own.
+A silent vehicle is not judged
 (:data:`SILENT_S`): at a sped-up SITL's clock the window is shorter in wall
 time than the loss timeout, and a vehicle that died mid-flight was taken for
 one that would not follow. Pure: judged from what is passed in.
@@ -18,11 +23,15 @@ one that would not follow. Pure: judged from what is passed in.
 from __future__ import annotations
 
 import collections
+import re
 
 import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from gcs.energy import CHARGE_STATE_NAMES, LOW_CHARGE_STATES
 from gcs.mavlink import packets
 from gcs.mavlink.fleet import VehicleRecord
+from swarm_mavlink import ardupilot as ap
 
 DIVERGE_S = 5.0
 """The window over which a vehicle's path is compared with its commands, s of mission time."""
@@ -35,11 +44,53 @@ SILENT_S = 1.0
 is old news, not a path, and loss detection takes it out if the silence goes on."""
 
 
-def left_guided(v: VehicleRecord) -> str | None:
-    """Why a flying vehicle no longer takes the swarm's commands (not in GUIDED), or None."""
-    if v.mode is not None and v.mode != packets.GUIDED:
-        return f"left GUIDED (mode {packets.MODE_NAMES.get(v.mode, v.mode)})"
+BATTERY_LEVEL_TEXT = re.compile(r"^Battery \d+ is (low|critical)\b", re.IGNORECASE)
+"""ArduPilot's STATUSTEXT when a battery failsafe level is reached ("Battery 1 is low 10.40V
+used 2312 mAh", AP_BattMonitor::check_failsafes)."""
+BATTERY_FAILSAFE_TEXT = re.compile(r"^Battery Failsafe\b", re.IGNORECASE)
+"""ArduCopter's STATUSTEXT as it acts on the failsafe (events.cpp, handle_battery_failsafe)."""
+
+FAILSAFE_MODES = frozenset({ap.RTL, ap.LAND, ap.BRAKE, mav.COPTER_MODE_SMART_RTL})
+"""The modes ArduCopter's battery failsafe switches to (BATT_FS_*_ACT and their fallbacks)."""
+
+
+def battery_failsafe(v: VehicleRecord) -> str | None:
+    """What says the vehicle's battery failsafe fired, or None.
+
+    Its latest "Battery N is low/critical ..." STATUSTEXT (the voltage and
+    charge used), else the charge state of BATTERY_STATUS (LOW or worse), else
+    a bare "Battery Failsafe" text. ArduPilot's failsafe levels never go back
+    down until a reboot, so an old text still speaks for the vehicle.
+    """
+    texts = [t.strip() for t in v.statustexts]
+    level = [t for t in texts if BATTERY_LEVEL_TEXT.match(t)]
+    if level:
+        return level[-1]
+    if v.battery_charge_state in LOW_CHARGE_STATES:
+        pct = "" if v.battery_pct is None else f", {v.battery_pct}% left"
+        return f"charge state {CHARGE_STATE_NAMES[v.battery_charge_state]}{pct}"
+    if any(BATTERY_FAILSAFE_TEXT.match(t) for t in texts):
+        return "Battery Failsafe"
     return None
+
+
+def left_guided(v: VehicleRecord) -> str | None:
+    """Why a flying vehicle no longer takes the swarm's commands (not in GUIDED), or None.
+
+    A vehicle whose battery failsafe fired and that flies one of its modes
+    (:data:`FAILSAFE_MODES`) is named for it: "battery failsafe (Battery 1 is
+    low 10.40V used 2312 mAh): RTL". Any other mode change (a pilot, another
+    failsafe) is "left GUIDED (mode LOITER)", with the battery's word after it
+    if it is low (BATT_FS_LOW_ACT 0 only warns: a pilot may take it home).
+    """
+    if v.mode is None or v.mode == packets.GUIDED:
+        return None
+    mode = packets.MODE_NAMES.get(v.mode, str(v.mode))
+    battery = battery_failsafe(v)
+    if battery is not None and v.mode in FAILSAFE_MODES:
+        return f"battery failsafe ({battery}): {mode}"
+    low = "" if battery is None else f"; battery low ({battery})"
+    return f"left GUIDED (mode {mode}){low}"
 
 
 def off_track(
