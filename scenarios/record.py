@@ -12,11 +12,11 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from flightlog.foxglove import LOG_ERROR
+from flightlog.foxglove import LOG_ERROR, LOG_INFO, LOG_WARNING
 from flightlog.recorder import Recorder
 from flightlog.telemetry import SwarmTelemetry
 from flightlog.trajectory import Trajectory
-from scenarios.runner import begin_path, run_scenario
+from scenarios.runner import begin_path, planned_route, run_scenario
 from scenarios.schema import Scenario
 from swarm_core import SwarmParams
 from swarm_core.path import PathReference
@@ -83,11 +83,19 @@ def recorded_run(
     params = params if params is not None else scenario.params
     start_ns = time.time_ns() if start_ns is None else int(start_ns)
     last_t = [0.0]
-    reference = begin_path(scenario.path, scenario.state.pos_enu_m, params)
+    found = planned_route(scenario, params)
+    spec = scenario.path if found is None else found.path
+    reference = begin_path(spec, scenario.state.pos_enu_m, params)
     with Recorder.create(path) as rec:
         tel = scenario_telemetry(
             rec, scenario, params=params, start_ns=start_ns, backend=backend, path=reference
         )
+        if found is not None:
+            tel.event(0.0, LOG_INFO, f"planned around the obstacles: {found.reason}")
+
+        def replanned(t_s: float, ref, reason: str) -> None:
+            tel.event(t_s, LOG_WARNING, reason)
+            tel.begin_path(ref, t_s)
 
         def observe(t_s, pos, vel, quat, command, *, law_cmd_enu_mps=None) -> None:
             reason = should_stop()
@@ -104,6 +112,7 @@ def recorded_run(
                 duration_s=duration_s,
                 observer=observe,
                 path=reference,
+                on_path=replanned,
             )
         except Terminated as stop:
             tel.finish(last_t[0], aborted=str(stop))

@@ -27,6 +27,8 @@ from sitl_quad import Airframe, Fleet, ModelOptions, StabilizerGains
 from swarm_core import Goal, ObstacleSet, SwarmParams, SwarmState, swarm_command
 from swarm_core.frames import quat_enu_flu
 from swarm_core.path import PathReference, PathSpec, max_path_speed_mps
+from swarm_core.planner import PlanError
+from swarm_core.routing import Route, StallWatch, needs_watch, route
 from swarm_core.safety import filter_swarm
 
 BACKENDS = ("quad", "point-mass")
@@ -48,6 +50,9 @@ class Backend(Protocol):
     def attitude_wxyz(self) -> np.ndarray:
         """Attitude quaternions (N, 4), [w, x, y, z], body FLU in world ENU."""
 
+
+PathObserver = Callable[[float, PathReference, str], None]
+"""Called with (t_s, reference, reason) when the swarm begins a path mid-run (a replan)."""
 
 Observer = Callable[..., None]
 """Called every control tick with (t_s, positions, velocities, attitudes, command) and the
@@ -122,13 +127,18 @@ def fly(
     control_rate_hz: float = DEFAULT_CONTROL_RATE_HZ,
     observer: Observer | None = None,
     path: PathSpec | PathReference | None = None,
+    replan: bool = False,
+    on_path: PathObserver | None = None,
 ) -> Trajectory:
     """Run the closed loop for ``duration_s`` at ``control_rate_hz``; one sample per period.
 
     ``observer`` (the telemetry recorder) sees every tick as it happens, so a
     run killed half way has already left its record. With a ``path`` the goal
     is its reference at each tick, begun from the swarm's centre at t = 0 (a
-    PathSpec), or as given (a PathReference, already begun).
+    PathSpec), or as given (a PathReference, already begun). With ``replan``, a
+    swarm among obstacles that stalls far from its goal gets a path planned around
+    them from where it is (:mod:`swarm_core.routing`); ``on_path`` hears of every
+    path begun after t = 0, with the reason.
     """
     if not (np.isfinite(duration_s) and duration_s > 0):
         raise ScenarioError(f"duration_s must be a positive number, got {duration_s}")
@@ -150,11 +160,33 @@ def fly(
     law = np.zeros(shape3)
     centre_prev = pos_prev = None  # the lattice law's consensus on the swarm centre
     reference = begin_path(path, backend.read()[0], params)
+    ref_t0 = 0.0
+    stall = StallWatch() if replan and needs_watch(obstacles) else None
     for k in range(steps + 1):
         pos, vel = backend.read()
+        if stall is not None and (reference is None or k * dt_s - ref_t0 >= reference.duration_s):
+            why = stall.update(k * dt_s, pos.mean(axis=0), goal.position_enu_m)
+            if why is not None:
+                stall = None  # once: a second stall is the planner's limit, not a new trap
+                try:
+                    found = route(
+                        pos.mean(axis=0),
+                        goal.position_enu_m,
+                        obstacles,
+                        params,
+                        n_agents=n,
+                        force=why,
+                    )
+                except PlanError:
+                    found = None
+                if found is not None:
+                    reference, ref_t0 = begin_path(found.path, pos, params), k * dt_s
+                    assert reference is not None  # begun from a PathSpec
+                    if on_path is not None:
+                        on_path(k * dt_s, reference, f"replanned: {found.reason}")
         c = swarm_command(
             SwarmState(ids, pos, vel, valid),
-            goal if reference is None else reference.goal_at(k * dt_s),
+            goal if reference is None else reference.goal_at(k * dt_s - ref_t0),
             params,
             obstacles,
             centre_prev_enu_m=centre_prev,
@@ -230,12 +262,21 @@ def run_scenario(
     options: ModelOptions | None = None,
     observer: Observer | None = None,
     path: PathReference | None = None,
+    plan: bool = True,
+    on_path: PathObserver | None = None,
 ) -> Trajectory:
     """Fly a loaded scenario; ``params`` and the rates override the file's for experiments.
 
     A scenario with a ``[[path]]`` flies it from its start centre; ``path`` (a reference
-    already begun, as the recorder makes to log it) takes its place."""
+    already begun, as the recorder makes to log it) takes its place. An A-to-B scenario
+    that the potential field alone would not bring home (a wall across the line, a trap)
+    flies a planned path instead, and replans if it stalls (``plan``; the paper's cases
+    are left to the field: see :func:`planned_route`)."""
     rate = control_rate_hz if control_rate_hz is not None else 1.0 / scenario.dt_s
+    flown: PathSpec | PathReference | None = path if path is not None else scenario.path
+    if flown is None and plan:
+        found = planned_route(scenario, params)
+        flown = None if found is None else found.path
     return fly(
         make_backend(backend, scenario.state.pos_enu_m, options=options),
         scenario.state.ids,
@@ -245,5 +286,22 @@ def run_scenario(
         duration_s=duration_s if duration_s is not None else scenario.duration_s,
         control_rate_hz=rate,
         observer=observer,
-        path=path if path is not None else scenario.path,
+        path=flown,
+        replan=plan and scenario.path is None,
+        on_path=on_path,
+    )
+
+
+def planned_route(scenario: Scenario, params: SwarmParams | None = None) -> Route | None:
+    """The path an A-to-B scenario flies when the field alone would not bring it home (None:
+    the field does, as in all the paper's cases, or the scenario has its own path)."""
+    if scenario.path is not None:
+        return None
+    pos = scenario.state.pos_enu_m
+    return route(
+        pos.mean(axis=0),
+        scenario.goal.position_enu_m,
+        scenario.obstacles,
+        params if params is not None else scenario.params,
+        n_agents=len(pos),
     )
