@@ -40,6 +40,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from gcs.errors import GcsError
+from swarm_core.path import PathSpec
 
 DEFAULT_CURRENT_A = 5.0
 """Cruise current when the vehicle has reported none in flight, A: the simulated OS4 airframe
@@ -285,6 +286,51 @@ def route_length_m(route_enu_m: ArrayLike) -> float:
     return float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
 
 
+@dataclass(frozen=True, slots=True)
+class MissionRoute:
+    """What a mission asks of the swarm's centre, for :func:`check_fleet`."""
+
+    route_enu_m: np.ndarray
+    """(K, 3) polyline from the swarm's centre to B, mission frame, m."""
+    cruise_speed_mps: float
+    """The speed it is flown at, m/s: conservative (the slowest leg of a path)."""
+    loiter_s: float
+    """A path's loiter times, summed, s."""
+
+
+def mission_route(
+    centre_enu_m: ArrayLike,
+    goal_enu_m: ArrayLike,
+    *,
+    outer_max_mps: float,
+    altitude_m: float,
+    path: PathSpec | None = None,
+    rtl: bool = False,
+) -> MissionRoute:
+    """The route of a mission about to start, from the swarm's centre now.
+
+    A to B: the straight line to the goal at the outer loop's limit
+    (``params.saturation.outer_max_mps``), the speed the potential field flies
+    until close to B. A path: through its waypoints at the slowest of its cruise
+    speed and its legs' own speeds, its loiters counted apart. The route starts
+    at ``altitude_m`` above the centre (the climb is counted by
+    :func:`check_fleet`). With ``rtl`` (``on_arrival`` "rtl") it goes on from B
+    back to the start, where the vehicles' homes are when they took off from there.
+    """
+    start = np.array(centre_enu_m, dtype=float).reshape(3)
+    start[2] = altitude_m
+    if path is None:
+        points = [start, np.asarray(goal_enu_m, dtype=float).reshape(3)]
+        speed, loiter = float(outer_max_mps), 0.0
+    else:
+        points = [start] + [w.position_enu_m for w in path.waypoints]
+        legs = [w.speed_mps or path.shaping.cruise_mps for w in path.waypoints]
+        speed, loiter = min(legs), float(sum(w.loiter_s for w in path.waypoints))
+    if rtl:
+        points.append(start)
+    return MissionRoute(np.vstack(points), speed, loiter)
+
+
 @dataclass(slots=True)
 class _Reported:
     """A snapshot row read as a :class:`BatteryReport`."""
@@ -370,6 +416,49 @@ def refusal(estimates: Mapping[int, EnergyEstimate]) -> str | None:
     return "not enough battery to finish the mission: " + "; ".join(short)
 
 
+def fleet_refusal(
+    rows: Iterable[Mapping[str, Any]],
+    goal_enu_m: ArrayLike,
+    *,
+    outer_max_mps: float,
+    altitude_m: float,
+    path: PathSpec | None = None,
+    on_arrival: str = "hold",
+    reserve_pct: float = DEFAULT_RESERVE_PCT,
+) -> str | None:
+    """Why these vehicles (snapshot rows) cannot fly this mission on their batteries, or None.
+
+    The whole check in one call, for :meth:`gcs.service.SwarmService.submit`
+    once the vehicles are chosen: the route from the centre of those placed
+    (:func:`mission_route`; none placed: nothing to judge), each vehicle's
+    estimate (:func:`check_fleet`: settling at B and the loiters held, the
+    descent counted unless ``on_arrival`` is "hold"), and the one-line
+    :func:`refusal`.
+    """
+    rows = list(rows)
+    placed = [r["position_enu_m"] for r in rows if r.get("position_enu_m") is not None]
+    if not placed:
+        return None
+    route = mission_route(
+        np.mean(np.asarray(placed, dtype=float), axis=0),
+        goal_enu_m,
+        outer_max_mps=outer_max_mps,
+        altitude_m=altitude_m,
+        path=path,
+        rtl=on_arrival == "rtl",
+    )
+    estimates = check_fleet(
+        rows,
+        route.route_enu_m,
+        route.cruise_speed_mps,
+        altitude_m=altitude_m,
+        hold_s=ARRIVAL_HOLD_S + route.loiter_s,
+        land=on_arrival != "hold",
+        reserve_pct=reserve_pct,
+    )
+    return refusal(estimates)
+
+
 def _check(ok: bool, message: str) -> None:
     if not ok:
         raise EnergyError(message)
@@ -390,11 +479,14 @@ __all__ = [
     "BatteryReport",
     "EnergyError",
     "EnergyEstimate",
+    "MissionRoute",
     "capacity_from_reports",
     "check_fleet",
     "cruise_current",
     "estimate",
     "estimate_for",
+    "fleet_refusal",
+    "mission_route",
     "refusal",
     "route_length_m",
     "shortfall",

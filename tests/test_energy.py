@@ -3,6 +3,7 @@
 import math
 import os
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -22,11 +23,14 @@ from gcs.energy import (
     cruise_current,
     estimate,
     estimate_for,
+    fleet_refusal,
+    mission_route,
     refusal,
     route_length_m,
 )
 from gcs.errors import GcsError
 from gcs.mavlink.fleet import FleetRegistry, VehicleRecord
+from swarm_core.path import PathShaping, PathSpec, Waypoint
 
 
 def test_a_mission_that_fits_and_one_that_does_not():
@@ -279,3 +283,41 @@ def test_climb_descent_and_the_current_on_the_ground_count():
         check_fleet([ground], ROUTE, 5.0, hold_s=-1.0)
     with pytest.raises(EnergyError, match="cruise_speed_mps"):
         check_fleet([ground], ROUTE, 0.0)
+
+
+def test_the_route_of_an_a_to_b_mission_and_of_a_path():
+    ab = mission_route([10.0, 0.0, 0.2], [160.0, 0.0, 10.0], outer_max_mps=6.0, altitude_m=10.0)
+    assert ab.route_enu_m.tolist() == [[10.0, 0.0, 10.0], [160.0, 0.0, 10.0]]  # from altitude
+    assert (ab.cruise_speed_mps, ab.loiter_s) == (6.0, 0.0)
+    spec = PathSpec(
+        (
+            Waypoint(np.array([100.0, 0.0, 10.0])),
+            Waypoint(np.array([100.0, 50.0, 12.0]), speed_mps=1.5, loiter_s=8.0),
+            Waypoint(np.array([0.0, 50.0, 10.0]), loiter_s=4.0),
+        ),
+        shaping=PathShaping(cruise_mps=2.5),
+    )
+    r = mission_route([0.0, 0.0, 0.0], [0.0, 50.0, 10.0], outer_max_mps=6.0, altitude_m=10.0,
+                      path=spec, rtl=True)  # fmt: skip
+    assert len(r.route_enu_m) == 5  # start, three waypoints, back to the start
+    along = 100 + math.hypot(50, 2) + math.hypot(100, 2) + 50
+    assert route_length_m(r.route_enu_m) == pytest.approx(along)
+    assert (r.cruise_speed_mps, r.loiter_s) == (1.5, 12.0)  # the slowest leg; loiters summed
+
+
+def test_the_whole_check_as_the_service_makes_it():
+    # Two vehicles on the ground at the origin; B 600 m east. Vehicle 3 at 30 % of 3300.
+    ground = {"armed": False, "z": 0.0}
+    rows = [_row(1, 90, 330.0, 0.3, **ground), _row(3, 30, 2310.0, 0.3, **ground)]
+    goal = [600.0, 0.0, 10.0]
+    kw = {"outer_max_mps": 6.0, "altitude_m": 10.0}
+    # 100 s + 10 s climb + 15 s settling at 5 A: 174 mAh, 5.3 %: both fit.
+    assert fleet_refusal(rows, goal, **kw) is None
+    # 20 km: vehicle 3 (and 1) short, named with their figures.
+    why = fleet_refusal(rows, [20_000.0, 0.0, 10.0], **kw, on_arrival="land")
+    assert why is not None
+    assert "vehicle 1: needs ~" in why
+    assert "vehicle 3: needs ~" in why
+    assert "min at 5.0 A default) + 20% reserve, has 30%" in why
+    unplaced = _row(1, 30, 2310.0) | {"position_enu_m": None}
+    assert fleet_refusal([unplaced], [20_000.0, 0.0, 10.0], **kw) is None  # nothing to judge
