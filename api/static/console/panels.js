@@ -69,11 +69,17 @@ export class FleetTable {
       `<td>${v.id}</td>` +
       `<td><span class="swatch" style="background:${STATES[v.state].colour}"></span>${esc(STATES[v.state].label)}</td>` +
       `<td>${esc(v.mode)}</td><td>${v.armed ? "armed" : "—"}</td><td>${v.ready ? "ready" : "not ready"}</td>` +
-      `<td>${v.battery_pct ?? "—"}</td><td>${(100 * v.link_quality).toFixed(0)} %</td>` +
+      `<td>${v.battery_pct ?? "—"}${batteryAlarm(v)}</td><td>${(100 * v.link_quality).toFixed(0)} %</td>` +
       `<td>${v.last_heard_s.toFixed(1)}</td><td>${esc(v.mission ?? "—")}</td></tr>`).join("");
     this.tbody.innerHTML = html;
     this.count.textContent = `(${rows.length} of ${m.frame.vehicles.length})`;
   }
+}
+
+/** The charge state beside the % once a battery failsafe level is reached (LOW, CRITICAL...). */
+function batteryAlarm(v) {
+  const state = v.battery_charge_state;
+  return state && state !== "OK" ? ` <strong>${esc(state)}</strong>` : "";
 }
 
 export class MissionsList {
