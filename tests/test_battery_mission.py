@@ -99,7 +99,7 @@ def test_a_vehicle_whose_battery_runs_low_leaves_and_the_rest_arrive():
     with_3 = [p for p in result.positions if 3 in p]
     assert len(with_3) > 10
     left_at = with_3[-1][3]
-    # Some 65 m from home when it left, 13 m by the time the others arrived (RTL at 5 m/s).
+    # Some 67 m from home when it left, 13 m by the time the others arrived (RTL at 5 m/s).
     homeward_m = np.linalg.norm(left_at[:2] - launch3[:2]) - np.linalg.norm(end3[:2] - launch3[:2])
     assert homeward_m > 20.0
     # The other two flew on and arrived at B together.
