@@ -13,7 +13,7 @@ from pymavlink.dialects.v20 import ardupilotmega as M  # noqa: N812
 
 from gcs.mavlink import packets
 from gcs.mavlink.fleet import VehicleRecord
-from gcs.mission.divergence import battery_failsafe, left_guided
+from gcs.mission.divergence import battery_failsafe, departure_event, left_guided
 
 LOW_TEXT = "Battery 1 is low 10.40V used 2312 mAh"
 
@@ -51,6 +51,22 @@ def test_other_mode_changes_are_not_blamed_on_the_battery():
     # BATT_FS_LOW_ACT 0 only warns; a pilot who takes over in LOITER is a pilot.
     pilot = _record(M.COPTER_MODE_LOITER, [LOW_TEXT])
     assert left_guided(pilot) == f"left GUIDED (mode LOITER); battery low ({LOW_TEXT})"
+
+
+def test_the_event_says_a_battery_departure_is_not_held():
+    v = _record(packets.RTL, [LOW_TEXT])
+    why = left_guided(v)
+    assert why is not None
+    assert departure_event(v, why) == (
+        f"vehicle 3 left the swarm (battery failsafe ({LOW_TEXT}): RTL): not held, it flies RTL"
+        " on its own"
+    )
+    brake = _record(M.COPTER_MODE_BRAKE)
+    assert departure_event(brake, "left GUIDED (mode BRAKE)") == (
+        "vehicle 3 diverged (left GUIDED (mode BRAKE)): held"
+    )
+    off = "moved 1.0 m of the 25.0 m commanded horizontally in 5 s"
+    assert departure_event(_record(), off) == f"vehicle 3 diverged ({off}): held"
 
 
 @pytest.mark.e2e

@@ -50,6 +50,8 @@ used 2312 mAh", AP_BattMonitor::check_failsafes)."""
 BATTERY_FAILSAFE_TEXT = re.compile(r"^Battery Failsafe\b", re.IGNORECASE)
 """ArduCopter's STATUSTEXT as it acts on the failsafe (events.cpp, handle_battery_failsafe)."""
 
+BATTERY_WHY = "battery failsafe"
+"""How :func:`left_guided`'s reason begins when the battery took the vehicle away."""
 FAILSAFE_MODES = frozenset({ap.RTL, ap.LAND, ap.BRAKE, mav.COPTER_MODE_SMART_RTL})
 """The modes ArduCopter's battery failsafe switches to (BATT_FS_*_ACT and their fallbacks)."""
 
@@ -88,9 +90,23 @@ def left_guided(v: VehicleRecord) -> str | None:
     mode = packets.MODE_NAMES.get(v.mode, str(v.mode))
     battery = battery_failsafe(v)
     if battery is not None and v.mode in FAILSAFE_MODES:
-        return f"battery failsafe ({battery}): {mode}"
+        return f"{BATTERY_WHY} ({battery}): {mode}"
     low = "" if battery is None else f"; battery low ({battery})"
     return f"left GUIDED (mode {mode}){low}"
+
+
+def departure_event(v: VehicleRecord, why: str) -> str:
+    """The operator's event for a vehicle taken out of the swarm for ``why``.
+
+    One that went for its battery is not held (it is not in GUIDED, and is
+    never commanded back): "vehicle 3 left the swarm (battery failsafe (...):
+    RTL): not held, it flies RTL on its own". Any other: "vehicle 3 diverged
+    (...): held".
+    """
+    if why.startswith(BATTERY_WHY) and v.mode != packets.GUIDED:
+        mode = packets.MODE_NAMES.get(v.mode, str(v.mode))  # type: ignore[arg-type]  # None: unheard
+        return f"vehicle {v.agent_id} left the swarm ({why}): not held, it flies {mode} on its own"
+    return f"vehicle {v.agent_id} diverged ({why}): held"
 
 
 def off_track(
