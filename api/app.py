@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import numpy as np
-from fastapi import Depends, FastAPI, HTTPException, Query, Request, Response, status
+from fastapi import Body, Depends, FastAPI, HTTPException, Query, Request, Response, status
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
@@ -29,6 +29,7 @@ from api.docs import install_docs
 from api.metrics import install_metrics
 from api.models import ErrorOut, GoalGeo, Health, MissionIn, MissionOut, VehicleOut, WaypointGeo
 from api.settings import Settings
+from gcs.fence import Fence, FenceError
 from gcs.geofence import GeofenceError
 from gcs.history import LIVE, MissionRow
 from gcs.mission import MissionError
@@ -105,7 +106,7 @@ def create_app(service: SwarmService, settings: Settings, *, manage_service: boo
     async def _not_found(_r: Request, e: NotFoundError):
         return JSONResponse({"detail": str(e)}, status_code=404)
 
-    for error in (RequestError, GeofenceError, SwarmCoreError, MissionError):
+    for error in (RequestError, GeofenceError, FenceError, SwarmCoreError, MissionError):
 
         @app.exception_handler(error)
         async def _unprocessable(_r: Request, e: Exception):
@@ -147,6 +148,25 @@ def create_app(service: SwarmService, settings: Settings, *, manage_service: boo
         row = service.submit(_request(service, body))
         response.headers["Location"] = f"/missions/{row.id}"
         return _out(row)
+
+    @app.get("/fence", dependencies=auth, responses=denied)
+    def get_fence() -> dict[str, Any]:
+        """The fence the service enforces, as ArduPilot keeps one: FENCE_TYPE's parts (``type``:
+        alt_max, circle, polygon, alt_min), FENCE_ALT_MAX/MIN, FENCE_RADIUS about home,
+        FENCE_MARGIN, the action on a breach, and the inclusion/exclusion ``zones``
+        (circles and polygons, lat/lon or the mission frame). PUT takes the same record."""
+        return service.fence.to_record()
+
+    @app.put("/fence", dependencies=auth, responses={**denied, **conflict})
+    def put_fence(
+        record: Annotated[dict[str, Any], Body(examples=[EXAMPLE_FENCE])],
+    ) -> dict[str, Any]:
+        """Replace the fence: missions start only inside it, planned paths keep its margin,
+        and a vehicle leaving it aborts its mission to a hold. 422 names the bad field; 409
+        when a vehicle of a live mission would be outside it at once. Nothing changes on
+        either."""
+        service.set_fence(Fence.from_record(record))
+        return service.fence.to_record()
 
     @app.get("/missions", response_model=list[MissionOut], dependencies=auth, responses=denied)
     def missions(limit: Annotated[int, Query(ge=1, le=1000)] = 100):
@@ -226,6 +246,27 @@ def _out(row: MissionRow) -> dict:
         "log": f"/missions/{row.id}/log",
         "request": row.request,
     }
+
+
+EXAMPLE_FENCE = {
+    "type": ["alt_max", "circle", "polygon"],
+    "alt_max_m": 60.0,
+    "radius_m": 400.0,
+    "margin_m": 2.0,
+    "action": "hold",
+    "zones": [
+        {
+            "kind": "circle",
+            "frame": "geodetic",
+            "lat_deg": -35.3625,
+            "lon_deg": 149.1652,
+            "radius_m": 20.0,
+            "inclusion": False,
+        },
+    ],
+}
+"""An example PUT /fence body (OpenAPI): a 400 m circle about home, a 60 m ceiling and a
+20 m exclusion circle."""
 
 
 def _path(body: MissionIn, home) -> PathSpec:

@@ -178,13 +178,14 @@ def build_frame(service: SwarmService, missions: list[dict]) -> dict[str, Any]:
     """What a console draws, from the service's snapshot and live bus."""
     vehicles = service.vehicles()
     home = service.home
+    fence = service.fence_frame()
     positions = {v["id"]: v["position_enu_m"] for v in vehicles if v["position_enu_m"] is not None}
     bus = service.live
     overlays = [mission_overlay(m, bus.latest(m), positions) for m in bus.missions()]
     return {
         "t": time.time(),
         "home": None if home is None else dataclasses.asdict(home),
-        "geofence": dataclasses.asdict(service.geofence),
+        "geofence": None if fence is None else fence.outline(),
         "vehicles": [console_vehicle(v) for v in vehicles],
         "overlays": [o for o in overlays if o is not None],
         "missions": missions,

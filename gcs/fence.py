@@ -850,6 +850,25 @@ class FenceFrame:
     def describe(self) -> str:
         return self.fence.describe()
 
+    def outline(self) -> dict[str, Any]:
+        """The fence to draw (the console's map): each zone as a circle (east, north,
+        radius) or a polygon's vertices, ENU m, with its label and kind; the altitudes."""
+        zones: list[dict[str, Any]] = []
+        for r in self._hard:
+            zone: dict[str, Any] = {"label": r.label, "inclusion": r.inclusion}
+            if r.circle is not None:
+                zone["circle_en_m"] = list(r.circle)
+            else:
+                zone["polygon_en_m"] = [list(p) for p in r.shape.exterior.coords]
+            zones.append(zone)
+        low, high = self._altitude_limits(0.0)
+        return {
+            "zones": zones,
+            "alt_min_m": low if math.isfinite(low) else None,
+            "alt_max_m": high if math.isfinite(high) else None,
+            "describe": self.describe(),
+        }
+
     def to_geodetic(self, points_enu_m: Any) -> np.ndarray:
         """(lat_deg, lon_deg, alt above home m) of ENU points (N, 3): for messages and maps."""
         p = np.asarray(points_enu_m, dtype=float).reshape(-1, 3)

@@ -9,11 +9,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from gcs.errors import GcsError
 from swarm_core import Box, Cylinder, ObstacleSet, Sphere
+
+if TYPE_CHECKING:
+    from gcs.fence import Fence
 
 
 class GeofenceError(GcsError, ValueError):
@@ -83,6 +87,15 @@ class Geofence:
                     f"obstacle {k} ({type(shape).__name__.lower()}) lies outside the "
                     f"geofence ({self.describe()})"
                 )
+
+    def to_fence(self) -> Fence:
+        """The same fence in ArduPilot's model (:class:`gcs.fence.Fence`), which the
+        service enforces: the same answers for every point."""
+        from gcs.fence import Fence
+
+        if self.shape == "cylinder":
+            return Fence.cylinder(self.radius_m, self.max_alt_m, self.min_alt_m)
+        return Fence.box(self.half_east_m, self.half_north_m, self.max_alt_m, self.min_alt_m)
 
     def describe(self) -> str:
         heights = f"{self.min_alt_m:g} to {self.max_alt_m:g} m up"

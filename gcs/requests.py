@@ -46,6 +46,8 @@ class MissionRequest:
     """The request as the client sent it (kept in the history)."""
     path: PathSpec | None = None
     """A path mission's waypoints in the mission frame; None: A to B."""
+    planned: str = ""
+    """Why the path was planned around the obstacles (empty: asked for, or none)."""
 
 
 def choose_vehicles(

@@ -25,6 +25,7 @@ in :mod:`gcs.requests`, :mod:`gcs.runlog` and :mod:`gcs.snapshot`.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import queue
 import threading
@@ -36,12 +37,14 @@ from pathlib import Path
 from typing import cast
 
 import numpy as np
+from shapely.geometry import Polygon
 
 from flightlog.errors import FlightLogError
 from flightlog.live import LiveBus
 from gcs.errors import GcsError
+from gcs.fence import Fence, FenceFrame
 from gcs.frame import MissionFrame
-from gcs.geofence import Geofence, GeofenceError
+from gcs.geofence import Geofence
 from gcs.history import LIVE, MissionHistory, MissionRow
 from gcs.mavlink import packets
 from gcs.mavlink.station import GroundStation
@@ -52,7 +55,7 @@ from gcs.requests import (  # the request and its refusals are the service's API
     ConflictError,
     MissionRequest,
     NotFoundError,
-    RequestError,  # noqa: F401
+    RequestError,
     StartWork,
     choose_vehicles,
 )
@@ -61,6 +64,8 @@ from gcs.snapshot import publish_fleet, vehicle_row
 from gcs.stats import ServiceTotals
 from swarm_core import Goal
 from swarm_core.path import max_path_speed_mps
+from swarm_core.planner import PlanError
+from swarm_core.routing import route
 from swarm_mavlink.geo import Home
 
 log = logging.getLogger("gcs.service")
@@ -68,6 +73,9 @@ log = logging.getLogger("gcs.service")
 SNAPSHOT_PERIOD_S = 0.1
 PROGRESS_PERIOD_S = 1.0
 """How often a flying mission's progress is written to the history."""
+LOOKAHEAD_S = 1.0
+"""A vehicle that will be outside the fence this soon at its velocity is held before it
+leaves: a second at 6 m/s is 6 m, what a braking quadrotor needs."""
 
 
 @dataclass
@@ -94,7 +102,7 @@ class SwarmService:
         zenoh_listen: Sequence[str] = (),
         zenoh_connect: Sequence[str] = (),
         home: Home | None = None,
-        geofence: Geofence | None = None,
+        geofence: Geofence | Fence | None = None,
         rate_hz: float = 10.0,
         mission_timeout_s: float = 900.0,
         gcs_sysid: int = 255,
@@ -106,7 +114,10 @@ class SwarmService:
         self.runs_dir = Path(runs_dir)
         self.swarm_id = swarm_id
         self.zenoh_listen, self.zenoh_connect = list(zenoh_listen), list(zenoh_connect)
-        self.geofence = geofence or Geofence()
+        fence = geofence.to_fence() if isinstance(geofence, Geofence) else geofence
+        self.fence: Fence = fence if fence is not None else Geofence().to_fence()
+        """Where the swarm may go (ArduPilot's fence model); replaced whole by set_fence."""
+        self._fence_frame: FenceFrame | None = None
         self.rate_hz = rate_hz
         self.mission_timeout_s = mission_timeout_s
         self.gcs_sysid = gcs_sysid
@@ -198,16 +209,16 @@ class SwarmService:
         """Accept a mission (checked now, flown by the loop); RequestError or ConflictError."""
         if self._frame is None:
             raise ConflictError("no vehicle has reported its home yet: the swarm has no frame")
-        self.geofence.check_goal(req.goal_enu_m)
+        fence = self.fence_frame()
+        assert fence is not None  # there is a frame
+        fence.check_goal(req.goal_enu_m)
+        fence.check_obstacles(req.obstacles)
         if req.path is not None:
             req.path.check_speeds(max_path_speed_mps(req.params.saturation))
-            for k, w in enumerate(req.path.waypoints):
-                try:
-                    self.geofence.check_goal(w.position_enu_m)
-                except GeofenceError as e:
-                    raise GeofenceError(f"path waypoint {k}: {e}") from e
-        self.geofence.check_obstacles(req.obstacles)
         snapshot = {v["id"]: v for v in self.vehicles()}
+        with self._lock:
+            chosen = choose_vehicles(req.vehicles, snapshot, self._held)
+        req = self._routed(req, fence, [snapshot[s] for s in chosen])
         with self._lock:
             chosen = choose_vehicles(req.vehicles, snapshot, self._held)
             mission_id = uuid.uuid4().hex[:12]
@@ -217,6 +228,66 @@ class SwarmService:
                 self._held[s] = mission_id
         self._commands.put(StartWork(mission_id, req, chosen))
         return row
+
+    def _routed(self, req: MissionRequest, fence: FenceFrame, rows: list[dict]) -> MissionRequest:
+        """The request with the path it flies: its own (kept inside the fence), or one planned
+        around the obstacles when the field alone would not bring the swarm home (also
+        inside the fence); RequestError when there is no way. The start is where the
+        chosen vehicles are, at the mission's altitude."""
+        here = [r["position_enu_m"] for r in rows if r["position_enu_m"] is not None]
+        start = np.mean(here, axis=0) if here else np.zeros(3)
+        start[2] = req.altitude_m
+        if req.path is not None:
+            points = np.array([w.position_enu_m for w in req.path.waypoints])
+            fence.check_path(points, start_enu_m=start)
+            return req
+        keep_in, keep_out = fence.keep_in, fence.keep_out
+        if not req.obstacles and not keep_out:
+            return req  # nothing to go around
+        try:
+            found = route(
+                start,
+                req.goal_enu_m,
+                req.obstacles,
+                req.params,
+                n_agents=len(rows),
+                keep_in=keep_in if isinstance(keep_in, Polygon) else None,
+                keep_out=tuple(p for p in keep_out if isinstance(p, Polygon)),
+            )
+        except PlanError as e:
+            raise RequestError(f"no way to the goal: {e}") from e
+        if found is None:
+            return req
+        points = np.array([w.position_enu_m for w in found.path.waypoints])
+        fence.check_path(points, start_enu_m=start)
+        return dataclasses.replace(req, path=found.path, planned=found.reason)
+
+    def fence_frame(self) -> FenceFrame | None:
+        """The fence in the mission frame (None before the swarm has a home)."""
+        frame, cached = self._frame, self._fence_frame
+        if frame is None:
+            return None
+        if cached is None or cached.fence is not self.fence or cached.home != frame.home:
+            cached = self._fence_frame = self.fence.in_frame(frame.home)
+        return cached
+
+    def set_fence(self, fence: Fence) -> None:
+        """Enforce ``fence`` from now on (PUT /fence). FenceError when it is unusable here (no
+        room left by its margin) and ConflictError when a vehicle of a live mission would
+        be outside it at once: the fence stays as it was."""
+        frame = self._frame
+        if frame is not None:
+            new = fence.in_frame(frame.home)  # FenceError: nothing changes
+            held = set(self._held)
+            for r in self.vehicles():
+                if r["id"] in held and r["position_enu_m"] is not None:
+                    why = new.breach(r["position_enu_m"])
+                    if why is not None:
+                        raise ConflictError(
+                            f"vehicle {r['id']} of a live mission would be outside the new "
+                            f"fence ({why}); abort or wait for the mission first"
+                        )
+        self.fence = fence
 
     def abort(self, mission_id: str, reason: str = "aborted by the operator") -> MissionRow:
         row = self.mission(mission_id)
@@ -338,6 +409,8 @@ class SwarmService:
         self._poll(live)
 
     def _mission(self, mission_id, req, vehicles, goal, telemetry) -> SwarmMission:
+        fence = self.fence_frame()
+        keep_in = None if fence is None else fence.keep_in
         return SwarmMission(
             self.gs,
             self.mesh,
@@ -354,6 +427,9 @@ class SwarmService:
             name=req.name,
             keep_history=False,
             path=req.path,
+            planned=req.planned,
+            keep_in=keep_in if isinstance(keep_in, Polygon) else None,
+            keep_out=() if fence is None else tuple(fence.keep_out),
         )
 
     def _poll(self, live: _Live) -> None:
@@ -434,17 +510,29 @@ class SwarmService:
             callback()
 
     def _check_geofence(self, rows: list[dict]) -> None:
+        """A vehicle of a flying mission outside the fence, or about to leave it (where it
+        will be in LOOKAHEAD_S at its velocity), aborts its mission to a hold: the
+        vehicles brake and hold where they are."""
+        fence = self.fence_frame()
+        if fence is None:
+            return
         for live in self._live.values():
             if live.mission.state != "flying":
                 continue
             for r in rows:
-                if (r["link"], r["sysid"]) in live.keys and r["position_enu_m"] is not None:
-                    if not self.geofence.inside(r["position_enu_m"])[0]:
-                        live.mission.abort(
-                            f"vehicle {r['id']} left the geofence ({self.geofence.describe()})",
-                            land=False,
-                        )
-                        break
+                if (r["link"], r["sysid"]) not in live.keys or r["position_enu_m"] is None:
+                    continue
+                here = np.asarray(r["position_enu_m"], dtype=float)
+                ahead = here + LOOKAHEAD_S * np.asarray(r["velocity_enu_mps"] or (0, 0, 0))
+                why = fence.breach(here)
+                if why is not None:
+                    what = f"vehicle {r['id']} left the geofence ({why})"
+                else:
+                    why = fence.breach(ahead)
+                    what = f"vehicle {r['id']} was about to leave the geofence ({why})"
+                if why is not None:
+                    live.mission.abort(what, land=False)
+                    break
 
     # ------------------------------------------------------------ /mavlink/raw
 

@@ -28,8 +28,26 @@ def service_options(p: argparse.ArgumentParser) -> None:
     a.add_argument(
         "--home", metavar="LAT,LON,ALT", help="origin of the mission frame (default: first home)"
     )
-    a.add_argument("--geofence-radius", type=float, default=500.0, metavar="M")
-    a.add_argument("--geofence-alt", type=float, default=120.0, metavar="M")
+    a.add_argument(
+        "--geofence-radius",
+        type=float,
+        default=500.0,
+        metavar="M",
+        help="a circle this far about home (default 500; FENCE_RADIUS)",
+    )
+    a.add_argument(
+        "--geofence-alt",
+        type=float,
+        default=120.0,
+        metavar="M",
+        help="the ceiling above home (default 120; FENCE_ALT_MAX)",
+    )
+    a.add_argument(
+        "--fence",
+        metavar="FILE",
+        help="the fence as ArduPilot keeps it (JSON, as GET /fence gives it), or the geoFence "
+        "of a QGroundControl .plan (its zones within --geofence-radius/--geofence-alt)",
+    )
 
 
 def foxglove_option(p: argparse.ArgumentParser) -> None:

@@ -13,7 +13,6 @@ def serve_api(args: argparse.Namespace, urls: list[str], *, home=None, on_ready=
     from api.serve import serve
     from api.settings import load_settings
     from flightlog.live import LiveBus
-    from gcs.geofence import Geofence
     from gcs.history import MissionHistory
     from gcs.service import SwarmService
     from swarm_mavlink.geo import Home
@@ -37,7 +36,7 @@ def serve_api(args: argparse.Namespace, urls: list[str], *, home=None, on_ready=
             zenoh_listen=args.zenoh_listen,
             zenoh_connect=args.zenoh_connect,
             home=home,
-            geofence=Geofence(radius_m=args.geofence_radius, max_alt_m=args.geofence_alt),
+            geofence=fence_of(args),
             rate_hz=args.rate,
             signing_key=signing_key_of(args),
             live=bus,
@@ -46,6 +45,34 @@ def serve_api(args: argparse.Namespace, urls: list[str], *, home=None, on_ready=
     finally:
         if live is not None:
             live.stop()
+
+
+def fence_of(args: argparse.Namespace):
+    """The fence the flags give: ``--fence FILE`` (a fence record, or a .plan's geoFence within
+    the --geofence-* limits), else the circle and ceiling of --geofence-radius/--geofence-alt.
+    FenceError (or PlanError) naming the file and what is wrong."""
+    import json
+    from pathlib import Path
+
+    from gcs.fence import Fence, FenceError
+    from gcs.qgc_plan import read_plan
+
+    limits = Fence.cylinder(args.geofence_radius, args.geofence_alt)
+    if not getattr(args, "fence", None):
+        return limits
+    path = Path(args.fence)
+    try:
+        record = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as e:
+        raise FenceError(f"--fence {path}: cannot read it: {e.strerror or e}") from e
+    except ValueError as e:
+        raise FenceError(f"--fence {path}: not JSON: {e}") from e
+    try:
+        if isinstance(record, dict) and record.get("fileType") == "Plan":
+            return read_plan(record, base_fence=limits).fence
+        return Fence.from_record(record)
+    except ValueError as e:  # FenceError, PlanError
+        raise FenceError(f"--fence {path}: {e}") from e
 
 
 def start_foxglove(bus, host: str, port: int):

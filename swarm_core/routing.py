@@ -25,7 +25,7 @@ from shapely.geometry import Polygon
 from swarm_core.obstacles import ObstacleSet
 from swarm_core.params import SwarmParams
 from swarm_core.path import PathShaping, PathSpec, Waypoint, max_path_speed_mps
-from swarm_core.planner import blocking_reason, plan_path, swarm_radius_m
+from swarm_core.planner import PlanError, blocking_reason, plan_path, swarm_radius_m
 
 STALL_WINDOW_S = 5.0
 """A swarm whose centre moved less than ``STALL_SPEED_MPS`` on average over this long is
@@ -78,6 +78,8 @@ def route(
 ) -> Route | None:
     """The path around the obstacles when the field would not bring the swarm home, else None.
 
+    ``keep_out`` (exclusion zones) block like obstacles; ``keep_in`` (the inclusion area)
+    bounds the planned path but is no reason to plan (nor to refuse a goal near its edge).
     ``force`` (a reason, e.g. "stalled 40 m from the goal") plans even when the straight
     line looks clear. PlanError when no path exists (the goal enclosed, inside an
     obstacle's clearance, or outside the fence).
@@ -86,7 +88,7 @@ def route(
     goal = np.asarray(goal_enu_m, dtype=float)
     clear = clearance_m(params, n_agents, positions_enu_m)
     reason = force
-    if reason is None:
+    if reason is None:  # the fence's inclusion area is the path's business, not the field's
         reason = blocking_reason(
             start,
             goal,
@@ -94,13 +96,27 @@ def route(
             clearance_m=clear,
             field_reach_m=params.potential.delta_m,
             keep_out=keep_out,
-            keep_in=keep_in,
         )
     if reason is None:
         return None
-    plan = plan_path(
-        start, goal, obstacles, clearance_m=clear, keep_out=keep_out, keep_in=keep_in, reason=reason
-    )
+    try:
+        plan = plan_path(
+            start,
+            goal,
+            obstacles,
+            clearance_m=clear,
+            keep_out=keep_out,
+            keep_in=keep_in,
+            reason=reason,
+        )
+    except PlanError:
+        if keep_in is None:
+            raise
+        # A goal nearer the inclusion boundary than the clearance: plan without it; the
+        # caller's fence check (with its own margin) judges the path.
+        plan = plan_path(
+            start, goal, obstacles, clearance_m=clear, keep_out=keep_out, reason=reason
+        )
     cruise = min(PathShaping().cruise_mps, max_path_speed_mps(params.saturation))
     path = PathSpec(
         tuple(Waypoint(p) for p in plan.waypoints_enu_m), PathShaping(cruise_mps=cruise)

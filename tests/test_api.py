@@ -101,7 +101,7 @@ def test_vehicles_report_frame_and_geodetic_positions(stack):
         (lambda b: b["goal"].update(east_m=float("inf")), 422, "finite"),
         (lambda b: b["params"]["potential"].update(b=0.01), 422, "b"),
         (lambda b: b["params"]["sensing"].update(comm_range_m=-5.0), 422, "comm_range_m"),
-        (lambda b: b["goal"].update(north_m=900.0), 422, "geofence"),
+        (lambda b: b["goal"].update(north_m=900.0), 422, "outside the fence"),
         (lambda b: b.update(vehicles=[1, 7]), 422, "unknown vehicles"),
         (lambda b: b.update(colour="red"), 422, "colour"),
         (lambda b: b["params"]["gains"].update(k_maxx=1.0), 422, "k_maxx"),
@@ -131,6 +131,75 @@ def test_bad_missions_are_refused_naming_what_is_wrong(stack, change, status, na
     assert r.status_code == status, r.text
     assert named in r.text
     assert all(m["state"] != "pending" for m in client.get("/missions", headers=AUTH).json())
+
+
+def _path_body(s, points, **extra):
+    body = mission_body(s)
+    del body["goal"]
+    body["path"] = [{"east_m": e, "north_m": n, **extra} for e, n in points]
+    return body
+
+
+@pytest.mark.e2e
+@pytest.mark.parametrize(
+    ("change", "named"),
+    [
+        (lambda b: b.update(goal={"north_m": 0.0, "east_m": 50.0, "alt_m": 10.0}), "not both"),
+        (lambda b: b["path"][1].update(speed_mps=4.0), r"waypoints[1].speed_mps = 4 m/s"),
+        (lambda b: b["path"][0].update(loiter_s=-1.0), "loiter_s"),
+        (lambda b: b["path"][1].update(north_m=900.0), "outside the fence"),
+        (lambda b: b.update(path_shaping={"cruise_mps": 0.0}), "cruise_mps"),
+        (lambda b: b.update(path=[]), "path"),
+    ],
+)
+def test_bad_paths_are_refused_naming_what_is_wrong(stack, change, named):
+    client, s, _ = stack
+    body = _path_body(s, [(60.0, -5.0), (60.0, 30.0)])
+    change(body)
+    r = client.post("/missions", headers=AUTH, json=body)
+    assert r.status_code == 422, r.text
+    assert named in r.text
+    assert all(m["state"] != "pending" for m in client.get("/missions", headers=AUTH).json())
+
+
+@pytest.mark.e2e
+def test_the_fence_is_read_replaced_and_a_path_across_an_exclusion_zone_refused(stack):
+    client, s, _ = stack
+    before = client.get("/fence", headers=AUTH).json()
+    assert before["radius_m"] == 400.0
+    assert before["alt_max_m"] == 100.0
+    assert "circle" in before["type"]
+    zone = {
+        "kind": "circle",
+        "frame": "enu",
+        "east_m": 60.0,
+        "north_m": 10.0,
+        "radius_m": 8.0,
+        "inclusion": False,
+    }
+    fenced = {**before, "type": [*before["type"], "polygon"], "zones": [zone], "margin_m": 2.0}
+    bad = {**fenced, "zones": [{**zone, "radius_m": -1.0}]}
+    r = client.put("/fence", headers=AUTH, json=bad)
+    assert r.status_code == 422, r.text
+    assert "zones[0]" in r.text
+    assert client.get("/fence", headers=AUTH).json() == before  # nothing changed
+    try:
+        r = client.put("/fence", headers=AUTH, json=fenced)
+        assert r.status_code == 200, r.text
+        assert r.json()["zones"][0]["radius_m"] == 8.0
+        # leg 1 runs north along east 60 m, through the exclusion circle at (60, 10)
+        crossing = client.post(
+            "/missions", headers=AUTH, json=_path_body(s, [(60.0, -10.0), (60.0, 30.0)])
+        )
+        assert crossing.status_code == 422, crossing.text
+        assert "exclusion" in crossing.text
+        assert "leg 1" in crossing.text
+        goal_inside = client.post("/missions", headers=AUTH, json=_path_body(s, [(60.0, 12.0)]))
+        assert goal_inside.status_code == 422
+        assert "exclusion" in goal_inside.text
+    finally:
+        assert client.put("/fence", headers=AUTH, json=before).status_code == 200
+    assert client.get("/fence", headers=AUTH).json() == before
 
 
 @pytest.mark.e2e
@@ -290,7 +359,8 @@ def test_a_real_server_survives_kill_9_with_its_history(tmp_path):
 
 @pytest.mark.e2e
 def test_a_vehicle_leaving_the_geofence_aborts_its_mission_to_a_hold(tmp_path):
-    """The goal is inside a 155 m fence, 153 m out; a formation around it must reach outside.
+    """The goal is inside a 155 m fence, 153 m out; a formation around it must reach outside:
+    the mission is held as a vehicle is about to leave (or leaves), and nobody is far out.
 
     The runs directory is unwritable (a file stands where it should be): the mission flies
     all the same and says its log was not recorded.
@@ -329,7 +399,9 @@ def test_a_vehicle_leaving_the_geofence_aborts_its_mission_to_a_hold(tmp_path):
     finally:
         stop(host)
     assert end.state == "aborted", end
-    assert "left the geofence" in end.reason
+    # held before it left (its position a second ahead was outside), or as it left
+    assert "leave the geofence" in end.reason or "left the geofence" in end.reason
     assert "log not recorded" in end.reason
+    assert all(np.hypot(*v["position_enu_m"][:2]) < 155.0 + 3.0 for v in vehicles)
     assert all(v["armed"] for v in vehicles)  # held in the air, not landed
     assert all(v["position_enu_m"][2] > 5.0 for v in vehicles)

@@ -91,7 +91,9 @@ def _fake_service(positions: dict[int, list[float]]) -> SimpleNamespace:
     return SimpleNamespace(
         vehicles=lambda: list(rows),
         home=Home(-35.36, 149.16, 584.0),
-        geofence=Geofence(radius_m=300.0),
+        fence_frame=lambda: (
+            Geofence(radius_m=300.0).to_fence().in_frame(Home(-35.36, 149.16, 584.0))
+        ),
         live=LiveBus(),
         missions=lambda limit=1000: [],
         on_snapshot=[],
@@ -162,7 +164,7 @@ def test_one_frame_is_built_per_snapshot_and_each_console_gets_its_new_events():
     assert [v["id"] for v in first["vehicles"]] == [1, 2]
     assert first["vehicles"][0]["velocity_enu_mps"] == [1.23, 0.0, 0.0]  # rounded to 1 cm/s
     assert first["vehicles"][0]["heading_deg"] == 90.0
-    assert first["geofence"]["radius_m"] == 300.0
+    assert first["geofence"]["zones"][0]["circle_en_m"] == [0.0, 0.0, 300.0]
     assert first["home"]["lat_deg"] == -35.36
     builds = feed.builds
     (again,) = asyncio.run(frames(1, 1))  # a console reconnecting after seq 1: misses nothing

@@ -44,6 +44,8 @@ from gcs.sensing import Heard, LinkModel
 from swarm_core import Goal, ObstacleSet, SwarmParams
 from swarm_core.alarms import SeparationAlarm
 from swarm_core.path import PathReference, PathSpec, max_path_speed_mps
+from swarm_core.planner import PlanError
+from swarm_core.routing import StallWatch, needs_watch, route
 from swarm_mavlink.geo import Home
 
 log = logging.getLogger("gcs.mission")
@@ -84,6 +86,9 @@ class SwarmMission:
         central: bool = True,
         keep_history: bool = True,
         path: PathSpec | None = None,
+        planned: str = "",
+        keep_in=None,
+        keep_out: tuple = (),
     ) -> None:
         check_settings(
             on_arrival,
@@ -103,6 +108,12 @@ class SwarmMission:
         """The path's reference, once begun (when the swarm is up: it starts at its centre)."""
         self.path_start_s = 0.0
         """Mission time the reference began, s."""
+        self.planned = planned
+        """Why the path was planned around the obstacles ("" if it was asked for)."""
+        self.keep_in, self.keep_out = keep_in, keep_out
+        """The fence as the planner sees it (shapely polygons, ENU m), for a replan."""
+        self.stall = StallWatch() if central and needs_watch(obstacles) else None
+        """Watches for a swarm stalled far from its goal among obstacles (the central part)."""
         self.home, self.altitude_m = mission_home, altitude_m
         self.frame = MissionFrame(mission_home)
         self.period_s = 1.0 / rate_hz
@@ -419,6 +430,8 @@ class SwarmMission:
         self.path_start_s = self.clock_s - elapsed_s
         self.agents.path, self.agents.path_start_s = self.reference, self.path_start_s
         self.recording.begin_path(self.reference, self.path_start_s)
+        if self.planned:
+            self.recording.event(self.clock_s, fx.LOG_INFO, f"path planned: {self.planned}")
         log.info(
             "mission %s: path begun, %d legs, %.0f m, about %.0f s",
             self.mission_id,
@@ -426,6 +439,40 @@ class SwarmMission:
             self.reference.length_m,
             self.reference.duration_s,
         )
+
+    def replan_if_stalled(self, t: float, centre_enu_m: np.ndarray) -> None:
+        """A swarm that stood still far from its goal among obstacles gets a path planned
+        around them from where it is (once: a second stall is the planner's limit)."""
+        if self.stall is None or (
+            self.reference is not None and t - self.path_start_s < self.reference.duration_s
+        ):
+            return
+        why = self.stall.update(t, centre_enu_m, self.goal.position_enu_m)
+        if why is None:
+            return
+        self.stall = None
+        try:
+            found = route(
+                centre_enu_m,
+                self.goal.position_enu_m,
+                self.obstacles,
+                self.params,
+                n_agents=len(self.flying()),
+                keep_in=self.keep_in,
+                keep_out=self.keep_out,
+                force=why,
+            )
+        except PlanError as e:
+            self.recording.event(t, fx.LOG_WARNING, f"{why}; no path around: {e}")
+            return
+        if found is None:
+            return
+        self.recording.event(t, fx.LOG_WARNING, f"replanned: {found.reason}")
+        log.warning("mission %s: replanned: %s", self.mission_id, found.reason)
+        self.path, self.planned = found.path, ""
+        self.reference = None
+        self._begin_path()
+        self.publish_mission()
 
     def _on_central(self, record: dict) -> None:
         """A follower hears the central part: an abort there is an abort here, and its

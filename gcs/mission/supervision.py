@@ -183,6 +183,7 @@ class Supervisor:
         )
         m.progress = judged.progress
         judgement: Judgement | None = judged
+        m.replan_if_stalled(t, np.mean(list(swarm.values()), axis=0))
         if m.reference is not None:
             centre = np.mean(list(swarm.values()), axis=0)
             along = m.reference.progress(centre, t - m.path_start_s)

@@ -199,13 +199,24 @@ export class MapView {
   }
 
   _geofence(g) {
+    // The fence as the service enforces it: inclusion zones (and the circle about home)
+    // dashed red, exclusion zones filled; ENU metres from home.
     if (!g) return;
     const { ctx, view: v } = this;
-    const o = v.toScreen(0, 0);
-    ctx.save(); ctx.setLineDash([8, 6]); ctx.strokeStyle = "#e5484d"; ctx.lineWidth = 1.5; ctx.beginPath();
-    if (g.shape === "box") ctx.rect(o.x - g.half_east_m * v.scale, o.y - g.half_north_m * v.scale, 2 * g.half_east_m * v.scale, 2 * g.half_north_m * v.scale);
-    else ctx.arc(o.x, o.y, g.radius_m * v.scale, 0, 2 * Math.PI);
-    ctx.stroke(); ctx.restore();
+    ctx.save(); ctx.lineWidth = 1.5;
+    for (const z of g.zones || []) {
+      ctx.beginPath();
+      if (z.circle_en_m) {
+        const [e, n, r] = z.circle_en_m, c = v.toScreen(e, n);
+        ctx.arc(c.x, c.y, r * v.scale, 0, 2 * Math.PI);
+      } else {
+        z.polygon_en_m.forEach(([e, n], k) => { const p = v.toScreen(e, n); if (k) ctx.lineTo(p.x, p.y); else ctx.moveTo(p.x, p.y); });
+        ctx.closePath();
+      }
+      if (z.inclusion) { ctx.setLineDash([8, 6]); ctx.strokeStyle = "#e5484d"; ctx.stroke(); }
+      else { ctx.setLineDash([]); ctx.fillStyle = "rgba(229, 72, 77, 0.18)"; ctx.strokeStyle = "#e5484d"; ctx.fill(); ctx.stroke(); }
+    }
+    ctx.restore();
   }
 
   _home() {
