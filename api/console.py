@@ -210,6 +210,7 @@ def console_vehicle(row: dict) -> dict:
         "heading_deg": None if heading is None else round(heading, 1),
         "velocity_enu_mps": rounded(row["velocity_enu_mps"], 2),
         "battery_pct": row["battery_pct"],
+        "battery_charge_state": row.get("battery_charge_state"),
         "link_quality": round(row["link_quality"], 3),
         "last_heard_s": round(row["last_heard_s"], 2),
         "mission": row["mission"],

@@ -41,6 +41,7 @@ from shapely.geometry import Polygon
 
 from flightlog.errors import FlightLogError
 from flightlog.live import LiveBus
+from gcs.energy import fleet_refusal
 from gcs.errors import GcsError
 from gcs.fence import Fence, FenceFrame
 from gcs.frame import MissionFrame
@@ -221,6 +222,16 @@ class SwarmService:
         req = self._routed(req, fence, [snapshot[s] for s in chosen])
         with self._lock:
             chosen = choose_vehicles(req.vehicles, snapshot, self._held)
+            short = fleet_refusal(
+                [snapshot[k] for k in chosen],
+                req.goal_enu_m,
+                outer_max_mps=req.params.saturation.outer_max_mps,
+                altitude_m=req.altitude_m,
+                path=req.path,
+                on_arrival=req.on_arrival,
+            )
+            if short is not None:
+                raise RequestError(short)
             mission_id = uuid.uuid4().hex[:12]
             log_path = self.runs_dir / mission_id / "run.mcap"
             row = self.history.add(mission_id, chosen, req.record, str(log_path))

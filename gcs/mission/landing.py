@@ -19,8 +19,12 @@ from gcs.mavlink.commands import PendingCommand
 from gcs.mavlink.fleet import VehicleRecord
 from gcs.mission.member import Member, retries_for
 from gcs.mission.states import Phase
+from swarm_mavlink import ardupilot as ap
 
 log = logging.getLogger("gcs.mission")
+
+OWN_WAY_HOME = (packets.RTL, ap.LAND)
+"""Modes a vehicle out of the swarm may be in by its own choice (a battery failsafe)."""
 
 
 class Landing:
@@ -55,9 +59,12 @@ class Landing:
         self.brake(flying())
 
     def land_all(self) -> None:
-        """Tell every armed vehicle heard to land (the others are done)."""
+        """Tell every armed vehicle heard to land (the others are done), but not one already
+        returning or landing on its own (its battery failsafe chose RTL or LAND: that is the
+        autopilot's call, not to be overridden)."""
         for m in self.members.values():
-            if m.vehicle.lost or not m.vehicle.armed:
+            v = m.vehicle
+            if v.lost or not v.armed or (m.phase == Phase.DONE and v.mode in OWN_WAY_HOME):
                 m.phase = Phase.DONE
                 continue
             m.phase = Phase.LANDING

@@ -13,6 +13,7 @@ import logging
 
 from gcs.errors import CommandError
 from gcs.mavlink import packets
+from gcs.mission.divergence import battery_failsafe
 from gcs.mission.member import Member, retries_for
 from gcs.mission.states import Phase
 
@@ -86,6 +87,11 @@ class Preparation:
             # a bounded number of times, then leave it out. Only a HEARTBEAT newer than the
             # take-off's ACK can say so: the one before may predate the arming itself
             # (found by the 100-vehicle soak: restarted, then refused as "already flying").
+            # Not when its battery failsafe took it: putting it back in GUIDED would
+            # override the autopilot's own decision to come home.
+            battery = battery_failsafe(v)
+            if battery is not None:
+                return f"battery failsafe while taking off ({battery})"
             m.restarts += 1
             if m.restarts > MAX_PREPARE_RESTARTS:
                 return f"fell back {m.restarts - 1} times while taking off"

@@ -19,7 +19,7 @@ import numpy as np
 from flightlog import foxglove as fx
 from gcs.mavlink import packets
 from gcs.mission.arrival import Judgement, judge_swarm
-from gcs.mission.divergence import SILENT_S, left_guided, off_track
+from gcs.mission.divergence import SILENT_S, departure_event, left_guided, off_track
 from gcs.mission.member import Member
 from gcs.mission.states import MissionState, Phase
 from swarm_core import ObstacleSet, Sphere
@@ -111,14 +111,15 @@ class Supervisor:
 
     def _diverged(self, member: Member, t: float, why: str) -> None:
         m, v = self.m, member.vehicle
-        log.error("mission %s: vehicle %s diverged: %s; holding it", m.mission_id, v.key, why)
+        event = departure_event(v, why)
+        log.error("mission %s: %s", m.mission_id, event)
         member.phase = P.DONE
         member.endpoint.leave()
         m.heard.forget(v.agent_id)
         m.diverged.append((v.agent_id, why))
         if v.mode == packets.GUIDED:
             m.gs.send_velocity(v, np.zeros(3))  # hold where it is
-        m.recording.event(t, fx.LOG_ERROR, f"vehicle {v.agent_id} diverged ({why}): held")
+        m.recording.event(t, fx.LOG_ERROR, event)
 
     def held_as_obstacles(self) -> None:
         """Vehicles of ours held in the air out of the swarm (diverged) become obstacles.
