@@ -28,11 +28,13 @@ from api.console import install_console
 from api.docs import install_docs
 from api.metrics import install_metrics
 from api.models import ErrorOut, GoalGeo, Health, MissionIn, MissionOut, VehicleOut, WaypointGeo
+from api.plans import install_plans, plan_mission
 from api.settings import Settings
 from gcs.fence import Fence, FenceError
 from gcs.geofence import GeofenceError
 from gcs.history import LIVE, MissionRow
 from gcs.mission import MissionError
+from gcs.qgc_plan import PlanError
 from gcs.service import ConflictError, MissionRequest, NotFoundError, RequestError, SwarmService
 from swarm_core import SwarmCoreError
 from swarm_core.codec import RecordError, obstacles_from_records, params_from_record
@@ -106,7 +108,7 @@ def create_app(service: SwarmService, settings: Settings, *, manage_service: boo
     async def _not_found(_r: Request, e: NotFoundError):
         return JSONResponse({"detail": str(e)}, status_code=404)
 
-    for error in (RequestError, GeofenceError, FenceError, SwarmCoreError, MissionError):
+    for error in (RequestError, GeofenceError, FenceError, PlanError, SwarmCoreError, MissionError):
 
         @app.exception_handler(error)
         async def _unprocessable(_r: Request, e: Exception):
@@ -228,6 +230,7 @@ def create_app(service: SwarmService, settings: Settings, *, manage_service: boo
     install_docs(app)
     install_console(app, service, settings, auth)
     install_metrics(app, service, auth)
+    install_plans(app, service, auth, {**denied, **missing})
     return app
 
 
@@ -289,16 +292,6 @@ def _request(service: SwarmService, body: MissionIn) -> MissionRequest:
     home = service.home
     if home is None:
         raise ConflictError("no vehicle has reported its home yet: the swarm has no frame")
-    path = None
-    if body.path is not None:
-        path = _path(body, home)
-        goal = path.waypoints[-1].position_enu_m
-    else:
-        g = body.goal
-        if isinstance(g, GoalGeo):
-            goal = geodetic_to_enu(g.lat, g.lon, home.alt_m + g.alt_m, home)
-        elif g is not None:  # the model's validator: one of goal and path
-            goal = np.array([g.east_m, g.north_m, g.alt_m])
     # pydantic has checked types and keys; the codec runs the laws' own checks, its errors
     # naming the group (params.potential: ...) or the obstacle (obstacles[2]: ...).
     try:
@@ -307,14 +300,41 @@ def _request(service: SwarmService, body: MissionIn) -> MissionRequest:
         obstacles = obstacles_from_records([o.model_dump() for o in body.obstacles])
     except RecordError as e:
         raise RequestError(str(e)) from e
+    path, fence = None, None
+    notes: tuple[str, ...] = ()
+    altitude_m: float = body.altitude_m
+    on_arrival: str = body.on_arrival
+    if body.plan is not None:
+        asked = plan_mission(
+            body.plan,
+            home=home,
+            base_fence=service.fence,
+            params=params,
+            altitude_m=altitude_m,
+            on_arrival=on_arrival,
+        )
+        path, fence, notes = asked.path, asked.fence, asked.notes
+        altitude_m, on_arrival = asked.altitude_m, asked.on_arrival
+    elif body.path is not None:
+        path = _path(body, home)
+    if path is not None:
+        goal = path.waypoints[-1].position_enu_m
+    else:
+        g = body.goal
+        if isinstance(g, GoalGeo):
+            goal = geodetic_to_enu(g.lat, g.lon, home.alt_m + g.alt_m, home)
+        elif g is not None:  # the model's validator: one of goal, path and plan
+            goal = np.array([g.east_m, g.north_m, g.alt_m])
     return MissionRequest(
         goal_enu_m=goal,
         path=path,
         params=params,
         obstacles=obstacles,
         vehicles=None if body.vehicles is None else tuple(body.vehicles),
-        on_arrival=body.on_arrival,
-        altitude_m=body.altitude_m,
+        on_arrival=on_arrival,
+        altitude_m=altitude_m,
+        fence=fence,
+        notes=notes,
         name=body.name,
         record=body.model_dump(mode="json"),
     )

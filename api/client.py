@@ -76,6 +76,16 @@ class ApiClient:
     def abort(self, mission_id: str) -> dict:
         return self._call("POST", f"/missions/{mission_id}/abort").json()
 
+    def plan(self, mission_id: str) -> dict:
+        """The route the mission flew, as a QGroundControl plan (JSON object)."""
+        return self._call("GET", f"/missions/{mission_id}/plan").json()
+
+    def fence(self) -> dict:
+        return self._call("GET", "/fence").json()
+
+    def set_fence(self, record: dict) -> dict:
+        return self._call("PUT", "/fence", json=record).json()
+
     def download_log(self, mission_id: str, path: Path | str) -> Path:
         """The mission's MCAP into ``path`` (written to a .part file, renamed when complete)."""
         path = Path(path)
@@ -104,13 +114,15 @@ def mission_body(
     on_arrival: str = "hold",
     altitude_m: float = 10.0,
     path: list[dict] | None = None,
+    plan: dict | None = None,
 ) -> dict:
     """A POST /missions body with a scenario's parameters, obstacles and (default) goal.
 
     The goal is relative to the swarm's home, which is the scenario's home when
     the service was started with it (``swarm up --scenario``). ``path`` (waypoints as
     the API takes them) flies a path instead; so does a scenario with a ``[[path]]``
-    when neither a goal nor a path is given.
+    when neither a goal nor a path is given. ``plan`` (a QGroundControl plan's JSON) flies
+    that plan, with the scenario's parameters and obstacles.
     """
     import numpy as np
     import orjson
@@ -118,7 +130,9 @@ def mission_body(
     from swarm_core.codec import dataclass_to_record, obstacles_to_records, params_to_record
 
     body: dict = {}
-    if path is None and goal_enu_m is None and scenario.path is not None:
+    if plan is not None:
+        body["plan"] = plan
+    elif path is None and goal_enu_m is None and scenario.path is not None:
         path = [
             {
                 "north_m": float(w.position_enu_m[1]),
@@ -132,7 +146,7 @@ def mission_body(
         body["path_shaping"] = dataclass_to_record(scenario.path.shaping)
     if path is not None:
         body["path"] = path
-    else:
+    elif plan is None:
         g = np.asarray(scenario.goal.position_enu_m if goal_enu_m is None else goal_enu_m, float)
         body["goal"] = {"north_m": float(g[1]), "east_m": float(g[0]), "alt_m": float(g[2])}
     body |= {

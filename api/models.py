@@ -138,7 +138,7 @@ ObstacleIn = Annotated[SphereIn | CylinderIn | BoxIn, Field(discriminator="shape
 class MissionIn(BaseModel):
     """A mission: A to B (the swarm flies from where it is to ``goal``), or a path (its
     centre follows ``path``'s waypoints at a pace its outer loop can track, then
-    ``on_arrival``). Give one of ``goal`` and ``path``."""
+    ``on_arrival``), or a QGroundControl ``plan``. Give one of the three."""
 
     model_config = STRICT
     goal: GoalLocal | GoalGeo | None = None
@@ -146,6 +146,12 @@ class MissionIn(BaseModel):
         default=None, min_length=1, max_length=MAX_WAYPOINTS
     )
     path_shaping: PathShapingIn | None = None  # type: ignore[valid-type]
+    plan: dict[str, Any] | None = Field(
+        default=None,
+        description="a QGroundControl .plan file's JSON: its mission items become the path, "
+        "its geoFence the fence, its rally points are kept (GET /missions/{id}/plan gives "
+        "them back); unknown items are named in a 422",
+    )
     vehicles: list[Annotated[int, Field(ge=1, le=65535)]] | None = Field(
         default=None,
         min_length=1,
@@ -160,8 +166,12 @@ class MissionIn(BaseModel):
 
     @model_validator(mode="after")
     def _goal_or_path(self) -> MissionIn:
-        if (self.goal is None) == (self.path is None):
-            raise ValueError("give one of goal (A to B) and path (waypoints), not both or neither")
+        given = [k for k in ("goal", "path", "plan") if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise ValueError(
+                "give one of goal (A to B), path (waypoints) and plan (a QGroundControl plan), "
+                f"not {' and '.join(given) if given else 'none'}"
+            )
         if self.path_shaping is not None and self.path is None:
             raise ValueError("path_shaping is given without a path")
         return self

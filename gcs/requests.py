@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gcs.errors import GcsError
+from gcs.fence import Fence
 from swarm_core import ObstacleSet, SwarmParams
 from swarm_core.path import PathSpec
 
@@ -48,6 +49,11 @@ class MissionRequest:
     """A path mission's waypoints in the mission frame; None: A to B."""
     planned: str = ""
     """Why the path was planned around the obstacles (empty: asked for, or none)."""
+    fence: Fence | None = None
+    """A fence that comes with the mission (a plan's geoFence): checked instead of the
+    service's, and the service's from the moment the mission is accepted."""
+    notes: tuple[str, ...] = ()
+    """Said in the mission's events when it starts (e.g. speeds capped)."""
 
 
 def choose_vehicles(

@@ -39,6 +39,7 @@ from typing import cast
 import numpy as np
 from shapely.geometry import Polygon
 
+from flightlog import foxglove as fx
 from flightlog.errors import FlightLogError
 from flightlog.live import LiveBus
 from gcs.energy import fleet_refusal
@@ -64,6 +65,7 @@ from gcs.runlog import RunLog, mission_telemetry
 from gcs.snapshot import publish_fleet, vehicle_row
 from gcs.stats import ServiceTotals
 from swarm_core import Goal
+from swarm_core.codec import path_to_record
 from swarm_core.path import max_path_speed_mps
 from swarm_core.planner import PlanError
 from swarm_core.routing import route
@@ -210,7 +212,7 @@ class SwarmService:
         """Accept a mission (checked now, flown by the loop); RequestError or ConflictError."""
         if self._frame is None:
             raise ConflictError("no vehicle has reported its home yet: the swarm has no frame")
-        fence = self.fence_frame()
+        fence = self.fence_frame() if req.fence is None else self._fence_for(req.fence)
         assert fence is not None  # there is a frame
         fence.check_goal(req.goal_enu_m)
         fence.check_obstacles(req.obstacles)
@@ -234,7 +236,10 @@ class SwarmService:
                 raise RequestError(short)
             mission_id = uuid.uuid4().hex[:12]
             log_path = self.runs_dir / mission_id / "run.mcap"
-            row = self.history.add(mission_id, chosen, req.record, str(log_path))
+            record = {**req.record, "flown": flown_record(req)}
+            row = self.history.add(mission_id, chosen, record, str(log_path))
+            if req.fence is not None:
+                self.fence = req.fence
             for s in chosen:
                 self._held[s] = mission_id
         self._commands.put(StartWork(mission_id, req, chosen))
@@ -286,19 +291,25 @@ class SwarmService:
         """Enforce ``fence`` from now on (PUT /fence). FenceError when it is unusable here (no
         room left by its margin) and ConflictError when a vehicle of a live mission would
         be outside it at once: the fence stays as it was."""
-        frame = self._frame
-        if frame is not None:
-            new = fence.in_frame(frame.home)  # FenceError: nothing changes
-            held = set(self._held)
-            for r in self.vehicles():
-                if r["id"] in held and r["position_enu_m"] is not None:
-                    why = new.breach(r["position_enu_m"])
-                    if why is not None:
-                        raise ConflictError(
-                            f"vehicle {r['id']} of a live mission would be outside the new "
-                            f"fence ({why}); abort or wait for the mission first"
-                        )
+        if self._frame is not None:
+            self._fence_for(fence)
         self.fence = fence
+
+    def _fence_for(self, fence: Fence) -> FenceFrame:
+        """``fence`` in the mission frame, checked against the live missions' vehicles (see
+        set_fence); nothing changes."""
+        assert self._frame is not None
+        new = fence.in_frame(self._frame.home)  # FenceError: unusable here
+        held = set(self._held)
+        for r in self.vehicles():
+            if r["id"] in held and r["position_enu_m"] is not None:
+                why = new.breach(r["position_enu_m"])
+                if why is not None:
+                    raise ConflictError(
+                        f"vehicle {r['id']} of a live mission would be outside the new "
+                        f"fence ({why}); abort or wait for the mission first"
+                    )
+        return new
 
     def abort(self, mission_id: str, reason: str = "aborted by the operator") -> MissionRow:
         row = self.mission(mission_id)
@@ -414,6 +425,8 @@ class SwarmService:
             mission.log_error = f"log not recorded ({path})"
         else:
             run_log.follow(mission)
+        for note in req.notes:
+            mission.say(0.0, fx.LOG_WARNING, note)
         live = _Live(mission_id, mission, run_log, {v.key for v in vehicles})
         self._live[mission_id] = live
         mission.start(timeout_s=self.mission_timeout_s)
@@ -553,6 +566,24 @@ class SwarmService:
             if (link, sysid) in live.keys and live.log is not None and live.log.raw is not None:
                 live.log.raw.write(direction, link, sysid, msg, packet)
                 return
+
+
+def flown_record(req: MissionRequest) -> dict:
+    """The route a mission flies, kept in its history row (GET /missions/{id}/plan): its
+    path's waypoints, or its goal, in the mission frame, with its speeds and ends."""
+    if req.path is None:
+        waypoints = [{"position_enu_m": [float(x) for x in req.goal_enu_m]}]
+        cruise = max_path_speed_mps(req.params.saturation)
+    else:
+        waypoints = path_to_record(req.path)["waypoints"]
+        cruise = req.path.shaping.cruise_mps
+    return {
+        "waypoints": waypoints,
+        "cruise_mps": cruise,
+        "on_arrival": req.on_arrival,
+        "altitude_m": req.altitude_m,
+        "planned": req.planned,
+    }
 
 
 def _reason(reason: str, log_error: str) -> str:

@@ -31,6 +31,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--cruise", type=float, metavar="M/S", help="a path's speed where a leg gives none"
     )
     start.add_argument(
+        "--plan",
+        metavar="FILE.plan",
+        help="fly a QGroundControl plan: its items the path, its geoFence the fence "
+        "(with --scenario's parameters and obstacles)",
+    )
+    start.add_argument(
         "--vehicles",
         metavar="1,2,3",
         help="vehicle ids (the sysids on one network; default: all ready)",
@@ -48,6 +54,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     listing = verbs.add_parser("list", help="the mission history, newest first")
     listing.add_argument("--limit", type=int, default=20)
     listing.set_defaults(handler=_list)
+    plan = verbs.add_parser("plan", help="a mission's route as a QGroundControl .plan")
+    plan.add_argument("id")
+    plan.add_argument("-o", "--out", required=True, metavar="FILE.plan")
+    plan.set_defaults(handler=_plan)
     logs = verbs.add_parser("log", help="download a mission's MCAP")
     logs.add_argument("id")
     logs.add_argument("-o", "--out", required=True, metavar="FILE")
@@ -121,8 +131,12 @@ def _start(args) -> int:
             raise ApiError("give all of --north, --east and --alt (or none: the scenario's goal)")
         goal = [args.east, args.north, args.alt]
     path = None if args.path is None else parse_path(args.path)
-    if path is not None and goal is not None:
-        raise ApiError("give --path or --north/--east/--alt, not both")
+    asked = [name for name, v in (("--north/--east/--alt", goal), ("--path", path)) if v]
+    if args.plan:
+        asked.append("--plan")
+    if len(asked) > 1:
+        raise ApiError(f"give one of {' and '.join(asked)}, not both")
+    plan = None if not args.plan else read_plan_file(args.plan)
     vehicles = None
     if args.vehicles:
         try:
@@ -133,7 +147,7 @@ def _start(args) -> int:
             ) from None
     with _client(args) as c:
         body = mission_body(
-            s, goal_enu_m=goal, vehicles=vehicles, on_arrival=args.on_arrival, path=path
+            s, goal_enu_m=goal, vehicles=vehicles, on_arrival=args.on_arrival, path=path, plan=plan
         )
         if args.cruise is not None:
             if "path" not in body:
@@ -187,6 +201,38 @@ def _list(args) -> int:
     with _client(args) as c:
         for m in c.missions(limit=args.limit):
             print(line(m))
+    return 0
+
+
+def read_plan_file(name: str) -> dict:
+    """A .plan file's JSON, for the service to read (it names what it cannot fly)."""
+    import json
+    from pathlib import Path
+
+    from api.client import ApiError
+
+    try:
+        plan = json.loads(Path(name).read_text(encoding="utf-8"))
+    except OSError as e:
+        raise ApiError(f"--plan {name}: cannot read it: {e.strerror or e}") from e
+    except ValueError as e:
+        raise ApiError(f"--plan {name}: not JSON: {e}") from e
+    if not isinstance(plan, dict):
+        raise ApiError(f"--plan {name}: a plan is a JSON object, got {type(plan).__name__}")
+    return plan
+
+
+def _plan(args) -> int:
+    import json
+    from pathlib import Path
+
+    with _client(args) as c:
+        plan = c.plan(args.id)
+    out = Path(args.out)
+    tmp = out.with_name(out.name + ".part")
+    tmp.write_text(json.dumps(plan, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+    tmp.replace(out)
+    print(out)
     return 0
 
 

@@ -144,7 +144,7 @@ def _path_body(s, points, **extra):
 @pytest.mark.parametrize(
     ("change", "named"),
     [
-        (lambda b: b.update(goal={"north_m": 0.0, "east_m": 50.0, "alt_m": 10.0}), "not both"),
+        (lambda b: b.update(goal={"north_m": 0.0, "east_m": 50.0, "alt_m": 10.0}), "not goal and path"),
         (lambda b: b["path"][1].update(speed_mps=4.0), r"waypoints[1].speed_mps = 4 m/s"),
         (lambda b: b["path"][0].update(loiter_s=-1.0), "loiter_s"),
         (lambda b: b["path"][1].update(north_m=900.0), "outside the fence"),
