@@ -233,6 +233,8 @@ def mission_overlay(
         if command is not None:
             commands[str(i)] = command["command_enu_mps"]
     goal = (mission.get("goal") or {}).get("position_enu_m")
+    path = mission.get("path") or {}
+    progress = metrics.get("path") or {}
     return {
         "id": mission_id,
         "name": mission.get("name", ""),
@@ -244,6 +246,11 @@ def mission_overlay(
         "obstacles": mission.get("obstacles", []),
         "commands": commands,
         "links": neighbour_links(ids, positions, comm),
+        "path_enu_m": path.get("polyline_enu_m"),
+        "reference_enu_m": progress.get("reference_enu_m"),
+        "path_leg": progress.get("leg"),
+        "path_legs": len(path["waypoints"]) if path.get("waypoints") else None,
+        "cross_track_m": progress.get("cross_track_m"),
     }
 
 

@@ -209,21 +209,24 @@ def estimate(
         f"{path_length_m:.0f} m at {cruise_speed_mps:g} m/s ({flight_s / 60:.1f} min) "
         f"at {current_a:.1f} A ({current_source})"
     )
+    common: dict[str, Any] = {
+        "flight_time_s": flight_s,
+        "current_a": current_a,
+        "current_source": current_source,
+        "needed_mah": needed_mah,
+        "needed_pct": needed_pct,
+        "available_pct": available,
+        "reserve_pct": reserve,
+        "capacity_mah": capacity_mah,
+    }
     if available is None or needed_pct is None:
         missing = "remaining charge" if available is None else "pack capacity"
         return EnergyEstimate(
             enough=True,
             known=False,
-            flight_time_s=flight_s,
-            current_a=current_a,
-            current_source=current_source,
-            needed_mah=needed_mah,
-            needed_pct=needed_pct,
-            available_pct=available,
-            reserve_pct=reserve,
             margin_pct=None,
-            capacity_mah=capacity_mah,
             why=f"not checked: no {missing} reported; {flight} takes {needed_mah:.0f} mAh",
+            **common,
         )
     margin = available - reserve - needed_pct
     enough = margin >= 0.0
@@ -231,19 +234,12 @@ def estimate(
     return EnergyEstimate(
         enough=enough,
         known=True,
-        flight_time_s=flight_s,
-        current_a=current_a,
-        current_source=current_source,
-        needed_mah=needed_mah,
-        needed_pct=needed_pct,
-        available_pct=available,
-        reserve_pct=reserve,
         margin_pct=margin,
-        capacity_mah=capacity_mah,
         why=(
             f"needs {needed_pct:.0f}% ({needed_mah:.0f} mAh) for {flight}; has {available:.0f}%"
             f" with {reserve:.0f}% reserve: {verdict}"
         ),
+        **common,
     )
 
 

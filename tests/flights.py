@@ -70,8 +70,11 @@ def scenario_mission(gs, mesh, vehicles, s, **overrides: Any) -> SwarmMission:
 
 
 @contextlib.contextmanager
-def api_stack(data_dir: Path, token: str) -> Iterator[tuple[Any, Any]]:
-    """Three case II SITL vehicles (sped up) and a SwarmService behind a TestClient with
+def api_stack(
+    data_dir: Path, token: str, scenario: str = "case2", sitl_args: tuple[str, ...] = ()
+) -> Iterator[tuple[Any, Any]]:
+    """Three SITL vehicles (sped up) at ``scenario``'s start (case II by default; more
+    ``swarm sitl`` flags in ``sitl_args``) and a SwarmService behind a TestClient with
     ``token``, its history and logs in ``data_dir``: yields (client, scenario); the SITL
     host is ended on the way out."""
     from fastapi.testclient import TestClient
@@ -85,9 +88,9 @@ def api_stack(data_dir: Path, token: str) -> Iterator[tuple[Any, Any]]:
     from gcs.service import SwarmService
     from scenarios import load_scenario
 
-    s = load_scenario("case2")
+    s = load_scenario(scenario)
     base = free_ports(3)
-    host = start_fleet(base, 3, "--scenario", "case2", duration_s=300)
+    host = start_fleet(base, 3, "--scenario", scenario, *sitl_args, duration_s=300)
     try:
         service = SwarmService(
             [f"udpout:127.0.0.1:{base}-{base + 2}"],

@@ -125,66 +125,36 @@ def test_a_vehicle_whose_battery_runs_low_leaves_and_the_rest_arrive():
     assert np.linalg.norm(centre[:2] - s.goal.position_enu_m[:2]) < 1.0
 
 
-def _service_checks_batteries() -> bool:
-    """SwarmService.submit calls gcs.energy.fleet_refusal (wired by the service's owner)."""
-    import inspect
-
-    import gcs.service
-
-    return "fleet_refusal(" in inspect.getsource(gcs.service.SwarmService.submit)
-
-
 @pytest.mark.e2e
-@pytest.mark.skipif(not _service_checks_batteries(), reason="submit does not check energy yet")
 def test_the_service_refuses_a_mission_the_batteries_cannot_finish(tmp_path):
-    from fastapi.testclient import TestClient
-    from flights import start_fleet
-    from helpers import tcp_endpoint, wait_until
-    from sitl_client import free_ports, stop
+    from flights import api_stack
+    from helpers import wait_until
 
-    from api.app import create_app
     from api.client import mission_body
-    from api.settings import Settings
-    from gcs.history import MissionHistory
-    from gcs.service import SwarmService
-    from scenarios import load_scenario
 
     token = "t0ken-for-the-tests-0123456789"
     auth = {"Authorization": f"Bearer {token}"}
-    s = load_scenario("case2")
-    base = free_ports(3)
     # Vehicle 3 at 21 % (2607 of 3300 mAh used): 1 % above the 20 % reserve, and case II
     # takes ~2 % (150 m at 6 m/s, the climb and the settling at 5 A, on the ground).
-    host = start_fleet(base, 3, "--scenario", "case2", "--battery-start-pct", "100,100,21")
-    try:
-        service = SwarmService(
-            [f"udpout:127.0.0.1:{base}-{base + 2}"],
-            history=MissionHistory(tmp_path / "missions.sqlite3"),
-            runs_dir=tmp_path,
-            zenoh_listen=[tcp_endpoint()],
-            home=s.home,
-        )
-        app = create_app(service, Settings(token=token, data_dir=tmp_path))
-        with TestClient(app) as client:
+    battery = ("--battery-start-pct", "100,100,21")
+    with api_stack(tmp_path, token, sitl_args=battery) as (client, s):
 
-            def reporting():
-                rows = client.get("/vehicles", headers=auth).json()
-                return len(rows) == 3 and all(v["ready"] and v["battery_pct"] for v in rows)
+        def reporting():
+            rows = client.get("/vehicles", headers=auth).json()
+            return len(rows) == 3 and all(v["ready"] and v["battery_pct"] for v in rows)
 
-            wait_until(reporting, 30.0, "three ready vehicles reporting their batteries")
-            rows = {v["id"]: v for v in client.get("/vehicles", headers=auth).json()}
-            assert rows[3]["battery_pct"] == 21
-            assert rows[3]["battery_consumed_mah"] == 2607.0
-            assert rows[3]["battery_charge_state"] == "OK"
-            refused = client.post("/missions", headers=auth, json=mission_body(s))
-            assert refused.status_code == 422, refused.text
-            why = refused.json()["detail"][0]["msg"]
-            assert why.startswith("not enough battery to finish the mission: vehicle 3: needs ~2%")
-            assert "+ 20% reserve, has 21%" in why
-            assert "vehicle 1" not in why  # a full pack that used nothing is not judged
-            assert client.get("/missions", headers=auth).json() == []  # nothing was accepted
-            body = mission_body(s, vehicles=[1, 2])
-            without_3 = client.post("/missions", headers=auth, json=body)
-            assert without_3.status_code == 202, without_3.text
-    finally:
-        stop(host)
+        wait_until(reporting, 30.0, "three ready vehicles reporting their batteries")
+        rows = {v["id"]: v for v in client.get("/vehicles", headers=auth).json()}
+        assert rows[3]["battery_pct"] == 21
+        assert rows[3]["battery_consumed_mah"] == 2607.0
+        assert rows[3]["battery_charge_state"] == "OK"
+        refused = client.post("/missions", headers=auth, json=mission_body(s))
+        assert refused.status_code == 422, refused.text
+        why = refused.json()["detail"][0]["msg"]
+        assert why.startswith("not enough battery to finish the mission: vehicle 3: needs ~2%")
+        assert "+ 20% reserve, has 21%" in why
+        assert "vehicle 1" not in why  # a full pack that used nothing is not judged
+        assert client.get("/missions", headers=auth).json() == []  # nothing was accepted
+        body = mission_body(s, vehicles=[1, 2])
+        without_3 = client.post("/missions", headers=auth, json=body)
+        assert without_3.status_code == 202, without_3.text

@@ -131,6 +131,29 @@ def test_an_overlay_carries_goal_centre_commands_and_obstacles():
     assert mission_overlay("m2", {}, positions) is None  # nothing to draw before its mission
 
 
+def test_a_path_missions_overlay_carries_its_path_reference_and_progress():
+    line = [[0.0, 0.0, 10.0], [30.0, 0.0, 10.0], [30.0, 20.0, 10.0]]
+    latest = {
+        TOPIC_MISSION: {
+            "ids": [1],
+            "goal": {"position_enu_m": [30.0, 20.0, 10.0]},
+            "path": {"waypoints": [{}, {}], "polyline_enu_m": line},
+        },
+        TOPIC_METRICS: {
+            "ids": [1],
+            "path": {"leg": 1, "cross_track_m": 0.4, "reference_enu_m": [30.0, 5.0, 10.0]},
+        },
+    }
+    o = mission_overlay("m1", latest, {1: [29.6, 4.0, 10.0]})
+    assert o is not None
+    assert o["path_enu_m"] == line
+    assert o["reference_enu_m"] == [30.0, 5.0, 10.0]
+    assert (o["path_leg"], o["path_legs"], o["cross_track_m"]) == (1, 2, 0.4)
+    plain = mission_overlay("m2", {TOPIC_MISSION: {"ids": [1]}}, {})
+    assert plain is not None
+    assert plain["path_enu_m"] is None  # A to B: no path drawn
+
+
 def test_one_frame_is_built_per_snapshot_and_each_console_gets_its_new_events():
     service = _fake_service({1: [0.0, 0.0, 10.0], 2: [5.0, 0.0, 10.0]})
     bus: LiveBus = service.live

@@ -11,7 +11,7 @@ const $ = id => document.getElementById(id);
 // What every part reads: the last frame, vehicles by id, the missions' states, what is
 // highlighted. `changed()` asks the map and the table to redraw.
 const model = {
-  frame: null, byId: new Map(), missionStates: new Map(), missionFilter: "", pick: null,
+  frame: null, byId: new Map(), missionStates: new Map(), missionFilter: "", pick: null, pathPoints: [],
   hover: new Set(), pinned: new Set(), tableHover: null,
   missionState(id) { return id ? this.missionStates.get(id) : undefined; },
   highlighted() {
@@ -156,6 +156,10 @@ function fillPresets() {
 // ------------------------------------------------------------------ start and abort
 
 map.onPick = (e, n) => {
+  // A path: each click adds a waypoint (the last one is the goal fields); else one goal.
+  if ($("path-mode").checked) model.pathPoints.push({ e, n });
+  else model.pathPoints = [{ e, n }];
+  showPath();
   model.pick = { e, n };
   $("goal-north").value = n.toFixed(1);
   $("goal-east").value = e.toFixed(1);
@@ -170,21 +174,42 @@ map.onPick = (e, n) => {
 
 for (const id of ["goal-north", "goal-east"]) $(id).addEventListener("input", () => {
   const n = Number($("goal-north").value), e = Number($("goal-east").value);
-  if (Number.isFinite(n) && Number.isFinite(e)) { model.pick = { e, n }; map.markDirty(); }
+  if (Number.isFinite(n) && Number.isFinite(e)) {
+    model.pick = { e, n };
+    if (model.pathPoints.length) model.pathPoints[model.pathPoints.length - 1] = { e, n };
+    map.markDirty();
+  }
 });
 
-function closeStart() { $("start-form").hidden = true; model.pick = null; map.markDirty(); }
+function showPath() {
+  const k = model.pathPoints.length;
+  $("path-count").textContent = $("path-mode").checked ? `${k} waypoint${k === 1 ? "" : "s"}` : "";
+}
+$("path-mode").addEventListener("change", () => {
+  model.pathPoints = model.pick ? [model.pick] : []; showPath(); map.markDirty();
+});
+$("path-clear").addEventListener("click", () => {
+  model.pathPoints = []; model.pick = null; showPath(); map.markDirty();
+});
+
+function closeStart() { $("start-form").hidden = true; model.pick = null; model.pathPoints = []; showPath(); map.markDirty(); }
 $("start-cancel").addEventListener("click", closeStart);
 
 $("start-form").addEventListener("submit", async ev => {
   ev.preventDefault();
   const preset = presets.find(p => p.name === $("preset").value);
+  const alt = Number($("goal-alt").value);
+  const goal = { north_m: Number($("goal-north").value), east_m: Number($("goal-east").value), alt_m: alt };
   const body = {
-    goal: { north_m: Number($("goal-north").value), east_m: Number($("goal-east").value), alt_m: Number($("goal-alt").value) },
     altitude_m: Number($("takeoff-alt").value),
     on_arrival: $("on-arrival").value,
     name: $("mission-name").value.trim() || (preset ? preset.name : ""),
   };
+  if ($("path-mode").checked && model.pathPoints.length) {
+    // the clicked waypoints, the last one as the goal fields say (they may have been typed)
+    const points = model.pathPoints.slice(0, -1).map(p => ({ north_m: p.n, east_m: p.e, alt_m: alt }));
+    body.path = [...points, goal];
+  } else body.goal = goal;
   const vehicles = parseIds($("mission-vehicles").value);
   if (vehicles.length) body.vehicles = vehicles;
   if (preset) {

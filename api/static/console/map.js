@@ -147,6 +147,7 @@ export class MapView {
       for (const o of overlays) this._obstacles(o.obstacles || []);
       this._links(overlays, frame);
       this._trails();
+      for (const o of overlays) this._path(o);
       for (const o of overlays) this._goal(o);
       this._arrows(overlays, frame);
       this._vehicles(frame.vehicles, drawn);
@@ -278,6 +279,20 @@ export class MapView {
     ctx.stroke();
   }
 
+  _path(o) {
+    // A path mission: the rounded path its reference flies, and the reference now.
+    const { ctx, view: v } = this;
+    if (o.path_enu_m && o.path_enu_m.length > 1) {
+      ctx.save(); ctx.strokeStyle = "rgba(26, 153, 230, 0.85)"; ctx.lineWidth = 2; ctx.beginPath();
+      o.path_enu_m.forEach(([e, n], k) => { const p = v.toScreen(e, n); if (k) ctx.lineTo(p.x, p.y); else ctx.moveTo(p.x, p.y); });
+      ctx.stroke(); ctx.restore();
+    }
+    if (o.reference_enu_m) {
+      const r = v.toScreen(o.reference_enu_m[0], o.reference_enu_m[1]);
+      ctx.fillStyle = "#1a99e6"; ctx.beginPath(); ctx.arc(r.x, r.y, 4, 0, 2 * Math.PI); ctx.fill();
+    }
+  }
+
   _goal(o) {
     const { ctx, view: v } = this;
     if (o.goal_enu_m) {
@@ -373,11 +388,20 @@ export class MapView {
 
   _pick(p) {
     const { ctx, view: v } = this;
+    const points = this.model.pathPoints || [];
+    if (points.length > 1) {
+      // the path being drawn: its legs dashed, each waypoint numbered
+      ctx.save(); ctx.strokeStyle = "#46c26b"; ctx.setLineDash([6, 4]); ctx.lineWidth = 1.5; ctx.beginPath();
+      points.forEach((q, k) => { const s = v.toScreen(q.e, q.n); if (k) ctx.lineTo(s.x, s.y); else ctx.moveTo(s.x, s.y); });
+      ctx.stroke(); ctx.restore();
+      ctx.fillStyle = "#46c26b"; ctx.font = "11px system-ui, sans-serif";
+      points.forEach((q, k) => { const s = v.toScreen(q.e, q.n); ctx.fillRect(s.x - 3, s.y - 3, 6, 6); ctx.fillText(String(k + 1), s.x + 6, s.y - 6); });
+    }
     const s = v.toScreen(p.e, p.n);
     ctx.strokeStyle = "#46c26b"; ctx.setLineDash([4, 3]); ctx.lineWidth = 2; ctx.beginPath();
     ctx.arc(s.x, s.y, 11, 0, 2 * Math.PI); ctx.stroke(); ctx.setLineDash([]);
     ctx.beginPath(); ctx.moveTo(s.x - 16, s.y); ctx.lineTo(s.x + 16, s.y); ctx.moveTo(s.x, s.y - 16); ctx.lineTo(s.x, s.y + 16); ctx.stroke();
-    ctx.fillStyle = "#46c26b"; ctx.font = "11px system-ui, sans-serif"; ctx.fillText("new goal", s.x + 14, s.y - 12);
+    ctx.fillStyle = "#46c26b"; ctx.font = "11px system-ui, sans-serif"; ctx.fillText(points.length > 1 ? "path end" : "new goal", s.x + 14, s.y - 12);
   }
 
   _scaleBar() {

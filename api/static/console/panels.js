@@ -107,6 +107,7 @@ export class MissionsList {
       const p = r.progress || {};
       const parts = [r.vehicles.length > 8 ? `${r.vehicles.length} vehicles` : `vehicles ${r.vehicles.join(", ") || "—"}`];
       if (p.distance_to_goal_m != null) parts.push(`${p.distance_to_goal_m.toFixed(1)} m to goal`);
+      if (p.path_leg != null) parts.push(`leg ${p.path_leg + 1}/${p.path_legs} · ${p.cross_track_m.toFixed(1)} m off the path`);
       if (p.t_s != null) parts.push(`${p.t_s.toFixed(0)} s`);
       if (r.reason) parts.push(r.reason);
       detail.textContent = parts.join(" · ");
