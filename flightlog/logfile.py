@@ -78,7 +78,7 @@ class RunLog:
     path: Path
     """The file."""
     mission: dict
-    """The swarm.Mission record as written."""
+    """The swarm.Mission record as last written (a path mission writes it again at its start)."""
     params: SwarmParams
     """Swarm parameters of the run."""
     goal: Goal
@@ -132,7 +132,9 @@ def read_run(path: Path | str) -> RunLog:
         s[3] = message.log_time
     if TOPIC_MISSION not in topics:
         raise LogFileError(f"{path}: no {TOPIC_MISSION} record: not a swarm-gcs log")
-    mission = orjson.loads(topics[TOPIC_MISSION][0].data)
+    # The first record starts the mission's clock; a later one (a live path begun once the
+    # vehicles were up, a replan) says more of what was flown: the latest is the mission.
+    mission = orjson.loads(topics[TOPIC_MISSION][-1].data)
     start_ns = topics[TOPIC_MISSION][0].log_time
     rows_of = _rows(topics.get(TOPIC_METRICS, []))
     roster = list(dict.fromkeys([*mission["ids"], *(i for r in rows_of.values() for i in r)]))
@@ -244,6 +246,11 @@ def _metrics(messages: list) -> dict[str, np.ndarray]:
         for key in ("changed", "max_change_mps", "mean_change_mps"):
             out[f"safety_{key}"] = np.array(
                 [r["safety"][key] if "safety" in r else np.nan for r in rows], dtype=float
+            )
+    if any("path" in r for r in rows):  # a path mission's progress, tick by tick
+        for key in ("leg", "along_m", "cross_track_m", "lag_m"):
+            out[f"path_{key}"] = np.array(
+                [r["path"][key] if "path" in r else np.nan for r in rows], dtype=float
             )
     if all("pair_potential" in r for r in rows) and len({len(r["ids"]) for r in rows}) == 1:
         out["pair_potential"] = np.array([r["pair_potential"] for r in rows], dtype=float)

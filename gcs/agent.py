@@ -21,6 +21,7 @@ import numpy as np
 from gcs.mesh import AgentState
 from gcs.sensing import Heard
 from swarm_core import Goal, ObstacleSet, SwarmCommand, SwarmParams, agents_command
+from swarm_core.barriers import Walls
 from swarm_core.path import PathReference
 from swarm_core.safety import SafetyResult, filter_agents
 
@@ -72,6 +73,9 @@ class Agents:
         self.path: PathReference | None = None
         """A path mission's reference (None: the fixed ``goal``), begun at ``path_start_s``."""
         self.path_start_s = 0.0
+        self.walls_of: Callable[[np.ndarray], Walls] | None = None
+        """The fence's walls near given positions (R, 3), for the safety filter to keep the
+        agents inside (None: no fence in the filter)."""
         self.heard = heard
         self.dt_s = dt_s
         """The control period a command is held for, s (what the safety filter plans over)."""
@@ -134,6 +138,7 @@ class Agents:
                 obstacles=self.obstacles,
                 own_sigma_m=sigma,
                 others_sigma_m=np.broadcast_to(sigma[:, None], received.shape),
+                walls=None if self.walls_of is None else self.walls_of(pos),
             )
             command = dataclasses.replace(command, vel_cmd_enu_mps=self.last_safety.vel_cmd_enu_mps)
         lattice = self.params.potential.law == "lattice"

@@ -51,6 +51,7 @@ from shapely.geometry.base import BaseGeometry
 
 from gcs.errors import GcsError
 from swarm_core import Box, Cylinder, ObstacleSet, Sphere
+from swarm_core.barriers import Walls
 from swarm_mavlink.geo import Home, enu_to_geodetic, geodetic_to_enu
 
 ALT_MAX = 1
@@ -849,6 +850,54 @@ class FenceFrame:
 
     def describe(self) -> str:
         return self.fence.describe()
+
+    def walls(self, points_enu_m: Any) -> Walls:
+        """For each point (N, 3), the planes of the fence (its margin kept) nearest it, as the
+        safety filter takes them (:class:`swarm_core.barriers.Walls`): a vehicle about to
+        leave is pushed back, not only held. Each zone gives the plane tangent to it at the
+        boundary point nearest the vehicle (a circle: its radius' normal), with its normal
+        into the allowed side; the ceiling and the floor (when enforced) give theirs."""
+        p = np.asarray(points_enu_m, dtype=float).reshape(-1, 3)
+        r = len(p)
+        normals: list[np.ndarray] = []
+        offsets: list[np.ndarray] = []
+        masks: list[np.ndarray] = []
+        low, high = self._altitude_limits(self.fence.margin_m)
+        for limit, up in ((high, -1.0), (low, 1.0)):
+            if math.isfinite(limit):
+                normals.append(np.broadcast_to([0.0, 0.0, up], (r, 3)))
+                offsets.append(np.full(r, up * limit))
+                masks.append(np.ones(r, dtype=bool))
+        xy = p[:, :2]
+        for region in self._safe:
+            if region.circle is not None:
+                e, n, radius = region.circle
+                c = np.array([e, n])
+                away = xy - c
+                dist = np.hypot(away[:, 0], away[:, 1])
+                u = np.where(dist[:, None] > 0, away / np.maximum(dist, 1e-12)[:, None], [1.0, 0.0])
+                sign = -1.0 if region.inclusion else 1.0
+                nrm = sign * u
+                off = nrm @ c + (-radius if region.inclusion else radius)
+                ok = dist > 0
+            else:
+                pts = shapely.points(xy)
+                lines = shapely.shortest_line(region.shape.boundary, pts)
+                q = shapely.get_coordinates(shapely.get_point(lines, 0))
+                inside = np.asarray(shapely.contains_xy(region.shape, xy[:, 0], xy[:, 1]))
+                v = xy - q
+                dist = np.hypot(v[:, 0], v[:, 1])
+                u = v / np.maximum(dist, 1e-12)[:, None]
+                allowed_here = inside if region.inclusion else ~inside
+                nrm = np.where(allowed_here[:, None], u, -u)
+                off = np.einsum("rj,rj->r", nrm, q)
+                ok = dist > 0
+            normals.append(np.column_stack([nrm, np.zeros(r)]))
+            offsets.append(off)
+            masks.append(ok)
+        if not normals:
+            return Walls(np.zeros((r, 0, 3)), np.zeros((r, 0)), np.zeros((r, 0), dtype=bool))
+        return Walls(np.stack(normals, axis=1), np.stack(offsets, axis=1), np.stack(masks, axis=1))
 
     def outline(self) -> dict[str, Any]:
         """The fence to draw (the console's map): each zone as a circle (east, north,

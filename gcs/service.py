@@ -291,9 +291,10 @@ class SwarmService:
         """Enforce ``fence`` from now on (PUT /fence). FenceError when it is unusable here (no
         room left by its margin) and ConflictError when a vehicle of a live mission would
         be outside it at once: the fence stays as it was."""
-        if self._frame is not None:
-            self._fence_for(fence)
+        new = None if self._frame is None else self._fence_for(fence)
         self.fence = fence
+        for live in list(self._live.values()):  # their safety filters keep to the new one
+            live.mission.agents.walls_of = None if new is None else new.walls
 
     def _fence_for(self, fence: Fence) -> FenceFrame:
         """``fence`` in the mission frame, checked against the live missions' vehicles (see
@@ -454,6 +455,7 @@ class SwarmService:
             planned=req.planned,
             keep_in=keep_in if isinstance(keep_in, Polygon) else None,
             keep_out=() if fence is None else tuple(fence.keep_out),
+            fence=fence,
         )
 
     def _poll(self, live: _Live) -> None:
@@ -534,9 +536,10 @@ class SwarmService:
             callback()
 
     def _check_geofence(self, rows: list[dict]) -> None:
-        """A vehicle of a flying mission outside the fence, or about to leave it (where it
-        will be in LOOKAHEAD_S at its velocity), aborts its mission to a hold: the
-        vehicles brake and hold where they are."""
+        """A vehicle of a flying mission outside the fence aborts its mission to a hold: the
+        vehicles brake and hold where they are. One about to leave (where it will be in
+        LOOKAHEAD_S at its velocity) is pushed back by the safety filter, which has the
+        fence's walls; a mission flown without the filter is held before it leaves."""
         fence = self.fence_frame()
         if fence is None:
             return
@@ -551,7 +554,7 @@ class SwarmService:
                 why = fence.breach(here)
                 if why is not None:
                     what = f"vehicle {r['id']} left the geofence ({why})"
-                else:
+                elif not live.mission.params.safety.enabled:
                     why = fence.breach(ahead)
                     what = f"vehicle {r['id']} was about to leave the geofence ({why})"
                 if why is not None:

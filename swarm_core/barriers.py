@@ -1,5 +1,6 @@
 """The safety filter's constraint rows: one control barrier function per neighbour,
-obstacle and the floor, as linear rows a . u >= b on each agent's velocity command.
+obstacle, fence wall and the floor, as linear rows a . u >= b on each agent's velocity
+command.
 
 The vehicle model, and why the constraint is exact for it. A quadrotor does
 not fly its command at once: it tracks it with a lag. With a first-order lag
@@ -180,6 +181,45 @@ def floor_rows(
     b = beta_of(decay(gap, decay_rate(params, dt_s), dt_s))
     up = np.broadcast_to([0.0, 0.0, 1.0], (r, 1, 3))
     return Rows(a=up, b=b, gap=gap, mask=np.ones((r, 1), dtype=bool))
+
+
+@dataclass(frozen=True, slots=True)
+class Walls:
+    """Planes each agent must stay on the positive side of: n . p >= d (a fence's nearest
+    boundary, linearised at the agent: exact for the plane, and for a circle or a convex
+    region the tangent plane bounds the true distance as an obstacle's does)."""
+
+    normals: np.ndarray
+    """(R, M, 3) unit vectors pointing into the allowed side."""
+    offsets_m: np.ndarray
+    """(R, M) d, m."""
+    mask: np.ndarray
+    """(R, M) bool: which planes are real (agents may have fewer)."""
+
+
+def wall_rows(
+    own_pos: np.ndarray,
+    own_vel: np.ndarray,
+    own_sigma: np.ndarray,
+    walls: Walls | None,
+    params: SafetyParams,
+    dt_s: float,
+    tau: float,
+) -> Rows:
+    """A fence's walls as rows: the agent alone keeps its lead point on the allowed side
+    (no margin beyond the fence's own, which its planes already include; its position
+    uncertainty is added)."""
+    r = own_pos.shape[0]
+    if walls is None or walls.normals.shape[1] == 0:
+        return Rows.none(r)
+    n = walls.normals
+    dist = np.einsum("rmj,rj->rm", n, own_pos) - walls.offsets_m
+    closing = -np.einsum("rmj,rj->rm", n, own_vel)
+    reserve, beta_of = braking(closing, tau, params.brake_mps2)
+    gap = dist - own_sigma[:, None] - reserve
+    b = beta_of(decay(gap, decay_rate(params, dt_s), dt_s))
+    mask = walls.mask
+    return Rows(a=n, b=np.where(mask, b, -np.inf), gap=np.where(mask, gap, np.inf), mask=mask)
 
 
 FAR_M = 2.0

@@ -31,7 +31,15 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.spatial import cKDTree
 
-from swarm_core.barriers import Rows, decay_rate, floor_rows, obstacle_rows, pair_rows
+from swarm_core.barriers import (
+    Rows,
+    Walls,
+    decay_rate,
+    floor_rows,
+    obstacle_rows,
+    pair_rows,
+    wall_rows,
+)
 from swarm_core.errors import ParameterError
 from swarm_core.obstacles import ObstacleSet
 from swarm_core.params import SafetyParams
@@ -171,6 +179,7 @@ def filter_agents(
     reciprocal: ArrayLike | None = None,
     own_sigma_m: ArrayLike | None = None,
     others_sigma_m: ArrayLike | None = None,
+    walls: Walls | None = None,
 ) -> SafetyResult:
     """The decentralised filter, batched: R agents, each from what it heard only.
 
@@ -182,7 +191,8 @@ def filter_agents(
     (held, lost, foreign vehicles) are assumed to hold their velocity.
     ``own_sigma_m`` (R,) and ``others_sigma_m`` (R, K) are position
     uncertainties (one sigma, m; default 0). ``dt_s`` is the control period the
-    command will be held for.
+    command will be held for. ``walls`` (R agents' planes) keep each agent inside a
+    fence: a vehicle about to leave it is pushed back.
     """
     _check_common(params, dt_s, obstacles)
     own = _points("own_pos_enu_m", own_pos_enu_m)
@@ -212,9 +222,11 @@ def filter_agents(
     if not params.enabled:
         z = np.zeros(r)
         return SafetyResult(nominal.copy(), z.astype(bool), z, z.astype(int), z.astype(bool), z)
+    if walls is not None and walls.normals.shape[:1] != (r,):
+        raise ParameterError(f"safety: walls must be for R = {r} agents")
     parts, taus = [], []
     for tau in (params.tracking_tau_s, 0.0):
-        taus += [tau, tau, tau]
+        taus += [tau, tau, tau, tau]
         pair = pair_rows(
             own, vel, own_sig, o_pos, o_vel, o_age, o_sig, mask, recip, params, dt_s, tau
         )
@@ -222,6 +234,7 @@ def filter_agents(
             pair,
             obstacle_rows(own, vel, own_sig, obstacles, params, dt_s, tau),
             floor_rows(own, vel, own_sig, params, dt_s, tau),
+            wall_rows(own, vel, own_sig, walls, params, dt_s, tau),
         ]
     # Every part's rows side by side; the position rows (tau 0) are the hard ones.
     stacked: dict[str, Any] = {

@@ -144,7 +144,10 @@ def _path_body(s, points, **extra):
 @pytest.mark.parametrize(
     ("change", "named"),
     [
-        (lambda b: b.update(goal={"north_m": 0.0, "east_m": 50.0, "alt_m": 10.0}), "not goal and path"),
+        (
+            lambda b: b.update(goal={"north_m": 0.0, "east_m": 50.0, "alt_m": 10.0}),
+            "not goal and path",
+        ),
         (lambda b: b["path"][1].update(speed_mps=4.0), r"waypoints[1].speed_mps = 4 m/s"),
         (lambda b: b["path"][0].update(loiter_s=-1.0), "loiter_s"),
         (lambda b: b["path"][1].update(north_m=900.0), "outside the fence"),
@@ -359,15 +362,20 @@ def test_a_real_server_survives_kill_9_with_its_history(tmp_path):
 
 @pytest.mark.e2e
 def test_a_vehicle_leaving_the_geofence_aborts_its_mission_to_a_hold(tmp_path):
-    """The goal is inside a 155 m fence, 153 m out; a formation around it must reach outside:
-    the mission is held as a vehicle is about to leave (or leaves), and nobody is far out.
+    """The goal is inside a 155 m fence, 153 m out; a formation around it must reach outside.
+    Flown without the safety filter (which would push the vehicle back: see
+    test_fence_walls), the mission is held as a vehicle is about to leave (or leaves),
+    and nobody is far out.
 
     The runs directory is unwritable (a file stands where it should be): the mission flies
     all the same and says its log was not recorded.
     """
+    import dataclasses
+
     from gcs.geofence import Geofence
     from gcs.history import MissionHistory
     from gcs.service import MissionRequest, SwarmService
+    from swarm_core import SafetyParams
 
     s = load_scenario("case2")
     blocked = tmp_path / "runs"
@@ -386,8 +394,9 @@ def test_a_vehicle_leaving_the_geofence_aborts_its_mission_to_a_hold(tmp_path):
             wait_until(
                 lambda: sum(v["ready"] for v in service.vehicles()) == 3, 60, "ready", step_s=0.2
             )
+            unfiltered = dataclasses.replace(s.params, safety=SafetyParams(enabled=False))
             row = service.submit(
-                MissionRequest(goal_enu_m=s.goal.position_enu_m, params=s.params, name="fence")
+                MissionRequest(goal_enu_m=s.goal.position_enu_m, params=unfiltered, name="fence")
             )
             end = wait_until(
                 lambda: (m := service.mission(row.id)).state in ("done", "aborted", "failed") and m,

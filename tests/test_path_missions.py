@@ -83,6 +83,7 @@ def test_a_recorded_path_run_carries_the_path_in_mission_scene_and_metrics(three
             else:
                 metrics.append(body["path"])
     assert {"path", "reference"} <= scene_ids
+    assert np.nanmax(run.metrics["path_cross_track_m"]) < CROSS_TRACK_BOUND_M  # read back
     assert metrics[0]["leg"] == 0
     assert max(m["cross_track_m"] for m in metrics) < CROSS_TRACK_BOUND_M
     # 30 s in, the reference is on the first leg, 60-odd metres along

@@ -133,10 +133,11 @@ def test_positions_read_back_equal_the_runners(shapes_run):
     np.testing.assert_allclose(log.trajectory.t_s, tr.t_s, atol=1e-9)
     assert log.params.sensing.comm_range_m == 25.0
     assert len(log.obstacles) == 4
-    assert [e[2] for e in log.events][:2] == [
-        "mission shapes started with 4 vehicles",
-        "vehicle 4 starts out of range of the others",
-    ]
+    events = [e[2] for e in log.events]
+    assert events[0] == "mission shapes started with 4 vehicles"
+    # its 12 m box stands across the line to the goal: the run flies a planned path
+    assert events[1].startswith("planned around the obstacles: obstacle")
+    assert events[2] == "vehicle 4 starts out of range of the others"
 
 
 def test_the_mission_record_is_the_scenario_through_the_one_codec(shapes_run):

@@ -89,6 +89,7 @@ class SwarmMission:
         planned: str = "",
         keep_in=None,
         keep_out: tuple = (),
+        fence=None,
     ) -> None:
         check_settings(
             on_arrival,
@@ -136,6 +137,8 @@ class SwarmMission:
         self.agents = Agents(
             goal=goal, params=params, obstacles=obstacles, heard=self.heard, dt_s=self.period_s
         )
+        if fence is not None:
+            self.agents.walls_of = fence.walls  # the safety filter keeps them inside
         self.members: dict[tuple[str, int], Member] = {}
         self.clock = MissionClock()
         self.recording = MissionRecording(telemetry, mission_id)
