@@ -92,6 +92,7 @@ def _gcs(args: argparse.Namespace) -> int:
     from gcs.rawlog import RawLog
     from scenarios import load_scenario
     from scenarios.record import scenario_telemetry
+    from scenarios.runner import planned_route
     from swarm_cli.signals import Stop
 
     urls = args.vehicle + args.listen
@@ -162,6 +163,8 @@ def _gcs(args: argparse.Namespace) -> int:
                 control_rate_hz=args.rate,
             )
         chosen = {v.key for v in vehicles}
+        # As offline: a scenario the field alone would not bring home flies a planned path.
+        found = planned_route(s, params)
         mission = SwarmMission(
             gs,
             mesh,
@@ -178,7 +181,8 @@ def _gcs(args: argparse.Namespace) -> int:
             telemetry=telemetry,
             mission_id=args.swarm_id,
             name=s.name,
-            path=s.path,
+            path=s.path if found is None else found.path,
+            planned="" if found is None else found.reason,
         )
         stop = Stop.install(mission.abort)
         try:
