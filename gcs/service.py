@@ -44,7 +44,7 @@ from flightlog.errors import FlightLogError
 from flightlog.live import LiveBus
 from gcs.energy import fleet_refusal
 from gcs.errors import GcsError
-from gcs.fence import Fence, FenceFrame
+from gcs.fence import Fence, FenceError, FenceFrame
 from gcs.frame import MissionFrame
 from gcs.geofence import Geofence
 from gcs.history import LIVE, MissionHistory, MissionRow
@@ -258,7 +258,12 @@ class SwarmService:
             fence.check_path(points, start_enu_m=start)
             return req
         keep_in, keep_out = fence.keep_in, fence.keep_out
-        if not req.obstacles and not keep_out:
+        try:  # the straight line may leave a concave inclusion zone: then it is planned
+            fence.check_path(np.asarray(req.goal_enu_m, dtype=float)[None], start_enu_m=start)
+            leaves = None
+        except FenceError as e:
+            leaves = f"the straight line to the goal leaves the fence: {e}"
+        if leaves is None and not req.obstacles and not keep_out:
             return req  # nothing to go around
         try:
             found = route(
@@ -269,6 +274,7 @@ class SwarmService:
                 n_agents=len(rows),
                 keep_in=keep_in if isinstance(keep_in, Polygon) else None,
                 keep_out=tuple(p for p in keep_out if isinstance(p, Polygon)),
+                force=leaves,
             )
         except PlanError as e:
             raise RequestError(f"no way to the goal: {e}") from e

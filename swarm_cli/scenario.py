@@ -53,9 +53,12 @@ def _reproduce(args: argparse.Namespace) -> int:
 
 
 def _list(args: argparse.Namespace) -> int:
-    from scenarios import list_scenarios, load_scenario
+    from scenarios import list_missions, list_scenarios, load_scenario
 
     for name in list_scenarios():
+        print(f"{name:<20} {load_scenario(name).description}")
+    print("missions beyond the paper (scenarios/missions/):")
+    for name in list_missions():
         print(f"{name:<20} {load_scenario(name).description}")
     return 0
 
@@ -167,12 +170,18 @@ def _run(args: argparse.Namespace) -> int:
         f"  largest outer command {_fmt(fig['max_outer_axis_mps'], 'm/s')} on an axis, "
         f"{_fmt(fig['max_outer_mps'], 'm/s')} in norm (limit {limit:g} m/s)"
     )
-    if s.path is not None:
-        from flightlog.analysis import path_figures
-        from scenarios.runner import begin_path
+    from scenarios.runner import begin_path, planned_route
 
-        reference = begin_path(s.path, s.state.pos_enu_m, params)
-        assert reference is not None  # the scenario has a path
+    found = planned_route(s, params)
+    flown = s.path if found is None else found.path
+    if found is not None:
+        fig["planned"] = found.reason
+        print(f"  planned               {found.reason}: {len(found.path.waypoints)} waypoints")
+    if flown is not None:
+        from flightlog.analysis import path_figures
+
+        reference = begin_path(flown, s.state.pos_enu_m, params)
+        assert reference is not None  # there is a path
         fig.update(path_figures(tr, reference))
         print(
             f"  path                  {fig['path_legs']} legs, {_fmt(fig['path_length_m'], 'm', 1)}"
