@@ -10,9 +10,9 @@ returns and joiners handled, then loop health, divergence, the tick's
 record, separation and arrival; abort and landing are :mod:`.landing`. This
 module wires them, holds the mission's state and makes its transitions.
 
-Why it is a little over 400 lines: every state transition of a mission is
-here and nowhere else, so that the state machine reads in one file; the
-work each state does is in the modules beside it.
+Why it is some 470 lines: every state transition of a mission is here and
+nowhere else, so that the state machine reads in one file; the work each
+state does is in the modules beside it (a path's reference: :mod:`.pathing`).
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ from gcs.agent import Agents
 from gcs.errors import CommandError
 from gcs.frame import MissionFrame
 from gcs.mavlink.fleet import VehicleRecord
+from gcs.mission import pathing
 from gcs.mission.arrival import ArrivalHold
 from gcs.mission.clock import MissionClock
 from gcs.mission.control import ControlLoop
@@ -43,9 +44,8 @@ from gcs.mission.supervision import Supervisor
 from gcs.sensing import Heard, LinkModel
 from swarm_core import Goal, ObstacleSet, SwarmParams
 from swarm_core.alarms import SeparationAlarm
-from swarm_core.path import PathReference, PathSpec, max_path_speed_mps
-from swarm_core.planner import PlanError
-from swarm_core.routing import StallWatch, needs_watch, route
+from swarm_core.path import PathReference, PathSpec
+from swarm_core.routing import StallWatch, needs_watch
 from swarm_mavlink.geo import Home
 
 log = logging.getLogger("gcs.mission")
@@ -414,68 +414,11 @@ class SwarmMission:
         self.next_publish_s = self.clock_s + 1.0
 
     def _begin_path(self, start_enu_m: np.ndarray | None = None, elapsed_s: float = 0.0) -> None:
-        """Start the path's reference from the swarm's centre now (the central part), or
-        from where and when the central part started it (a follower)."""
-        assert self.path is not None
-        if start_enu_m is None:
-            up = [
-                m
-                for m in self.members.values()
-                if m.phase in (P.READY, P.FLYING) and not m.vehicle.lost
-            ]
-            pos = [self.frame.position_enu_m(m.vehicle) for m in up]
-            here = [p for p in pos if p is not None]
-            if not here:
-                return  # no position yet: the next pass begins it
-            start_enu_m = np.mean(here, axis=0)
-        limit = max_path_speed_mps(self.params.saturation)
-        self.reference = PathReference(start_enu_m, self.path, limit_mps=limit)
-        self.path_start_s = self.clock_s - elapsed_s
-        self.agents.path, self.agents.path_start_s = self.reference, self.path_start_s
-        self.recording.begin_path(self.reference, self.path_start_s)
-        if self.planned:
-            self.recording.event(self.clock_s, fx.LOG_INFO, f"path planned: {self.planned}")
-        log.info(
-            "mission %s: path begun, %d legs, %.0f m, about %.0f s",
-            self.mission_id,
-            self.reference.legs,
-            self.reference.length_m,
-            self.reference.duration_s,
-        )
+        pathing.begin_path(self, start_enu_m, elapsed_s)
 
     def replan_if_stalled(self, t: float, centre_enu_m: np.ndarray) -> None:
-        """A swarm that stood still far from its goal among obstacles gets a path planned
-        around them from where it is (once: a second stall is the planner's limit)."""
-        if self.stall is None or (
-            self.reference is not None and t - self.path_start_s < self.reference.duration_s
-        ):
-            return
-        why = self.stall.update(t, centre_enu_m, self.goal.position_enu_m)
-        if why is None:
-            return
-        self.stall = None
-        try:
-            found = route(
-                centre_enu_m,
-                self.goal.position_enu_m,
-                self.obstacles,
-                self.params,
-                n_agents=len(self.flying()),
-                keep_in=self.keep_in,
-                keep_out=self.keep_out,
-                force=why,
-            )
-        except PlanError as e:
-            self.recording.event(t, fx.LOG_WARNING, f"{why}; no path around: {e}")
-            return
-        if found is None:
-            return
-        self.recording.event(t, fx.LOG_WARNING, f"replanned: {found.reason}")
-        log.warning("mission %s: replanned: %s", self.mission_id, found.reason)
-        self.path, self.planned = found.path, ""
-        self.reference = None
-        self._begin_path()
-        self.publish_mission()
+        """See :func:`.pathing.replan_if_stalled` (the supervisor calls it every tick)."""
+        pathing.replan_if_stalled(self, t, centre_enu_m)
 
     def _on_central(self, record: dict) -> None:
         """A follower hears the central part: an abort there is an abort here, and its
