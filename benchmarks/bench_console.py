@@ -49,7 +49,7 @@ class FakeService:
 
         self.n, self.rate_hz = n, rate_hz
         self.home = Home(47.397742, 8.545594, 488.0)
-        self.geofence = Geofence(radius_m=500.0, max_alt_m=120.0)
+        self._fence = Geofence(radius_m=500.0, max_alt_m=120.0).to_fence().in_frame(self.home)
         self.live = LiveBus()
         self.on_snapshot: list = []
         side = math.ceil(math.sqrt(n))
@@ -66,6 +66,10 @@ class FakeService:
         self._next_event_s = 0.0
         self._publish_mission()
         self._step(0.0)
+
+    def fence_frame(self):
+        """The service's fence in the mission frame, as the console draws it."""
+        return self._fence
 
     def _publish_mission(self) -> None:
         import numpy as np
