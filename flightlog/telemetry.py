@@ -93,6 +93,8 @@ class SwarmTelemetry:
         """The path the swarm centre follows (None: A to B); begun at ``path_start_s``."""
         self.path_start_s = 0.0
         self._path_line: np.ndarray | None = None
+        self._reference_enu_m: np.ndarray | None = None
+        """Where the path's reference was at the last tick (metrics and scene share it)."""
         mission = {
             "timestamp": fx.stamp(self.start_ns),
             "name": name,
@@ -247,9 +249,7 @@ class SwarmTelemetry:
                     self.obstacles.shapes,
                     self.goal.position_enu_m,
                     path_enu_m=self._path_line,
-                    reference_enu_m=None
-                    if self.path is None
-                    else self.path.goal_at(t_s - self.path_start_s).position_enu_m,
+                    reference_enu_m=self._reference_enu_m,
                 ),
             )
             lat, lon, alt = enu_to_geodetic(pos_enu_m, self.home)
@@ -331,12 +331,13 @@ class SwarmTelemetry:
         if self.path is not None:
             progress = self.path.progress(centre, t_s - self.path_start_s)
             done = progress.done
+            self._reference_enu_m = self.path.goal_at(t_s - self.path_start_s).position_enu_m
             message["path"] = {
                 "leg": progress.leg,
                 "along_m": progress.along_m,
                 "cross_track_m": progress.cross_track_m,
                 "lag_m": progress.lag_m,
-                "reference_enu_m": self.path.goal_at(t_s - self.path_start_s).position_enu_m,
+                "reference_enu_m": self._reference_enu_m,
             }
         self._rec.write(TOPIC_METRICS, "swarm.Metrics", t_ns, message)
         self._separation_alarm(t_s, ids, pos, sep)

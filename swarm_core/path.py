@@ -205,10 +205,6 @@ class PathReference:
             done=t_s >= self.duration_s,
         )
 
-    def corners_enu_m(self) -> np.ndarray:
-        """The path as asked: start, then each waypoint, (K + 1, 3), m (for drawing)."""
-        return np.vstack([self.start_enu_m] + [w.position_enu_m for w in self.spec.waypoints])
-
     def polyline_enu_m(self, step_m: float = 2.0) -> np.ndarray:
         """The rounded path the reference flies, thinned to about ``step_m``, (M, 3), m."""
         stride = max(1, round(step_m / self.spec.shaping.ds_m))

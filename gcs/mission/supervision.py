@@ -179,14 +179,13 @@ class Supervisor:
             return
         own = [x.agent.command for x in commanded]
         residuals = [float(np.linalg.norm(c.r_pot_enu_mps[0])) for c in own if c is not None]
-        judged = judge_swarm(
-            t, np.array(list(swarm.values())), residuals, goal=m.goal, params=m.params
-        )
+        placed = np.array(list(swarm.values()))
+        judged = judge_swarm(t, placed, residuals, goal=m.goal, params=m.params)
         m.progress = judged.progress
         judgement: Judgement | None = judged
-        m.replan_if_stalled(t, np.mean(list(swarm.values()), axis=0))
+        centre = placed.mean(axis=0)
+        m.replan_if_stalled(t, centre)
         if m.reference is not None:
-            centre = np.mean(list(swarm.values()), axis=0)
             along = m.reference.progress(centre, t - m.path_start_s)
             m.progress.update(
                 path_leg=along.leg,
