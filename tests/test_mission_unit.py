@@ -257,6 +257,41 @@ def test_a_refused_arm_fails_the_mission_naming_the_vehicle():
     assert _states(mesh) == ["preparing", "failed"]
 
 
+def _disarm_before_takeoff(gs, times):
+    """The first ``times`` take-offs of each vehicle find it disarmed (DISARM_DELAY ran out)."""
+    takeoff, left = gs.takeoff, collections.Counter()
+
+    def late_takeoff(vehicle, alt_m, **kw):
+        if left[vehicle.key] < times:
+            left[vehicle.key] += 1
+            vehicle.armed = False
+            gs.refuse["takeoff"] = "Takeoff: not armed"
+        else:
+            gs.refuse.pop("takeoff", None)
+        return takeoff(vehicle, alt_m, **kw)
+
+    gs.takeoff = late_takeoff
+
+
+def test_a_vehicle_that_disarmed_before_its_takeoff_is_armed_again():
+    _, gs, _, mission = _mission()
+    _disarm_before_takeoff(gs, times=1)
+    result = mission.run(timeout_s=120)
+    assert result.state == "done", result.reason
+    assert [name for sysid, name in gs.commands if sysid == 1][:5] == [
+        "mode", "arm", "takeoff", "arm", "takeoff",
+    ]  # fmt: skip
+
+
+def test_a_vehicle_that_keeps_disarming_before_its_takeoff_fails_the_mission():
+    _, gs, _, mission = _mission()
+    _disarm_before_takeoff(gs, times=10)
+    result = mission.run(timeout_s=120)
+    assert result.state == "failed"
+    assert "it disarmed before the take-off: fell back 3 times" in result.reason
+    assert "Takeoff: not armed" in result.reason
+
+
 def test_a_mission_that_cannot_start_times_out():
     _, gs, _, mission = _mission()
     for v in gs.vehicles:

@@ -54,6 +54,11 @@ class Preparation:
                 # the first one was obeyed. Success; if it never climbs, the vehicle disarms
                 # on the ground (DISARM_DELAY) and the fell-back rule below starts it again.
                 retry_refused = retried and v.armed and v.mode == packets.GUIDED
+                if m.pending_step == "takeoff" and not v.armed:
+                    # Disarmed on the ground before a take-off got through (DISARM_DELAY ran
+                    # out while a lossy link ate the tries): arm it again, a bounded number
+                    # of times. Found by the fault-injection test at 20% loss each way.
+                    return self._restart(m, f"{e}; it disarmed before the take-off")
                 if not (m.pending_step == "takeoff" and (climbing or retry_refused)):
                     mode = packets.MODE_NAMES.get(v.mode, v.mode)  # type: ignore[arg-type]  # None: unheard
                     state = f"{'armed' if v.armed else 'disarmed'}, {mode}"
@@ -92,11 +97,17 @@ class Preparation:
             battery = battery_failsafe(v)
             if battery is not None:
                 return f"battery failsafe while taking off ({battery})"
-            m.restarts += 1
-            if m.restarts > MAX_PREPARE_RESTARTS:
-                return f"fell back {m.restarts - 1} times while taking off"
-            log.warning("vehicle %s fell back while taking off: preparing it again", v.key)
-            m.restart()
+            return self._restart(m, "fell back while taking off")
+        return None
+
+    @staticmethod
+    def _restart(m: Member, why: str) -> str | None:
+        """Prepare ``m`` again from the first step, or say why not once it has too often."""
+        m.restarts += 1
+        if m.restarts > MAX_PREPARE_RESTARTS:
+            return f"{why}: fell back {m.restarts - 1} times while taking off"
+        log.warning("vehicle %s: %s: preparing it again", m.vehicle.key, why)
+        m.restart()
         return None
 
     @staticmethod
