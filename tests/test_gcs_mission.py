@@ -1,7 +1,6 @@
 """End to end over loopback: swarm sitl vehicles flown A to B by agents talking over Zenoh."""
 
 import numpy as np
-import pytest
 from flights import home_north_of, scenario_mission, start_fleet, wait_vehicles
 from helpers import start_swarm, tcp_endpoint
 from sitl_client import free_ports, stop
@@ -26,13 +25,26 @@ def _fly(name: str):
         stop(proc)
 
 
-@pytest.fixture(scope="module")
-def case2():
-    return _fly("case2")
+def test_case2_a_to_b_through_one_shared_listening_port():
+    """Case II flown with every vehicle reaching the station through one port, routed by sysid.
 
-
-def test_case2_a_to_b_through_the_ground_station(case2):
-    s, result = case2
+    As through a MAVLink router: one link, three systems on it. The link per vehicle
+    (udpout) is flown by the range test and the lost-vehicle test below.
+    """
+    s = load_scenario("case2")
+    block = free_ports(4)
+    listen = block + 3
+    host = start_fleet(block, 3, "--scenario", "case2", "--out", f"udp:127.0.0.1:{listen}")
+    try:
+        with (
+            GroundStation([f"udpin:127.0.0.1:{listen}"]) as gs,
+            Mesh("shared", listen=[tcp_endpoint()]) as mesh,
+        ):
+            vehicles = wait_vehicles(gs, 3, what="three vehicles on one port")
+            assert len(gs.links) == 1
+            result = scenario_mission(gs, mesh, vehicles, s).run(timeout_s=180)
+    finally:
+        stop(host)
     assert result.state == "done", result.reason
     assert result.arrived
     delta = s.params.potential.delta_m
@@ -155,26 +167,3 @@ def test_a_vehicle_lost_mid_mission_the_others_still_arrive_in_formation():
     d = np.linalg.norm(final[0] - final[1])
     assert abs(d - s.params.potential.delta_m) < 0.05 * s.params.potential.delta_m
     assert np.linalg.norm(final[:2].mean(axis=0) - s.goal.position_enu_m) < 1.0
-
-
-def test_the_mission_over_one_shared_listening_port():
-    """Vehicles reach the ground station through one port, routed by sysid (as via a router)."""
-    s = load_scenario("case2")
-    block = free_ports(4)
-    listen = block + 3
-    host = start_fleet(block, 3, "--scenario", "case2", "--out", f"udp:127.0.0.1:{listen}")
-    try:
-        with (
-            GroundStation([f"udpin:127.0.0.1:{listen}"]) as gs,
-            Mesh("shared", listen=[tcp_endpoint()]) as mesh,
-        ):
-            vehicles = wait_vehicles(gs, 3, what="three vehicles on one port")
-            assert len(gs.links) == 1
-            mission = scenario_mission(gs, mesh, vehicles, s)
-            result = mission.run(timeout_s=180)
-    finally:
-        stop(host)
-    assert result.state == "done", result.reason
-    assert result.arrived
-    final = result.position_array([1, 2, 3])[-1]
-    assert np.linalg.norm(final.mean(axis=0) - s.goal.position_enu_m) < 1.0
