@@ -39,7 +39,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="append",
         type=int,
         metavar="SYSID",
-        help="obey only this ground-station sysid (repeatable; default 255)",
+        help="the ground station's sysid, SYSID_MYGCS (repeatable; default 255): only its "
+        "HEARTBEAT keeps the GCS failsafe quiet. As on ArduCopter, commands are obeyed from "
+        "any sysid; with --signing-key only signed packets are accepted",
     )
     p.add_argument(
         "--param",

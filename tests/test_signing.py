@@ -3,7 +3,6 @@
 import os
 import socket
 import stat
-import time
 
 import pytest
 from helpers import wait_until
@@ -152,26 +151,85 @@ def test_an_attacker_on_loopback_moves_nothing_and_replays_are_refused(tmp_path)
 
 
 @pytest.mark.e2e
-def test_a_vehicle_obeys_only_its_ground_station_sysid():
+def test_unsigned_a_stranger_sysid_is_obeyed_as_arducopter_does():
+    """MAVSDK speaks as sysid 245: obeyed, answered, and the ground station keeps its replies.
+
+    With a signing key a stranger without it moves nothing: see the attacker test above.
+    """
     port = free_ports(1)
     host = start_host("--count", "1", "--base-port", str(port), "--settle-s", "1")
     stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    stranger.settimeout(0.05)
     try:
         with GroundStation([f"udpout:127.0.0.1:{port}"]) as gs:
             gs.wait_for(lambda: gs.vehicles and gs.vehicles[0].ready, timeout_s=30, what="ready")
             v = gs.vehicles[0]
-            other = _packer(sysid=66)  # not a configured ground station
-            stranger.sendto(_arm(other), ("127.0.0.1", port))
+            other = _packer(sysid=245)  # not SYSID_MYGCS
             hb = mav.MAVLink_heartbeat_message(mav.MAV_TYPE_GCS, 8, 0, 0, 0, 3)
-            stranger.sendto(hb.pack(other), ("127.0.0.1", port))
-            # Nothing to wait for (the stranger must change nothing): watch for 1.5 s.
-            end = time.monotonic() + 1.5
-            while time.monotonic() < end:
-                gs.pump(0.05)
-            assert not v.armed
-            assert not v.lost  # the stranger's HEARTBEAT did not steal the vehicle's replies
-            gs.arm(v)  # while sysid 255 is obeyed
-            gs.wait_for(lambda: v.armed, timeout_s=5, what="armed")
+            stranger.sendto(hb.pack(other) + _arm(other), ("127.0.0.1", port))
+            acks = []
+            parser = mav.MAVLink(None)
+
+            def stranger_heard_ack() -> bool:
+                gs.pump(0.02)
+                try:
+                    data = stranger.recv(65536)
+                except TimeoutError:
+                    return False
+                for m in parser.parse_buffer(data) or []:
+                    if m.get_type() == "COMMAND_ACK":
+                        acks.append(m)
+                return bool(acks)
+
+            wait_until(stranger_heard_ack, 5.0, "the stranger's ARM acknowledged", step_s=0.0)
+            assert acks[0].result == mav.MAV_RESULT_ACCEPTED
+            gs.wait_for(lambda: v.armed, timeout_s=5, what="armed by the stranger")
+            assert not v.lost  # the vehicle still streams to its ground station
     finally:
         stranger.close()
         stop(host)
+
+
+def _hover(host, alt_m=5.0):
+    from sitl_client import command_long
+
+    for cmd, *params in ((176, 1, 4), (400, 1), (22, 0, 0, 0, 0, 0, 0, alt_m)):
+        assert host.inject(0, command_long(cmd, *params))[0].result == 0
+    for _ in range(15 * 20):
+        host.inject(0, _gcs_heartbeat(int(host.vehicles[0].params["SYSID_MYGCS"])))
+        host.tick()
+        if abs(host.fleet.pos_enu_m[0, 2] - alt_m) < 0.3:
+            return
+    raise AssertionError("no take-off")
+
+
+def _gcs_heartbeat(sysid):
+    m = mav.MAVLink_heartbeat_message(mav.MAV_TYPE_GCS, 8, 0, 0, 0, 3)
+    m.pack(_packer(sysid=sysid))  # sets the source sysid the vehicle reads
+    return m
+
+
+@pytest.mark.parametrize(
+    ("gcs_sysids", "failsafe"), [((255,), True), ((255, 245), False), ((245,), False)]
+)
+def test_only_sysid_mygcs_feeds_the_gcs_failsafe(gcs_sysids, failsafe):
+    """A stranger's HEARTBEATs do not keep the failsafe quiet; --gcs-sysid names who does."""
+    from sitl_quad.mavlink.host import SitlHost
+
+    host = SitlHost(
+        [[0.0, 0.0, 0.0]],
+        base_port=free_ports(1),
+        settle_s=0.5,
+        gcs_sysids=gcs_sysids,
+        params={"FS_GCS_TIMEOUT": 2},
+    )
+    with host:
+        v = host.vehicles[0]
+        assert v.params["SYSID_MYGCS"] == gcs_sysids[0]
+        host.tick(20)
+        _hover(host)  # with SYSID_MYGCS's HEARTBEATs
+        for _ in range(4 * 20):  # 4 s of HEARTBEATs from MAVSDK's sysid only
+            host.inject(0, _gcs_heartbeat(245))
+            host.tick()
+    assert v.gcs_failsafe is failsafe
+    assert (v.mode == 9) is failsafe  # FS_GCS_ENABLE 5: LAND

@@ -345,10 +345,13 @@ def test_every_command_handler_acks_and_explains_as_arducopter_does(host):
     guided, rtl = 4, 6
     host.tick(3 * TICK_HZ)  # settled: ready to arm
     v = host.vehicles[0]
+    nan = float("nan")
     assert _replies(host, 31337) == [("ACK", unsupported)]
-    assert _replies(host, 400, float("nan")) == [
+    assert _replies(host, 400, nan) == [("ACK", unsupported)]  # neither 1 (arm) nor 0
+    assert _replies(host, 400, 0.5) == [("ACK", unsupported)]
+    assert _replies(host, 176, 1, nan) == [
         ("ACK", denied),
-        ("TEXT", warn, "Command 400: parameters must be finite"),
+        ("TEXT", warn, "Command 176: parameters must be finite"),
     ]
     assert _replies(host, 511, 9999, 1e5) == [
         ("ACK", unsupported),
@@ -367,7 +370,7 @@ def test_every_command_handler_acks_and_explains_as_arducopter_does(host):
     ]
     assert _replies(host, 22, 0, 0, 0, 0, 0, 0, 5) == [
         ("ACK", denied),
-        ("TEXT", warn, "Takeoff: not in GUIDED"),
+        ("TEXT", warn, "Takeoff: not in GUIDED or LOITER"),
     ]
     assert _replies(host, 176, 1, rtl) == [("ACK", ok)]
     assert _replies(host, 400, 1) == [
@@ -394,8 +397,99 @@ def test_every_command_handler_acks_and_explains_as_arducopter_does(host):
     assert _replies(host, 400, 0) == [("ACK", denied), ("TEXT", warn, "Disarm: vehicle in the air")]
     assert _replies(host, 400, 0, 21196) == [("ACK", ok), ("TEXT", info, "Disarming motors")]
     assert not v.armed
-    assert (v.counters.refused, v.counters.unsupported) == (8, 3)
+    assert (v.counters.refused, v.counters.unsupported) == (8, 5)
     assert _replies(host, 21) == [("ACK", ok)]
     assert v.mode == 9  # LAND
     assert _replies(host, 20) == [("ACK", ok)]
     assert v.mode == rtl
+
+
+def test_nan_in_the_parameters_a_command_ignores_is_accepted(host):
+    """MAVSDK sends NaN in unused parameters (yaw, latitude, longitude): ArduCopter reads none."""
+    nan = float("nan")
+    host.tick(3 * TICK_HZ)
+    v = host.vehicles[0]
+    assert _result(host.inject(0, command_long(176, 1, 4, nan, nan)), 176) == 0
+    assert _result(host.inject(0, command_long(400, 1, nan, nan, nan, nan, nan, nan)), 400) == 0
+    assert v.armed
+    replies = host.inject(0, command_long(22, nan, nan, 0, nan, nan, nan, 5.0))
+    assert _result(replies, 22) == 0
+    assert v.in_air
+    for _ in range(20 * TICK_HZ):
+        host.tick()
+        if host.fleet.pos_enu_m[0, 2] > 4.5:
+            break
+    assert _result(host.inject(0, command_long(20, *([nan] * 7))), 20) == 0  # RTL
+    assert v.mode == 6
+    assert _result(host.inject(0, command_long(21, *([nan] * 7))), 21) == 0  # LAND
+    assert v.mode == 9
+    replies = host.inject(0, command_long(22, 0, 0, 0, 0, 0, 0, nan))  # the altitude is read
+    assert _result(replies, 22) == M.MAV_RESULT_DENIED
+    assert v.counters.refused == 1
+
+
+@pytest.mark.parametrize("mode", [4, 5, 17, 2, 0])  # GUIDED LOITER BRAKE ALT_HOLD STABILIZE
+def test_land_rtl_and_mode_changes_are_accepted_from_every_flying_mode(host, mode):
+    """The issue's MAVSDK flight: after the offboard leg it holds, and land() must be obeyed."""
+    host.tick(3 * TICK_HZ)
+    _fly_to(host, alt_m=5.0)
+    v = host.vehicles[0]
+    _target(host, M.MAV_FRAME_LOCAL_NED, 3527, vx=2.0)  # an offboard-style velocity leg
+    host.tick(5 * TICK_HZ)  # it ends: GUID_TIMEOUT, brake, hold
+    assert _result(host.inject(0, command_long(176, 1, mode)), 176) == 0
+    assert v.mode == mode
+    assert _result(host.inject(0, command_long(20)), 20) == 0
+    assert v.mode == 6
+    assert _result(host.inject(0, command_long(176, 1, mode)), 176) == 0
+    assert _result(host.inject(0, command_long(21, 0, 0, 0, float("nan"))), 21) == 0
+    assert v.mode == 9
+    for _ in range(30 * TICK_HZ):
+        host.tick()
+        if not v.armed:
+            break
+    assert not v.armed
+    assert host.fleet.pos_enu_m[0, 2] < 0.1
+
+
+def test_take_off_in_loiter_as_arducopter_allows(host):
+    host.tick(3 * TICK_HZ)
+    v = host.vehicles[0]
+    assert _result(host.inject(0, command_long(176, 1, 5)), 176) == 0  # LOITER
+    assert _result(host.inject(0, command_long(400, 1)), 400) == 0
+    assert _result(host.inject(0, command_long(22, 0, 0, 0, 0, 0, 0, 4.0)), 22) == 0
+    for _ in range(20 * TICK_HZ):
+        host.tick()
+    assert abs(host.fleet.pos_enu_m[0, 2] - 4.0) < 0.3
+    assert v.mode == 5
+
+
+def test_replies_go_to_the_last_client_and_the_recent_others():
+    from sitl_quad.mavlink.endpoint import MAX_PEERS, PEER_KEEP_S, Sender
+
+    class Sock:
+        def __init__(self):
+            self.sent = []
+
+        def sendto(self, buf, dest):
+            self.sent.append(dest)
+
+    sock = Sock()
+    s = Sender(sock)
+    s.out = ("127.0.0.1", 14550)
+    s.write(b"x")
+    assert sock.sent == [s.out]  # nobody talked yet: only --out
+    a, b = ("127.0.0.1", 1001), ("127.0.0.1", 1002)
+    s.heard(a, 0.0)
+    s.heard(b, 1.0)  # MAVSDK beside the ground station: both answered
+    assert s.peer == b and s.peers == (a, b)
+    s.heard(b, PEER_KEEP_S + 0.5)  # a silent too long: dropped
+    assert s.peers == (b,)
+    s.heard(b, 1000.0)  # the last talker is never dropped for silence
+    assert s.peers == (b,)
+    for port in range(2000, 2000 + 2 * MAX_PEERS):
+        s.heard(("127.0.0.1", port), 1001.0)
+    assert len(s.peers) == MAX_PEERS and s.peer == ("127.0.0.1", 2000 + 2 * MAX_PEERS - 1)
+    sock.sent.clear()
+    s.heard(s.out, 1001.0)  # a client on the --out address gets each message once
+    s.write(b"x")
+    assert sorted(sock.sent) == sorted(s.peers) and len(sock.sent) == MAX_PEERS

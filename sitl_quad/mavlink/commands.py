@@ -1,6 +1,8 @@
 """COMMAND_LONG and COMMAND_INT: one small handler per command, and the ACK around them.
 
-:meth:`Commands._on_command` checks the parameters, looks the command up in
+:meth:`Commands._on_command` checks the parameters the command reads (a
+NaN or infinity in one it ignores is fine: MAVSDK and others put NaN in the
+unused ones, as MAVLink allows), looks the command up in
 the vehicle's table (``SimVehicle.COMMANDS``, flight commands from here and
 stream commands from :mod:`~sitl_quad.mavlink.streams`), and turns the
 handler's :class:`Outcome` into the COMMAND_ACK, a STATUSTEXT with the reason,
@@ -63,12 +65,31 @@ class Outcome:
 CommandHandler = Callable[[Any, CommandArgs, float, VehicleView], Outcome]
 """A command handler: (vehicle, args, now_s, view) -> Outcome."""
 
+FINITE_PARAMS: Mapping[int, tuple[str, ...]] = {
+    mav.MAV_CMD_DO_SET_MODE: ("param1", "param2"),
+    mav.MAV_CMD_NAV_TAKEOFF: ("param7",),
+    mav.MAV_CMD_SET_MESSAGE_INTERVAL: ("param1", "param2"),
+    mav.MAV_CMD_REQUEST_MESSAGE: ("param1",),
+}
+"""The parameters a command reads as numbers, which must be finite (else DENIED).
+
+As ArduCopter reads them: NAV_LAND and NAV_RETURN_TO_LAUNCH read none (any
+NaN is fine), COMPONENT_ARM_DISARM compares param1 with 1 and 0 (NaN is
+neither: UNSUPPORTED) and param2 with the force magic, NAV_TAKEOFF reads only
+its altitude (param7) and whether param3 is zero.
+"""
+
+TAKEOFF_MODES = (ap.GUIDED, ap.LOITER)
+"""ArduCopter modes with a user take-off (has_user_takeoff); ALT_HOLD too when param3 != 0."""
+
 
 class Commands(VehicleCore):
     """The command envelope and the flight commands (mode, arm, take-off, land, RTL)."""
 
     COMMANDS: ClassVar[Mapping[int, CommandHandler]] = {}
     """MAV_CMD -> handler; set by the vehicle class that composes the mixins."""
+    FINITE: ClassVar[Mapping[int, tuple[str, ...]]] = FINITE_PARAMS
+    """MAV_CMD -> the parameters that must be finite (the autopilot's reading of them)."""
 
     def _on_command(self, msg, now_s: float, view: VehicleView) -> list:
         """COMMAND_LONG or COMMAND_INT: one handler per command, then the ACK and any reason.
@@ -80,7 +101,7 @@ class Commands(VehicleCore):
         self.counters.commands += 1
         cmd = msg.command
         args = CommandArgs.of(msg)
-        if not all(math.isfinite(x) for x in args):
+        if not all(math.isfinite(getattr(args, p)) for p in self.FINITE.get(cmd, ())):
             self.counters.refused += 1
             return [
                 self._ack(cmd, mav.MAV_RESULT_DENIED),
@@ -118,9 +139,11 @@ class Commands(VehicleCore):
         return Outcome(ACCEPTED if done else DENIED, reason)
 
     def _cmd_arm_disarm(self, args: CommandArgs, now_s: float, view: VehicleView) -> Outcome:
-        force = round(args.param2) == FORCE_MAGIC
-        if args.param1 >= 0.5:
+        force = args.param2 == FORCE_MAGIC
+        if args.param1 == 1:
             return self._arm(now_s, view, force=force)
+        if args.param1 != 0:
+            return Outcome(UNSUPPORTED)  # ArduCopter: neither arm (1) nor disarm (0)
         if self.in_air and not force:
             return Outcome(DENIED, "Disarm: vehicle in the air")
         self._disarm()
@@ -140,8 +163,8 @@ class Commands(VehicleCore):
 
     def _cmd_takeoff(self, args: CommandArgs, now_s: float, view: VehicleView) -> Outcome:
         alt_m = args.param7
-        if self.mode != ap.GUIDED:
-            return Outcome(DENIED, "Takeoff: not in GUIDED")
+        if not (self.mode in TAKEOFF_MODES or (self.mode == ap.ALT_HOLD and args.param3 != 0)):
+            return Outcome(DENIED, "Takeoff: not in GUIDED or LOITER")
         if not self.armed:
             return Outcome(DENIED, "Takeoff: not armed")
         if self.in_air:

@@ -1,17 +1,21 @@
 """One simulated vehicle's UDP endpoint: its socket, who it answers, and the frames it accepts.
 
-A vehicle answers whoever talked to it last (as ArduPilot's UDP server does)
-and, with ``out``, also streams to that address (QGC's 14550 convention).
-What comes in passes two gates before the vehicle sees it: MAVLink 2 signing
-(with a key, unsigned, wrongly signed and replayed frames are refused) and
-the ground-station sysids (anything but a HEARTBEAT from another sysid is
-dropped). :meth:`Endpoint.receive` says, per datagram, what passed and what
-was refused; the host does the counting and hands the messages on.
+A vehicle answers whoever talked to it last (as ArduPilot's UDP server does),
+and keeps answering the few others that talked within PEER_KEEP_S, so a
+second client (MAVSDK beside a ground station) does not steal the stream;
+with ``out`` it also streams to that address (QGC's 14550 convention).
+What comes in passes one gate before the vehicle sees it: MAVLink 2 signing
+(with a key, unsigned, wrongly signed and replayed frames are refused). As on
+ArduCopter, every sysid is obeyed; SYSID_MYGCS only names whose HEARTBEAT
+feeds the GCS failsafe (the vehicle's business, not the socket's).
+:meth:`Endpoint.receive` says, per datagram, what passed and what was
+refused; the host does the counting and hands the messages on.
 """
 
 from __future__ import annotations
 
 import socket
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 
@@ -24,6 +28,10 @@ RCVBUF_BYTES = 4 << 20
 """Receive buffer per socket: loopback drops datagrams above ~50k/s with the default."""
 MAX_DATAGRAMS_PER_WAKE = 256
 """Datagrams read from one socket before serving the others (fairness, bounded work)."""
+MAX_PEERS = 4
+"""Clients answered at once: the last one that talked and up to three before it."""
+PEER_KEEP_S = 10.0
+"""A client other than the last one is dropped after this long silent, wall s."""
 
 
 class Sender:
@@ -31,15 +39,39 @@ class Sender:
 
     def __init__(self, sock: socket.socket) -> None:
         self.sock = sock
-        self.peer: tuple | None = None
+        self._heard: dict[tuple, float] = {}
+        """Client address -> wall time it last sent something accepted (oldest first)."""
+        self._dests: tuple = ()
         self.out: tuple | None = None
         self.sent = 0
         self.send_errors = 0
 
+    @property
+    def peer(self) -> tuple | None:
+        """The client that talked last (None: nobody yet)."""
+        return next(reversed(self._heard)) if self._heard else None
+
+    @property
+    def peers(self) -> tuple:
+        """Every client answered now, the last talker last."""
+        return tuple(self._heard)
+
+    def heard(self, addr: tuple, now_wall_s: float | None = None) -> None:
+        """``addr`` sent something accepted: answer it from now on (with the recent others)."""
+        now = time.monotonic() if now_wall_s is None else now_wall_s
+        self._heard.pop(addr, None)
+        self._heard[addr] = now
+        last = addr
+        for a, t in list(self._heard.items()):
+            if a != last and (now - t > PEER_KEEP_S or len(self._heard) > MAX_PEERS):
+                del self._heard[a]
+        self._dests = tuple(self._heard) + (
+            (self.out,) if self.out is not None and self.out not in self._heard else ()
+        )
+
     def write(self, buf: bytes) -> None:
-        for dest in (self.peer, self.out):
-            if dest is None or (dest is self.out and self.out == self.peer):
-                continue  # a ground station on the --out address gets each message once
+        dests = self._dests or ((self.out,) if self.out is not None else ())
+        for dest in dests:  # a client on the --out address gets each message once
             try:
                 self.sock.sendto(buf, dest)
                 self.sent += 1
@@ -49,7 +81,7 @@ class Sender:
 
 @dataclass
 class Datagram:
-    """What one received datagram held once signing and the sysid gate had their say."""
+    """What one received datagram held once signing had its say."""
 
     addr: tuple
     messages: list = field(default_factory=list)
@@ -58,10 +90,6 @@ class Datagram:
     """Frames refused by signing: unsigned, wrongly signed, replayed."""
     bad: bool = False
     """Garbage, a truncated frame, a bad CRC or an unknown id somewhere in it."""
-    foreign: int = 0
-    """Messages from a sysid that is not a configured ground station (HEARTBEATs excepted)."""
-    from_gcs: bool = False
-    """A ground station sent it: replies go to its address from now on."""
 
 
 class Endpoint:
@@ -116,10 +144,10 @@ class Endpoint:
 
     @property
     def has_listener(self) -> bool:
-        """Someone to stream to: a ground station has talked to it, or ``out`` is set."""
+        """Someone to stream to: a client has talked to it, or ``out`` is set."""
         return self.sender.peer is not None or self.sender.out is not None
 
-    def receive(self, gcs_sysids: frozenset[int] | None) -> Iterator[Datagram]:
+    def receive(self) -> Iterator[Datagram]:
         """The datagrams waiting on the socket, at most MAX_DATAGRAMS_PER_WAKE of them."""
         for _ in range(MAX_DATAGRAMS_PER_WAKE):
             try:
@@ -128,9 +156,9 @@ class Endpoint:
                 return
             except OSError:
                 return  # e.g. ICMP port unreachable reported on a UDP socket
-            yield self._accept(data, addr, gcs_sysids)
+            yield self._accept(data, addr)
 
-    def _accept(self, data: bytes, addr: tuple, gcs_sysids: frozenset[int] | None) -> Datagram:
+    def _accept(self, data: bytes, addr: tuple) -> Datagram:
         d = Datagram(addr)
         if self.verifier is not None:
             before = self.verifier.counters.rejected
@@ -138,15 +166,7 @@ class Endpoint:
             d.rejected_signing = self.verifier.counters.rejected - before
             if not data:
                 return d
-        good, d.bad = parse_datagram(self.parser, data)
-        if gcs_sysids is not None:
-            kept = [
-                m for m in good if m.get_srcSystem() in gcs_sysids or m.get_type() == "HEARTBEAT"
-            ]
-            d.foreign = len(good) - len(kept)
-            good = kept
-        d.messages = good
-        d.from_gcs = bool(good) and (
-            gcs_sysids is None or any(m.get_srcSystem() in gcs_sysids for m in good)
-        )
+        d.messages, d.bad = parse_datagram(self.parser, data)
+        if d.messages:
+            self.sender.heard(addr)  # replies go to it from now on
         return d

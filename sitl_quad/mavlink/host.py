@@ -13,9 +13,12 @@ clock for all vehicles; time_boot_ms, GPS time and TIMESYNC report simulated
 time. If the host cannot keep up, simulated time falls behind rather than
 skipping physics steps, and :attr:`SitlHost.real_time_factor` says so.
 
-Each vehicle's socket, and what it accepts (signing, ground-station sysids),
-is its :class:`~sitl_quad.mavlink.endpoint.Endpoint`: a vehicle answers
-whoever talked to it last and, with ``out``, also streams to that address.
+Each vehicle's socket, and what it accepts (with a signing key, only signed
+packets; otherwise every sysid, as ArduCopter), is its
+:class:`~sitl_quad.mavlink.endpoint.Endpoint`: a vehicle answers whoever
+talked to it (the last few clients) and, with ``out``, also streams there.
+``gcs_sysids`` are SYSID_MYGCS and any further ground-station sysids: whose
+HEARTBEAT keeps the GCS failsafe quiet, as on ArduCopter.
 
 Disturbances, off by default: ``wind`` (steady wind and gusts in the physics,
 :class:`~sitl_quad.params.Wind`) and ``gps`` (each vehicle's position error,
@@ -80,8 +83,6 @@ class HostCounters:
     per_vehicle_bad: dict = field(default_factory=dict)
     rejected_signing: int = 0
     """Frames refused by signing: unsigned, wrongly signed, replayed."""
-    rejected_foreign: int = 0
-    """Messages from a sysid that is not a configured ground station (HEARTBEATs excepted)."""
 
 
 class SitlHost:
@@ -158,6 +159,9 @@ class SitlHost:
             )
             for i in range(n)
         ]
+        gcs = tuple(gcs_sysids or (255,))
+        for v in self.vehicles:
+            v.set_gcs_sysids(gcs)
         for name, value in (params or {}).items():
             # Start-up values, as ArduPilot SITL's defaults file: checked like a PARAM_SET.
             for v in self.vehicles:
@@ -173,8 +177,8 @@ class SitlHost:
         self.counters = HostCounters()
         self.signing_key = signing_key
         """With a key: every packet is signed, and unsigned or wrongly signed ones are refused."""
-        self.gcs_sysids = None if gcs_sysids is None else frozenset(gcs_sysids)
-        """Only these sysids are obeyed (anything but a HEARTBEAT from others is dropped)."""
+        self.gcs_sysids = frozenset(gcs)
+        """SYSID_MYGCS and the other ground stations whose HEARTBEAT feeds the GCS failsafe."""
         self._selector: selectors.BaseSelector | None = None
         self._endpoints: list[Endpoint] = []
         self._wall0 = 0.0
@@ -397,17 +401,14 @@ class SitlHost:
     def _drain(self, i: int) -> None:
         """Hand vehicle i what waits on its socket; count what the endpoint refused."""
         ep, v = self._endpoints[i], self.vehicles[i]
-        for d in ep.receive(self.gcs_sysids):
+        for d in ep.receive():
             self.counters.datagrams += 1
             self.counters.rejected_signing += d.rejected_signing
-            self.counters.rejected_foreign += d.foreign
-            v.counters.rx_errors += d.rejected_signing + d.foreign
+            v.counters.rx_errors += d.rejected_signing
             if d.bad:
                 self._count_bad(i)
             if not d.messages:
                 continue
-            if d.from_gcs:
-                ep.sender.peer = d.addr  # replies go to the ground station, nobody else
             view = self._one_view(i)
             for m in d.messages:
                 self.counters.messages += 1

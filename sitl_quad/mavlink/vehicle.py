@@ -64,7 +64,8 @@ class SimVehicle(Commands, Setpoints, Streams, Parameters, FlightLogic):
         if target is not None and target not in (0, self.sysid):
             self.counters.wrong_target += 1
             return []
-        if kind == "HEARTBEAT" and msg.type == mav.MAV_TYPE_GCS:
+        if kind == "HEARTBEAT" and self.is_gcs(msg.get_srcSystem()):
+            # ArduCopter's handle_heartbeat: any HEARTBEAT from SYSID_MYGCS, whatever its type.
             self.last_gcs_s = now_s
             if self.gcs_failsafe:
                 self.gcs_failsafe = False  # the mode it chose stays, as on ArduCopter

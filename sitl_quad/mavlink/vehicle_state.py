@@ -137,7 +137,10 @@ class VehicleCore:
         self.gains_changed = False
         self.crashed = False
         self.last_gcs_s: float | None = None
-        """Vehicle time of the last ground-station HEARTBEAT (None: never heard one)."""
+        """Vehicle time of the last HEARTBEAT from SYSID_MYGCS (None: never heard one)."""
+        self.other_gcs_sysids: frozenset[int] = frozenset()
+        """Ground stations besides SYSID_MYGCS whose HEARTBEAT also feeds the GCS failsafe
+        (``--gcs-sysid`` given more than once; ArduPilot 4.7's MAV_GCS_SYSID_HI range)."""
         self.gcs_failsafe = False
         self.batt_offset_mah = 0.0
         """Charge the monitor counts as used before start (see ``reset_battery_monitor``)."""
@@ -147,6 +150,18 @@ class VehicleCore:
         """Priority of the last battery failsafe action taken (lower is stronger)."""
         self._batt_low_since: float | None = None
         self._batt_crt_since: float | None = None
+
+    def set_gcs_sysids(self, sysids: tuple[int, ...]) -> None:
+        """SYSID_MYGCS is the first; the others are ground stations too (failsafe only)."""
+        self.params.set("SYSID_MYGCS", float(sysids[0]))
+        self.other_gcs_sysids = frozenset(sysids[1:])
+
+    def is_gcs(self, sysid: int) -> bool:
+        """Whether ``sysid`` is our ground station: its HEARTBEAT keeps the GCS failsafe quiet.
+
+        As ArduCopter's GCS::sysid_is_gcs: only that; commands are obeyed from anyone.
+        """
+        return sysid == self.params["SYSID_MYGCS"] or sysid in self.other_gcs_sysids
 
     def ready(self, now_s: float) -> bool:
         """GPS 3D fix, EKF position flags and pre-arm checks all good."""
