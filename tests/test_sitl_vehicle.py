@@ -481,15 +481,18 @@ def test_replies_go_to_the_last_client_and_the_recent_others():
     a, b = ("127.0.0.1", 1001), ("127.0.0.1", 1002)
     s.heard(a, 0.0)
     s.heard(b, 1.0)  # MAVSDK beside the ground station: both answered
-    assert s.peer == b and s.peers == (a, b)
+    assert s.peer == b
+    assert s.peers == (a, b)
     s.heard(b, PEER_KEEP_S + 0.5)  # a silent too long: dropped
     assert s.peers == (b,)
     s.heard(b, 1000.0)  # the last talker is never dropped for silence
     assert s.peers == (b,)
     for port in range(2000, 2000 + 2 * MAX_PEERS):
         s.heard(("127.0.0.1", port), 1001.0)
-    assert len(s.peers) == MAX_PEERS and s.peer == ("127.0.0.1", 2000 + 2 * MAX_PEERS - 1)
+    assert len(s.peers) == MAX_PEERS
+    assert s.peer == ("127.0.0.1", 2000 + 2 * MAX_PEERS - 1)
     sock.sent.clear()
     s.heard(s.out, 1001.0)  # a client on the --out address gets each message once
     s.write(b"x")
-    assert sorted(sock.sent) == sorted(s.peers) and len(sock.sent) == MAX_PEERS
+    assert sorted(sock.sent) == sorted(s.peers)
+    assert len(sock.sent) == MAX_PEERS
