@@ -238,7 +238,10 @@ class VehicleOut(BaseModel):
     sysid: int
     network: int
     link: str
+    autopilot: Literal["ardupilot", "px4"] = "ardupilot"
+    """Its autopilot, from its HEARTBEAT: how the ground station flies it (GUIDED, OFFBOARD)."""
     mode: str
+    """Its flight mode as its autopilot names it ("GUIDED", "AUTO.LOITER")."""
     armed: bool
     ready: bool
     lost: bool

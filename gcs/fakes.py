@@ -9,6 +9,12 @@ hooks as the real station does. Commands are answered at the next poll
 (accepted, or refused as a test asks). :class:`FakeMesh` delivers every
 state, liveliness change and mission record to the subscribers at once.
 
+A fake vehicle is an ArduCopter unless ``autopilots`` says "px4" for it; a
+fake PX4 keeps PX4's hand-over rules, as our SITL and a real PX4 do: it takes
+off in AUTO.TAKEOFF and holds in AUTO.LOITER, refuses OFFBOARD until
+setpoints have been arriving, and leaves OFFBOARD for AUTO.LOITER when they
+stop for ``offboard_loss_s`` (COM_OF_LOSS_T).
+
 This is the seam of Crazyswarm2's perfect-tracking backend: the swarm layer
 tested without the flight stack. The end-to-end tests over UDP stay the proof
 that the real station and vehicles behave as these fakes say.
@@ -29,6 +35,7 @@ from gcs.mavlink.fleet import LOST_AFTER_S, VehicleRecord
 from gcs.mesh import AgentState
 from swarm_core import frames
 from swarm_mavlink import ardupilot as ap
+from swarm_mavlink import px4
 from swarm_mavlink.geo import Home
 
 STABILIZE = mav.COPTER_MODE_STABILIZE
@@ -54,6 +61,9 @@ class _Sim:
     vel_cmd_enu_mps: np.ndarray = field(default_factory=lambda: np.zeros(3))
     ignores_commands: bool = False
     silent: bool = False
+    setpoint_s: float = -1e9
+    """Station time of the last setpoint that reached it (PX4's offboard signal)."""
+    drops_setpoints: bool = False
 
 
 class FakePending:
@@ -68,13 +78,14 @@ class FakePending:
         if self.done:
             return True
         refusal = self.station.refuse.get(self.name)
+        if refusal is None:
+            refusal = self.effect()  # None: done; a reason: the vehicle itself refused
         if refusal is not None:
             raise CommandError(
                 f"vehicle {self.vehicle.key}: command {self.name} denied ({refusal})",
                 command=0,
                 result=mav.MAV_RESULT_DENIED,
             )
-        self.effect()
         self.done = True
         return True
 
@@ -91,8 +102,12 @@ class FakeStation:
         position_hz: float = 10.0,
         climb_mps: float = 2.5,
         lost_after_s: float = LOST_AFTER_S,
+        autopilots: tuple[str, ...] = (),
+        offboard_loss_s: float = 1.0,
     ) -> None:
+        """``autopilots[i]`` is vehicle i's ("ardupilot" or "px4"; ArduCopter past its end)."""
         self.home = home
+        self.offboard_loss_s = offboard_loss_s
         self.period_s = 1.0 / position_hz
         self.climb_mps = climb_mps
         self.lost_after_s = lost_after_s
@@ -114,6 +129,10 @@ class FakeStation:
         self._sims: dict[tuple[str, int], _Sim] = {}
         for i in range(count):
             v = VehicleRecord(link=f"fake:{i + 1}", sysid=i + 1, mode=STABILIZE)
+            if i < len(autopilots) and autopilots[i] == "px4":
+                v.autopilot, v.mode = mav.MAV_AUTOPILOT_PX4, px4.AUTO_LOITER
+            elif i < len(autopilots) and autopilots[i] != "ardupilot":
+                raise ValueError(f"autopilots[{i}]: ardupilot or px4, got {autopilots[i]!r}")
             v.home, v.gps_fix, v.prearm_ok = home, 3, True
             v.ekf_flags = mav.EKF_POS_HORIZ_ABS | mav.EKF_POS_VERT_ABS
             v.pos_ned_m, v.vel_ned_mps = np.array([0.0, spacing_m * i, 0.0]), np.zeros(3)
@@ -133,7 +152,10 @@ class FakeStation:
         vel = np.asarray(vel_enu_mps, dtype=float).reshape(3)
         self.sent.append((vehicle.agent_id, vel.copy()))
         sim = self._sims[vehicle.key]
-        if vehicle.armed and vehicle.mode == packets.GUIDED and not sim.ignores_commands:
+        if sim.drops_setpoints:
+            return
+        sim.setpoint_s = self.t_s
+        if vehicle.armed and vehicle.flavour.in_control(vehicle) and not sim.ignores_commands:
             sim.vel_cmd_enu_mps = vel
             sim.takeoff_alt_m = None
 
@@ -142,21 +164,42 @@ class FakeStation:
         return {}
 
     def set_mode(self, vehicle: VehicleRecord, custom_mode: int, **kw) -> FakePending:
-        if custom_mode == packets.RTL:
+        is_px4 = vehicle.autopilot == mav.MAV_AUTOPILOT_PX4
+        if (is_px4 and custom_mode == px4.AUTO_RTL) or (not is_px4 and custom_mode == packets.RTL):
             return self._command(vehicle, "rtl", lambda: self._land(vehicle, custom_mode))
-        return self._command(vehicle, "mode", lambda: setattr(vehicle, "mode", custom_mode))
+        if is_px4 and custom_mode == px4.AUTO_LAND:
+            return self._command(vehicle, "land", lambda: self._land(vehicle, custom_mode))
+        return self._command(vehicle, "mode", lambda: self._set_mode(vehicle, custom_mode))
 
     def arm(self, vehicle: VehicleRecord, **kw) -> FakePending:
         return self._command(vehicle, "arm", lambda: setattr(vehicle, "armed", True))
 
     def takeoff(self, vehicle: VehicleRecord, alt_m: float, **kw) -> FakePending:
-        def climb() -> None:
+        def climb() -> str | None:
+            if vehicle.autopilot == mav.MAV_AUTOPILOT_PX4:
+                if not vehicle.armed:
+                    return "Takeoff denied: disarmed"
+                vehicle.mode = px4.AUTO_TAKEOFF
             self._sims[vehicle.key].takeoff_alt_m = alt_m
+            return None
 
         return self._command(vehicle, "takeoff", climb)
 
     def land(self, vehicle: VehicleRecord, **kw) -> FakePending:
-        return self._command(vehicle, "land", lambda: self._land(vehicle, ap.LAND))
+        mode = px4.AUTO_LAND if vehicle.autopilot == mav.MAV_AUTOPILOT_PX4 else ap.LAND
+        return self._command(vehicle, "land", lambda: self._land(vehicle, mode))
+
+    def return_to_launch(self, vehicle: VehicleRecord, **kw) -> FakePending:
+        if vehicle.autopilot == mav.MAV_AUTOPILOT_PX4:
+            return self.set_mode(vehicle, px4.AUTO_RTL, **kw)
+        return self.set_mode(vehicle, packets.RTL, **kw)
+
+    def hold(self, vehicle: VehicleRecord, **kw) -> FakePending | None:
+        """As the real station: nothing for an ArduCopter (GUID_TIMEOUT holds it), Hold for
+        a PX4."""
+        if not vehicle.flavour.needs_setpoint_stream:
+            return None
+        return self.set_mode(vehicle, vehicle.flavour.hold_mode)
 
     def pump(self, timeout_s: float = 0.1) -> None:
         """One position period of every vehicle, reported as the real station would."""
@@ -167,6 +210,14 @@ class FakeStation:
                 if not v.lost and self.t_s - v.last_heard_s > self.lost_after_s:
                     v.lost = True
                 continue
+            if (
+                v.autopilot == mav.MAV_AUTOPILOT_PX4
+                and v.mode == px4.OFFBOARD
+                and self.t_s - sim.setpoint_s > self.offboard_loss_s
+            ):
+                v.mode = px4.AUTO_LOITER  # COM_OBL_RC_ACT without RC: Hold
+                sim.vel_cmd_enu_mps = np.zeros(3)
+                v.statustexts.append("Failsafe activated: No offboard signal")
             self._move(v, sim)
             v.time_boot_ms = round(self.t_s * 1000)
             v.last_heard_s = v.heartbeat_s = self.t_s
@@ -183,6 +234,10 @@ class FakeStation:
         """Stop (or resume) the vehicle's reports: lost after ``lost_after_s``."""
         self._sims[vehicle.key].silent = silent
 
+    def drop_setpoints(self, vehicle: VehicleRecord) -> None:
+        """Its setpoints stop reaching it (a link that drops them): a PX4 leaves OFFBOARD."""
+        self._sims[vehicle.key].drops_setpoints = True
+
     def ignore_commands(self, vehicle: VehicleRecord) -> None:
         """The vehicle stays where it is whatever it is told (a stuck or saturated vehicle)."""
         sim = self._sims[vehicle.key]
@@ -197,6 +252,18 @@ class FakeStation:
     def _command(self, vehicle: VehicleRecord, name: str, effect) -> FakePending:
         self.commands.append((vehicle.agent_id, name))
         return FakePending(self, vehicle, name, effect)
+
+    def _set_mode(self, vehicle: VehicleRecord, mode: int) -> str | None:
+        """A PX4 refuses OFFBOARD without a recent setpoint, as PX4's commander does."""
+        sim = self._sims[vehicle.key]
+        if (
+            vehicle.autopilot == mav.MAV_AUTOPILOT_PX4
+            and mode == px4.OFFBOARD
+            and self.t_s - sim.setpoint_s > self.offboard_loss_s
+        ):
+            return "Switching to Offboard is currently not available"
+        vehicle.mode = mode
+        return None
 
     def _land(self, vehicle: VehicleRecord, mode: int) -> None:
         vehicle.mode = mode
@@ -219,7 +286,9 @@ class FakeStation:
             vel_ned[2] = min(self.climb_mps, -pos[2] / dt)
         elif sim.takeoff_alt_m is not None:
             vel_ned[2] = -min(self.climb_mps, max(0.0, (sim.takeoff_alt_m + pos[2]) / dt))
-        elif v.mode == packets.GUIDED:
+            if v.mode == px4.AUTO_TAKEOFF and vel_ned[2] == 0.0:
+                v.mode = px4.AUTO_LOITER  # PX4: the take-off ends in Hold
+        elif v.flavour.in_control(v):
             vel_ned = frames.enu_to_ned(sim.vel_cmd_enu_mps)
         v.pos_ned_m = pos = pos + vel_ned * dt
         v.vel_ned_mps = vel_ned

@@ -1,10 +1,12 @@
 """The mission frame: where a vehicle is in the swarm's shared ENU frame, in one place.
 
-Each vehicle reports NED positions from its own home (its LOCAL_NED frame);
+Each vehicle reports NED positions from its own LOCAL_NED origin (its EKF
+origin: where a PX4 booted; home on an ArduCopter that has not moved it);
 the swarm flies, is judged and is logged in ENU from one mission home. The
-offset between the two homes is geodetic (and not free), so it is computed
-once per vehicle home and again only when the vehicle reports a new one (a
-new HOME_POSITION is a new :class:`~swarm_mavlink.geo.Home` object). The
+offset between the two is geodetic (and not free), so it is computed once
+per vehicle origin and again only when the vehicle reports a new one (a new
+GPS_GLOBAL_ORIGIN or HOME_POSITION is a new :class:`~swarm_mavlink.geo.Home`
+object). Until it says where its origin is, its home stands for it. The
 mission, the service's fleet snapshot and the tests all ask this class.
 """
 
@@ -25,13 +27,14 @@ class MissionFrame:
         self._origins: dict[tuple[str, int], tuple[Home, np.ndarray]] = {}
 
     def origin_enu_m(self, v: VehicleRecord) -> np.ndarray | None:
-        """Where the vehicle's own home is in the mission frame, m (None before it has one)."""
-        if v.home is None:
+        """Where the vehicle's LOCAL_NED origin is in the mission frame, m (None: unknown)."""
+        local = v.origin if v.origin is not None else v.home
+        if local is None:
             return None
         cached = self._origins.get(v.key)
-        if cached is None or cached[0] is not v.home:
-            origin = geodetic_to_enu(v.home.lat_deg, v.home.lon_deg, v.home.alt_m, self.home)
-            self._origins[v.key] = cached = (v.home, origin)
+        if cached is None or cached[0] is not local:
+            origin = geodetic_to_enu(local.lat_deg, local.lon_deg, local.alt_m, self.home)
+            self._origins[v.key] = cached = (local, origin)
         return cached[1]
 
     def position_enu_m(self, v: VehicleRecord) -> np.ndarray | None:

@@ -48,7 +48,7 @@ from gcs.fence import Fence, FenceError, FenceFrame
 from gcs.frame import MissionFrame
 from gcs.geofence import Geofence
 from gcs.history import LIVE, MissionHistory, MissionRow
-from gcs.mavlink import packets
+from gcs.mavlink.fleet import VehicleRecord
 from gcs.mavlink.station import GroundStation
 from gcs.mesh import Mesh, default_listen
 from gcs.mission import SwarmMission
@@ -512,11 +512,24 @@ class SwarmService:
                 del self._held[s]
         log.info("mission %s %s%s", mission_id, state, f" ({reason})" if reason else "")
 
+    def _hold(self, v: VehicleRecord) -> bool:
+        """Keep a vehicle left by an interrupted mission where it is; False if it cannot be.
+
+        On ArduCopter its GUID_TIMEOUT has braked it already, and a position target
+        keeps it there; on PX4 (which leaves OFFBOARD when setpoints stop) it is Hold.
+        """
+        if v.flavour.needs_setpoint_stream:
+            self.gs.hold(v, wait=False)
+            return True
+        return self.gs.send_position_hold(v)
+
     def _interrupt(self, live: _Live, reason: str) -> None:
         for key in live.keys:
             v = self.gs.fleet.vehicles.get(key)
             if v is not None and not v.lost and v.armed:
-                self.gs.send_velocity(v, np.zeros(3))  # hold where it is
+                self.gs.send_velocity(v, np.zeros(3))  # brake where it is
+                if v.flavour.in_control(v):
+                    self.gs.hold(v, wait=False)  # and stay (PX4: Hold)
         self._close(live, state="interrupted", reason=reason)
 
     # ------------------------------------------------------------ snapshots and safety
@@ -530,8 +543,7 @@ class SwarmService:
             rows.append(vehicle_row(v, self._frame, now, self._held.get(v.agent_id)))
             if v.agent_id in self._hold_on_sight and not v.lost and v.pos_ned_m is not None:
                 self._hold_on_sight.discard(v.agent_id)
-                if v.armed and v.mode == packets.GUIDED and self.gs.send_position_hold(v):
-                    # Its GUID_TIMEOUT has braked it already; a position target keeps it there.
+                if v.armed and v.flavour.in_control(v) and self._hold(v):
                     log.warning("vehicle %s was in an interrupted mission: holding it", v.key)
         with self._lock:
             self._snapshot = rows

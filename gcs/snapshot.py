@@ -16,7 +16,6 @@ from flightlog.live import LiveBus
 from flightlog.recorder import TOPIC_POSES, TOPIC_TF, topic_fix
 from gcs.energy import CHARGE_STATE_NAMES
 from gcs.frame import MissionFrame
-from gcs.mavlink import packets
 from gcs.mavlink.fleet import VehicleRecord
 
 
@@ -36,7 +35,8 @@ def vehicle_row(
         "sysid": v.sysid,
         "network": v.network,
         "link": v.link,
-        "mode": packets.MODE_NAMES.get(v.mode, str(v.mode)),  # type: ignore[arg-type]  # None: not heard yet, the default
+        "autopilot": v.flavour.name,
+        "mode": v.flavour.mode_name(v.mode) if v.mode is not None else "None",
         "armed": v.armed,
         "ready": v.ready,
         "lost": v.lost,

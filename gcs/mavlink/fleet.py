@@ -3,9 +3,10 @@
 Updated from parsed messages only (no sockets, no clock of its own: the
 caller passes the time), so it is tested without a network. Positions and
 velocities are NED in the vehicle's own LOCAL_NED frame, whose origin is the
-vehicle's home; :class:`gcs.frame.MissionFrame` puts them in the shared
-mission frame through the homes (HOME_POSITION, or the first
-GLOBAL_POSITION_INT if no home arrived yet).
+vehicle's EKF origin (GPS_GLOBAL_ORIGIN; HOME_POSITION gives home's place in
+it): on PX4 that is where it booted, not home. :class:`gcs.frame.MissionFrame`
+puts them in the shared mission frame through these origins (or through the
+home, or the first GLOBAL_POSITION_INT, until an origin is known).
 """
 
 from __future__ import annotations
@@ -15,12 +16,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from gcs.mavlink.autopilots import Autopilot, autopilot_of
 from gcs.mavlink.links import network_of
-from swarm_mavlink.geo import Home
+from swarm_mavlink.geo import Home, enu_to_geodetic
 
 LOST_AFTER_S = 3.0
 """A vehicle silent this long is lost; when it speaks again it is back."""
-_EKF_POSITION = mav.EKF_POS_HORIZ_ABS | mav.EKF_POS_VERT_ABS
 _UINT16_UNKNOWN = 0xFFFF
 """A uint16 battery field (SYS_STATUS.voltage_battery, a BATTERY_STATUS cell) not in use."""
 _HEADING_UNKNOWN = 65535
@@ -35,7 +36,9 @@ class VehicleRecord:
     sysid: int
     compid: int = 1
     mode: int | None = None
-    """ArduCopter custom mode from the last HEARTBEAT."""
+    """Custom mode from the last HEARTBEAT, in its autopilot's encoding (:attr:`flavour`)."""
+    autopilot: int = mav.MAV_AUTOPILOT_ARDUPILOTMEGA
+    """HEARTBEAT.autopilot (MAV_AUTOPILOT_*): which strategy flies it."""
     armed: bool = False
     system_status: int = 0
     last_heard_s: float = 0.0
@@ -48,6 +51,13 @@ class VehicleRecord:
     pos_ned_m: np.ndarray | None = None
     vel_ned_mps: np.ndarray | None = None
     home: Home | None = None
+    origin: Home | None = None
+    """The geodetic origin of its LOCAL_NED frame (GPS_GLOBAL_ORIGIN, else HOME_POSITION
+    less home's local x, y, z); None until one of them came."""
+    home_ned_m: np.ndarray | None = None
+    """Home in its LOCAL_NED frame (HOME_POSITION x, y, z), m; None: at the origin."""
+    origin_exact: bool = False
+    """The origin came from GPS_GLOBAL_ORIGIN itself (HOME_POSITION no longer moves it)."""
     lat_deg: float | None = None
     """Latitude from the last GLOBAL_POSITION_INT, deg."""
     lon_deg: float | None = None
@@ -97,17 +107,31 @@ class VehicleRecord:
         return self.network * 256 + self.sysid
 
     @property
+    def flavour(self) -> Autopilot:
+        """Its autopilot's strategy (:mod:`gcs.mavlink.autopilots`)."""
+        return autopilot_of(self)
+
+    @property
     def ready(self) -> bool:
-        """What a ground script waits for before arming: 3D fix, EKF position, pre-arm checks."""
-        return (
-            self.gps_fix >= 3 and self.ekf_flags & _EKF_POSITION == _EKF_POSITION and self.prearm_ok
-        )
+        """What a ground script waits for before arming, as its autopilot reports it."""
+        return self.flavour.ready(self)
 
     @property
     def link_quality(self) -> float:
         """Fraction of its packets that arrived (1.0 when none missed)."""
         total = self.received + self.missed
         return self.received / total if total else 1.0
+
+
+def height_above_home_m(v: VehicleRecord) -> float:
+    """How high the vehicle is above its home, m (0 before it reports a position).
+
+    Its LOCAL_NED z is from the EKF origin, which on PX4 need not be home.
+    """
+    if v.pos_ned_m is None:
+        return 0.0
+    home_z = 0.0 if v.home_ned_m is None else float(v.home_ned_m[2])
+    return -(float(v.pos_ned_m[2]) - home_z)
 
 
 class FleetRegistry:
@@ -167,6 +191,7 @@ class FleetRegistry:
 
 
 def _heartbeat(rec: VehicleRecord, m) -> None:
+    rec.autopilot = m.autopilot
     rec.mode = m.custom_mode if m.base_mode & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED else None
     rec.armed = bool(m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
     rec.system_status = m.system_status
@@ -179,7 +204,24 @@ def _local_position(rec: VehicleRecord, m) -> None:
 
 
 def _home(rec: VehicleRecord, m) -> None:
-    rec.home = Home(m.latitude / 1e7, m.longitude / 1e7, m.altitude / 1000.0)
+    rec.home = home = Home(m.latitude / 1e7, m.longitude / 1e7, m.altitude / 1000.0)
+    local_ned = np.array([m.x, m.y, m.z], dtype=float)
+    if not np.all(np.isfinite(local_ned)) or not local_ned.any():
+        rec.home_ned_m = None
+        if not rec.origin_exact:
+            rec.origin = home  # home is the origin (or the autopilot does not say where it is)
+        return
+    rec.home_ned_m = local_ned
+    if rec.origin_exact:
+        return
+    # Home sits at (x, y, z) NED from the origin: the origin is home moved back by that.
+    lat, lon, alt = enu_to_geodetic(-np.array([local_ned[1], local_ned[0], -local_ned[2]]), home)
+    rec.origin = Home(float(lat), float(lon), float(alt))
+
+
+def _global_origin(rec: VehicleRecord, m) -> None:
+    rec.origin = Home(m.latitude / 1e7, m.longitude / 1e7, m.altitude / 1000.0)
+    rec.origin_exact = True
 
 
 def _global_position(rec: VehicleRecord, m) -> None:
@@ -234,6 +276,7 @@ _FOLD = {
     "HEARTBEAT": _heartbeat,
     "LOCAL_POSITION_NED": _local_position,
     "HOME_POSITION": _home,
+    "GPS_GLOBAL_ORIGIN": _global_origin,
     "GLOBAL_POSITION_INT": _global_position,
     "SYS_STATUS": _sys_status,
     "BATTERY_STATUS": _battery_status,

@@ -14,9 +14,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from swarm_core import frames
 from swarm_mavlink import ardupilot as ap
 
-# ArduCopter's numbers live in swarm_mavlink.ardupilot, shared with the simulator. GUIDED, RTL
-# and MODE_NAMES are re-exported for the callers that read them from here (gcs.mission.*,
-# gcs.service, gcs.snapshot, gcs.fakes and their tests).
+# ArduCopter's numbers live in swarm_mavlink.ardupilot, shared with the simulator; what differs
+# by autopilot is asked of gcs.mavlink.autopilots. GUIDED, RTL and MODE_NAMES stay here for the
+# fakes and the tests that speak ArduCopter.
 GUIDED = ap.GUIDED
 """ArduCopter's GUIDED custom mode."""
 RTL = ap.RTL
@@ -33,10 +33,15 @@ def heartbeat():
 
 
 def command_long(sysid: int, command: int, *params: float, confirmation: int = 0, compid: int = 1):
-    """COMMAND_LONG with up to seven parameters (the rest 0)."""
+    """COMMAND_LONG with up to seven parameters (the rest 0).
+
+    NaN is allowed: MAVLink reads it as "not given" in many commands (PX4's
+    take-off: NaN latitude and longitude stay where it is; 0 would be the
+    equator). An infinity means nothing anywhere and is refused.
+    """
     p = [float(x) for x in params] + [0.0] * (7 - len(params))
-    if len(p) != 7 or not all(math.isfinite(x) for x in p):
-        raise ValueError(f"command {command}: up to seven finite parameters, got {params}")
+    if len(p) != 7 or any(math.isinf(x) for x in p):
+        raise ValueError(f"command {command}: up to seven parameters, none infinite, got {params}")
     return mav.MAVLink_command_long_message(sysid, compid, command, confirmation, *p)
 
 

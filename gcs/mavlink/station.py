@@ -216,12 +216,11 @@ class GroundStation:
     def _request_streams(self, link: Link, rec: VehicleRecord) -> None:
         for msg_id, hz in self.streams_hz.items():
             link.send(packets.set_message_interval(rec.sysid, msg_id, hz), rec.sysid)
-        link.send(
-            packets.command_long(
-                rec.sysid, mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_HOME_POSITION
-            ),
-            rec.sysid,
-        )
+        # Home, and where its LOCAL_NED frame begins (on PX4 the EKF origin, not home).
+        for msg_id in (mav.MAVLINK_MSG_ID_HOME_POSITION, mav.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN):
+            link.send(
+                packets.command_long(rec.sysid, mav.MAV_CMD_REQUEST_MESSAGE, msg_id), rec.sysid
+            )
 
     def set_position_rate(self, position_hz: float) -> None:
         """Ask every vehicle for LOCAL_POSITION_NED at ``position_hz`` (the control rate)."""
@@ -311,34 +310,54 @@ class GroundStation:
         return pending
 
     def set_mode(self, vehicle: VehicleRecord, custom_mode: int, **kw) -> PendingCommand:
-        return self.command(
-            vehicle,
-            mav.MAV_CMD_DO_SET_MODE,
-            mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-            custom_mode,
-            **kw,
-        )
+        """DO_SET_MODE to ``custom_mode`` in the vehicle's autopilot's encoding."""
+        params = vehicle.flavour.set_mode_params(custom_mode)
+        return self.command(vehicle, mav.MAV_CMD_DO_SET_MODE, *params, **kw)
 
     def arm(self, vehicle: VehicleRecord, **kw) -> PendingCommand:
         return self.command(vehicle, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, **kw)
 
     def takeoff(self, vehicle: VehicleRecord, alt_m: float, **kw) -> PendingCommand:
+        """Climb ``alt_m`` above home, as the vehicle's autopilot reads MAV_CMD_NAV_TAKEOFF."""
         if not (math.isfinite(alt_m) and alt_m > 0):
             raise ValueError(f"take-off altitude must be > 0 m, got {alt_m}")
-        return self.command(vehicle, mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt_m, **kw)
+        home_amsl_m = None if vehicle.home is None else vehicle.home.alt_m
+        params = vehicle.flavour.takeoff_params(alt_m, home_amsl_m)
+        return self.command(vehicle, mav.MAV_CMD_NAV_TAKEOFF, *params, **kw)
 
     def land(self, vehicle: VehicleRecord, **kw) -> PendingCommand:
         return self.command(vehicle, mav.MAV_CMD_NAV_LAND, **kw)
 
+    def return_to_launch(self, vehicle: VehicleRecord, **kw) -> PendingCommand:
+        """Home and land: ArduCopter's RTL mode, PX4's MAV_CMD_NAV_RETURN_TO_LAUNCH."""
+        if vehicle.flavour.returns_by_mode():
+            return self.set_mode(vehicle, packets.RTL, **kw)
+        return self.command(vehicle, mav.MAV_CMD_NAV_RETURN_TO_LAUNCH, **kw)
+
+    def hold(self, vehicle: VehicleRecord, **kw) -> PendingCommand | None:
+        """Leave it holding where it is once the swarm lets go of it.
+
+        ArduCopter needs nothing: braked by a zero velocity, it stays in GUIDED and
+        GUID_TIMEOUT keeps it hovering there (None: nothing to acknowledge). PX4
+        would leave OFFBOARD by itself when the setpoints stop, for whatever
+        COM_OBL_RC_ACT says (it may be Land): it is put in AUTO.LOITER (Hold)
+        instead, as QGroundControl's Pause does.
+        """
+        flavour = vehicle.flavour
+        if not flavour.needs_setpoint_stream:
+            return None
+        return self.set_mode(vehicle, flavour.hold_mode, **kw)
+
     def send_velocity(self, vehicle: VehicleRecord, vel_enu_mps) -> None:
-        """Stream one velocity setpoint (mission frame ENU) to a vehicle in GUIDED."""
+        """Stream one velocity setpoint (mission frame ENU) to a vehicle in its control mode."""
         msg = packets.velocity_target(
             vehicle.sysid, vehicle.time_boot_ms, packets.velocity_enu_to_ned(vel_enu_mps)
         )
         self.send(vehicle, msg)
 
     def send_position_hold(self, vehicle: VehicleRecord) -> bool:
-        """Tell a vehicle in GUIDED to hold its last reported position; False if none is known."""
+        """Tell a vehicle in its control mode to hold its last reported position; False if
+        none is known."""
         if vehicle.pos_ned_m is None:
             return False
         msg = packets.position_target(vehicle.sysid, vehicle.time_boot_ms, vehicle.pos_ned_m)

@@ -1,8 +1,8 @@
 """Arrival: the swarm's centre at B and the swarm in formation, held for ``hold_s``.
 
 In formation: every pair within communication range within 5% of delta, or,
-where no arrangement can do that (more than four agents), at the potential's
-equilibrium: each own agent's aggregation term r_pot (eq. 5, minus the
+where that may not be (four agents or more: four only as a tetrahedron), at
+the potential's equilibrium: each own agent's aggregation term r_pot (eq. 5, minus the
 potential's gradient) below what a 5%-of-delta error of one pair would give,
 0.05 delta * 2 a delta^2 / c. The lattice law has formed when the nearest
 neighbours are near delta. Pure: judged from the positions passed in.
@@ -78,11 +78,15 @@ def judge_swarm(
             nn_p95=nn.p95,
             deviation_energy_m2=nn.deviation_energy_m2,
         )
-    if len(alive) <= 4:  # every pair can be at delta: each in-range pair within 5%
+    if len(alive) <= 3:  # every pair can be at delta: each in-range pair within 5%
         formed = err < 0.05 * delta
     elif pot.law == "lattice" and nn is not None:  # every nearest neighbour near delta
         formed = nn.p5 >= 1.0 - LATTICE_TOLERANCE and nn.p95 <= 1.0 + LATTICE_TOLERANCE
-    else:  # the paper's law has no lattice at delta above four: its equilibrium
+    else:
+        # The paper's law has no lattice at delta above four, and four are all delta apart
+        # only as a tetrahedron, which a swarm that starts level never forms (the vertical
+        # forces cancel by symmetry: found flying two ArduCopters and two PX4s): its
+        # equilibrium then, the square.
         formed = err < 0.05 * delta or residual <= residual_ok
     return Judgement(progress, formed, distance)
 

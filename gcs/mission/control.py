@@ -78,6 +78,8 @@ class ControlLoop:
             self.due.append(member)
         elif rec.armed and not rec.lost and member.phase in (Phase.PREPARING, Phase.READY):
             self._publish_only(member)  # a climbing joiner: the others hear it coming
+            if member.feeding:  # PX4 at hand-over, or ready: OFFBOARD lives on setpoints
+                m.gs.send_velocity(rec, np.zeros(3))
 
     def _publish_only(self, member: Member) -> None:
         """An airborne vehicle not being swarmed (climbing, holding, landing) is still on the

@@ -26,12 +26,9 @@ import collections
 import re
 
 import numpy as np
-from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from gcs.energy import CHARGE_STATE_NAMES, LOW_CHARGE_STATES
-from gcs.mavlink import packets
 from gcs.mavlink.fleet import VehicleRecord
-from swarm_mavlink import ardupilot as ap
 
 DIVERGE_S = 5.0
 """The window over which a vehicle's path is compared with its commands, s of mission time."""
@@ -52,8 +49,6 @@ BATTERY_FAILSAFE_TEXT = re.compile(r"^Battery Failsafe\b", re.IGNORECASE)
 
 BATTERY_WHY = "battery failsafe"
 """How :func:`left_guided`'s reason begins when the battery took the vehicle away."""
-FAILSAFE_MODES = frozenset({ap.RTL, ap.LAND, ap.BRAKE, mav.COPTER_MODE_SMART_RTL})
-"""The modes ArduCopter's battery failsafe switches to (BATT_FS_*_ACT and their fallbacks)."""
 
 
 def battery_failsafe(v: VehicleRecord) -> str | None:
@@ -77,22 +72,26 @@ def battery_failsafe(v: VehicleRecord) -> str | None:
 
 
 def left_guided(v: VehicleRecord) -> str | None:
-    """Why a flying vehicle no longer takes the swarm's commands (not in GUIDED), or None.
+    """Why a flying vehicle no longer takes the swarm's commands (out of its control mode:
+    GUIDED, OFFBOARD), or None.
 
     A vehicle whose battery failsafe fired and that flies one of its modes
-    (:data:`FAILSAFE_MODES`) is named for it: "battery failsafe (Battery 1 is
-    low 10.40V used 2312 mAh): RTL". Any other mode change (a pilot, another
-    failsafe) is "left GUIDED (mode LOITER)", with the battery's word after it
-    if it is low (BATT_FS_LOW_ACT 0 only warns: a pilot may take it home).
+    (the strategy's ``failsafe_modes``) is named for it: "battery failsafe
+    (Battery 1 is low 10.40V used 2312 mAh): RTL". Any other mode change (a
+    pilot, another failsafe, PX4's offboard loss) is "left GUIDED (mode
+    LOITER)" or "left OFFBOARD (mode AUTO.LOITER)", with the battery's word
+    after it if it is low (BATT_FS_LOW_ACT 0 only warns: a pilot may take it
+    home).
     """
-    if v.mode is None or v.mode == packets.GUIDED:
+    flavour = v.flavour
+    if v.mode is None or flavour.in_control(v):
         return None
-    mode = packets.MODE_NAMES.get(v.mode, str(v.mode))
+    mode = flavour.mode_name(v.mode)
     battery = battery_failsafe(v)
-    if battery is not None and v.mode in FAILSAFE_MODES:
+    if battery is not None and v.mode in flavour.failsafe_modes:
         return f"{BATTERY_WHY} ({battery}): {mode}"
     low = "" if battery is None else f"; battery low ({battery})"
-    return f"left GUIDED (mode {mode}){low}"
+    return f"left {flavour.control_mode_name} (mode {mode}){low}"
 
 
 def departure_event(v: VehicleRecord, why: str) -> str:
@@ -103,8 +102,8 @@ def departure_event(v: VehicleRecord, why: str) -> str:
     RTL): not held, it flies RTL on its own". Any other: "vehicle 3 diverged
     (...): held".
     """
-    if why.startswith(BATTERY_WHY) and v.mode != packets.GUIDED:
-        mode = packets.MODE_NAMES.get(v.mode, str(v.mode))  # type: ignore[arg-type]  # None: unheard
+    if why.startswith(BATTERY_WHY) and not v.flavour.in_control(v):
+        mode = v.flavour.mode_name(v.mode)
         return f"vehicle {v.agent_id} left the swarm ({why}): not held, it flies {mode} on its own"
     return f"vehicle {v.agent_id} diverged ({why}): held"
 

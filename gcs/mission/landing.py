@@ -14,17 +14,12 @@ import logging
 
 import numpy as np
 
-from gcs.mavlink import packets
 from gcs.mavlink.commands import PendingCommand
 from gcs.mavlink.fleet import VehicleRecord
 from gcs.mission.member import Member, retries_for
 from gcs.mission.states import Phase
-from swarm_mavlink import ardupilot as ap
 
 log = logging.getLogger("gcs.mission")
-
-OWN_WAY_HOME = (packets.RTL, ap.LAND)
-"""Modes a vehicle out of the swarm may be in by its own choice (a battery failsafe)."""
 
 
 class Landing:
@@ -38,6 +33,8 @@ class Landing:
         self.land_after_abort = True
         self.brake_until_s = 0.0
         """Mission time the braking ends, s."""
+        self.holding = False
+        """Every vehicle was told to hold (an abort that does not land)."""
 
     def request(self, reason: str, *, land: bool) -> None:
         """Ask for an abort (any thread: acted on at the mission's next pass)."""
@@ -64,7 +61,8 @@ class Landing:
         autopilot's call, not to be overridden)."""
         for m in self.members.values():
             v = m.vehicle
-            if v.lost or not v.armed or (m.phase == Phase.DONE and v.mode in OWN_WAY_HOME):
+            own_way = m.phase == Phase.DONE and v.mode in v.flavour.own_way_home
+            if v.lost or not v.armed or own_way:
                 m.phase = Phase.DONE
                 continue
             m.phase = Phase.LANDING
@@ -73,13 +71,26 @@ class Landing:
     def land_command(self, v: VehicleRecord) -> PendingCommand:
         """RTL after an arrival that asks for it; LAND otherwise (always after an abort)."""
         if self.abort_reason is None and self.on_arrival == "rtl":
-            return self.gs.set_mode(v, packets.RTL, wait=False, retries=retries_for(v))
+            return self.gs.return_to_launch(v, wait=False, retries=retries_for(v))
         return self.gs.land(v, wait=False, retries=retries_for(v))
 
     def hold_all(self) -> None:
-        """Braked, and asked to stay: every vehicle holds where it is, the mission is over."""
+        """Braked, and asked to stay: every vehicle holds where it is, the mission is over
+        once :meth:`holds_pending` is False."""
+        self.holding = True
         for m in self.members.values():
-            m.phase = Phase.DONE
+            self.hold(m)
+
+    def holds_pending(self) -> bool:
+        """A hold command (PX4: Hold) has not been answered yet, nor given up on."""
+        return any(m.pending is not None and m.phase == Phase.DONE for m in self.members.values())
+
+    def hold(self, m: Member) -> None:
+        """Let go of one member, left holding where it is (:meth:`StationPort.hold`)."""
+        m.phase, m.feeding = Phase.DONE, False
+        v = m.vehicle
+        if v.armed and not v.lost and v.flavour.in_control(v):
+            m.pending = self.gs.hold(v, wait=False, retries=retries_for(v))
 
     def landing_pass(self) -> bool:
         """Land any vehicle back armed since the others were told to; True once all are down."""

@@ -24,9 +24,17 @@ class Member:
     pending: PendingCommand | None = None
     """The command in flight (preparation or landing), polled each pass."""
     pending_step: str = ""
-    """Which preparation step ``pending`` is: mode, arm or takeoff."""
+    """Which preparation step ``pending`` is: mode, arm, takeoff or handover."""
     mode_acked_s: float = 0.0
-    """Ground-station time GUIDED was accepted."""
+    """Ground-station time the control mode (GUIDED, OFFBOARD) was last accepted."""
+    arm_acked_s: float = 0.0
+    """Ground-station time the arming was accepted."""
+    feeding: bool = False
+    """It is fed a setpoint on every position report while not flying with the swarm: an
+    autopilot that leaves its control mode when they stop (PX4 OFFBOARD), at hand-over or
+    ready and waiting for the others."""
+    feeding_since_s: float = 0.0
+    """Ground-station time the feeding began."""
     takeoff_acked_s: float = math.inf
     """When the take-off was accepted; a HEARTBEAT older than that says nothing about it."""
     restarts: int = 0
@@ -42,6 +50,7 @@ class Member:
     def restart(self) -> None:
         """Prepare it again from the first step (back after a loss, or fell back)."""
         self.steps_done, self.takeoff_acked_s = set(), math.inf
+        self.feeding = False
 
 
 def retries_for(v: VehicleRecord) -> int:

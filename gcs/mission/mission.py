@@ -318,8 +318,8 @@ class SwarmMission:
                 failed = self.preparation.step(m)
                 if failed is not None:
                     self._member_failed(m, failed)
-            elif m.pending is not None and m.phase == P.LANDING:
-                self._poll_quietly(m)
+            elif m.pending is not None and m.phase in (P.LANDING, P.DONE):
+                self._poll_quietly(m)  # a landing, or a hold
         if self.state == S.PREPARING and self._initial_ready():
             if self.path is not None and self.central:
                 self._begin_path()
@@ -445,6 +445,7 @@ class SwarmMission:
         for m in self.members.values():
             if m.phase == P.FLYING and not m.vehicle.lost:
                 self.gs.send_velocity(m.vehicle, np.zeros(3))  # brake to a hold
+                self.gs.hold(m.vehicle, wait=False)  # and stay there (PX4: Hold)
         self.set_state(S.FAILED)
 
     def on_arrived(self) -> None:
@@ -452,8 +453,7 @@ class SwarmMission:
         self.landing.brake(self.flying())
         if self.on_arrival == "hold":
             for m in self.flying():
-                m.phase = P.DONE
-            self.set_state(S.DONE)
+                self.landing.hold(m)  # DONE once every hold is answered (the supervisor)
         else:
             self.land_all(S.LANDING)
 

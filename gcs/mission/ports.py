@@ -53,6 +53,10 @@ class StationPort(Protocol):
 
     def land(self, vehicle: VehicleRecord, **kw) -> PendingLike: ...
 
+    def return_to_launch(self, vehicle: VehicleRecord, **kw) -> PendingLike: ...
+
+    def hold(self, vehicle: VehicleRecord, **kw) -> PendingLike | None: ...
+
 
 class EndpointPort(Protocol):
     """One agent's place on the mesh."""

@@ -1,4 +1,9 @@
-"""Preparation, per member: readiness, GUIDED, arm, take-off, the climb to mission altitude.
+"""Preparation, per member: readiness, the control mode, arm, take-off, the climb, hand-over.
+
+Each vehicle's autopilot strategy (:mod:`gcs.mavlink.autopilots`) says the
+order: ArduCopter is put in GUIDED, armed and takes off in it; PX4 is armed,
+takes off in AUTO.TAKEOFF, and at altitude is fed setpoints and then handed
+over to OFFBOARD.
 
 Every vehicle is prepared at once and none blocks the loop: each pass takes
 one member one step further (a command sent, or an answer polled), so a
@@ -12,7 +17,7 @@ from __future__ import annotations
 import logging
 
 from gcs.errors import CommandError
-from gcs.mavlink import packets
+from gcs.mavlink.fleet import height_above_home_m
 from gcs.mission.divergence import battery_failsafe
 from gcs.mission.member import Member, retries_for
 from gcs.mission.states import Phase
@@ -42,8 +47,10 @@ class Preparation:
             try:
                 if not m.pending.poll():
                     return None
-                if m.pending_step == "mode":
+                if m.pending_step in ("mode", "handover"):
                     m.mode_acked_s = now_wall
+                elif m.pending_step == "arm":
+                    m.arm_acked_s = now_wall
                 elif m.pending_step == "takeoff":
                     m.takeoff_acked_s = now_wall
             except CommandError as e:
@@ -53,40 +60,51 @@ class Preparation:
                 # A retried take-off whose first ACK was lost is refused ("already flying"):
                 # the first one was obeyed. Success; if it never climbs, the vehicle disarms
                 # on the ground (DISARM_DELAY) and the fell-back rule below starts it again.
-                retry_refused = retried and v.armed and v.mode == packets.GUIDED
+                retry_refused = retried and v.armed and v.flavour.in_control(v)
                 if m.pending_step == "takeoff" and not v.armed:
                     # Disarmed on the ground before a take-off got through (DISARM_DELAY ran
                     # out while a lossy link ate the tries): arm it again, a bounded number
                     # of times. Found by the fault-injection test at 20% loss each way.
                     return self._restart(m, f"{e}; it disarmed before the take-off")
                 if not (m.pending_step == "takeoff" and (climbing or retry_refused)):
-                    mode = packets.MODE_NAMES.get(v.mode, v.mode)  # type: ignore[arg-type]  # None: unheard
-                    state = f"{'armed' if v.armed else 'disarmed'}, {mode}"
+                    state = f"{'armed' if v.armed else 'disarmed'}, {v.flavour.mode_name(v.mode)}"
                     return f"{e} (try {attempts} of {m.pending_step}; {state})"
                 log.info("vehicle %s: take-off retry refused after the first: ignored", v.key)
                 m.takeoff_acked_s = now_wall
             m.pending = None
         if not v.ready or v.home is None or v.pos_ned_m is None:
             return None
-        altitude = -v.pos_ned_m[2]
+        flavour = v.flavour
+        altitude = height_above_home_m(v)
         airborne = v.armed and altitude > 1.0
-        if "mode" not in m.steps_done and v.mode != packets.GUIDED:
-            self._send(m, "mode", self.gs.set_mode, packets.GUIDED)
+        in_control = flavour.in_control(v)
+        climbed = altitude > self.altitude_m - 0.5 or (airborne and "takeoff" not in m.steps_done)
+        if flavour.takeoff_in_control_mode and "mode" not in m.steps_done and not in_control:
+            self._send(m, "mode", self.gs.set_mode, flavour.control_mode)
         elif "arm" not in m.steps_done and not v.armed:
             self._send(m, "arm", self.gs.arm)
-        elif "takeoff" not in m.steps_done and not airborne and v.mode != packets.GUIDED:
+        elif (
+            flavour.takeoff_in_control_mode
+            and "takeoff" not in m.steps_done
+            and not (airborne or in_control)
+        ):
             # The ACK said GUIDED but the HEARTBEAT does not (yet): never take off on hearsay.
             if now_wall - m.mode_acked_s > MODE_CONFIRM_S:
                 m.steps_done.discard("mode")  # ask again
         elif "takeoff" not in m.steps_done and not airborne:
-            self._send(m, "takeoff", self.gs.takeoff, self.altitude_m)
-        elif altitude > self.altitude_m - 0.5 or (airborne and "takeoff" not in m.steps_done):
-            m.phase = Phase.READY
+            if v.armed:  # the HEARTBEAT says so, not only the ACK
+                self._send(m, "takeoff", self.gs.takeoff, self.altitude_m)
+            elif now_wall - m.arm_acked_s > MODE_CONFIRM_S:
+                m.steps_done.discard("arm")  # accepted, never seen armed: ask again
+        elif climbed and (in_control or not flavour.needs_setpoint_stream):
+            m.phase, m.feeding = Phase.READY, flavour.needs_setpoint_stream
             log.info("vehicle %s at %.1f m, ready", v.key, altitude)
+        elif climbed and v.armed and v.mode not in flavour.own_way_home:
+            self._hand_over(m, now_wall)
         elif (
             "takeoff" in m.steps_done
             and v.heartbeat_s > m.takeoff_acked_s
-            and (not v.armed or v.mode != packets.GUIDED)
+            and (not v.armed or v.mode not in flavour.climbing_modes)
         ):
             # It took off and fell back (a failsafe landed it, it disarmed): start again,
             # a bounded number of times, then leave it out. Only a HEARTBEAT newer than the
@@ -99,6 +117,21 @@ class Preparation:
                 return f"battery failsafe while taking off ({battery})"
             return self._restart(m, "fell back while taking off")
         return None
+
+    def _hand_over(self, m: Member, now_wall: float) -> None:
+        """At altitude, not yet in the control mode (PX4 in AUTO.LOITER): feed it setpoints,
+        and once they have streamed ``setpoint_lead_s`` ask for the control mode; again if
+        its HEARTBEAT has not said so ``MODE_CONFIRM_S`` after the ACK (PX4 refuses OFFBOARD
+        until it has seen setpoints: the control loop sends one per position report)."""
+        flavour = m.vehicle.flavour
+        if not m.feeding:
+            m.feeding, m.feeding_since_s = True, now_wall
+            return
+        if "handover" not in m.steps_done:
+            if now_wall - m.feeding_since_s >= flavour.setpoint_lead_s:
+                self._send(m, "handover", self.gs.set_mode, flavour.control_mode)
+        elif now_wall - m.mode_acked_s > MODE_CONFIRM_S:
+            m.steps_done.discard("handover")  # accepted, never seen: ask again
 
     @staticmethod
     def _restart(m: Member, why: str) -> str | None:

@@ -17,7 +17,6 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from flightlog import foxglove as fx
-from gcs.mavlink import packets
 from gcs.mission.arrival import Judgement, judge_swarm
 from gcs.mission.divergence import SILENT_S, departure_event, left_guided, off_track
 from gcs.mission.member import Member
@@ -59,8 +58,12 @@ class Supervisor:
             if m.landing.land_after_abort:
                 m.land_all(S.LANDING)
             else:
-                m.landing.hold_all()
-                m.set_state(S.ABORTED)  # braked: the vehicles hold where they are
+                if not m.landing.holding:
+                    m.landing.hold_all()
+                if not m.landing.holds_pending():
+                    m.set_state(S.ABORTED)  # braked: the vehicles hold where they are
+        elif m.state == S.ARRIVED and not m.landing.holds_pending():
+            m.set_state(S.DONE)  # arrived, and every vehicle holds there
         elif m.state == S.ABORTING:
             m.landing.brake(m.flying())
         elif m.state == S.LANDING and m.landing.landing_pass():
@@ -117,8 +120,9 @@ class Supervisor:
         member.endpoint.leave()
         m.heard.forget(v.agent_id)
         m.diverged.append((v.agent_id, why))
-        if v.mode == packets.GUIDED:
-            m.gs.send_velocity(v, np.zeros(3))  # hold where it is
+        if v.flavour.in_control(v):
+            m.gs.send_velocity(v, np.zeros(3))  # brake where it is
+            m.landing.hold(member)  # and stay (PX4: Hold, not OFFBOARD without setpoints)
         m.recording.event(t, fx.LOG_ERROR, event)
 
     def held_as_obstacles(self) -> None:
