@@ -7,16 +7,33 @@ import math
 
 from swarm_cli.options import add_wind_args, flags_named, setup_logging, wind_from_args
 
+BASE_PORTS = {"ardupilot": 14560, "px4": 18570}
+"""--base-port by autopilot: ours, and PX4 SITL's GCS-link port of instance 0."""
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "sitl",
-        help="run simulated ArduCopter-like vehicles over MAVLink/UDP",
+        help="run simulated ArduCopter-like (or PX4-like) vehicles over MAVLink/UDP",
         description="Vehicle i binds BIND:BASE_PORT+i with sysid SYSID_START+i and answers "
-        "whoever talks to it (MAVLink 2, ArduCopter GUIDED semantics).",
+        "whoever talks to it (MAVLink 2; ArduCopter GUIDED semantics, or PX4's with "
+        "--autopilot px4).",
     )
     p.add_argument("--count", type=int, default=1, help="number of vehicles (default 1)")
-    p.add_argument("--base-port", type=int, default=14560, help="UDP port of vehicle 0")
+    p.add_argument(
+        "--autopilot",
+        choices=("ardupilot", "px4"),
+        default="ardupilot",
+        help="answer as ArduCopter (default) or as PX4 (modes, OFFBOARD, parameters, "
+        "AUTOPILOT_VERSION); --param takes that autopilot's names",
+    )
+    p.add_argument(
+        "--base-port",
+        type=int,
+        default=None,
+        help="UDP port of vehicle 0 (default 14560; with --autopilot px4, 18570 as PX4 SITL's "
+        "GCS link of instance 0)",
+    )
     p.add_argument("--sysid-start", type=int, default=1, help="sysid of vehicle 0")
     p.add_argument(
         "--home",
@@ -220,7 +237,7 @@ def run(args: argparse.Namespace) -> int:
     host = SitlHost(
         spawn,
         sysid_start=args.sysid_start,
-        base_port=args.base_port,
+        base_port=args.base_port or BASE_PORTS[args.autopilot],
         bind=args.bind,
         home=home or _parse_home("-35.363261,149.165230,584"),
         speedup=args.speedup,
@@ -233,6 +250,7 @@ def run(args: argparse.Namespace) -> int:
         gps=_gps_from_args(args),
         seed=args.seed,
         **battery_from_args(args),
+        autopilot=args.autopilot,
     )
     stop = []
     signal.signal(signal.SIGTERM, lambda *_: stop.append("SIGTERM"))

@@ -53,6 +53,7 @@ from sitl_quad.errors import SitlError
 from sitl_quad.gps import GpsNoise, GpsNoiseParams
 from sitl_quad.mavlink.endpoint import Endpoint
 from sitl_quad.mavlink.params import GAIN_PARAMS, ParamError
+from sitl_quad.mavlink.px4_vehicle import Px4Vehicle
 from sitl_quad.mavlink.vehicle import SimVehicle, VehicleView
 from sitl_quad.params import Airframe, ModelOptions, StabilizerGains, Wind
 from sitl_quad.sim import Fleet
@@ -85,8 +86,13 @@ class HostCounters:
     """Frames refused by signing: unsigned, wrongly signed, replayed."""
 
 
+AUTOPILOTS: dict[str, type[SimVehicle]] = {"ardupilot": SimVehicle, "px4": Px4Vehicle}
+"""The personalities a host's vehicles can have (``swarm sitl --autopilot``)."""
+
+
 class SitlHost:
-    """N simulated ArduCopter vehicles: :meth:`open`, then :meth:`run` or :meth:`serve_once`."""
+    """N simulated ArduCopter (or PX4) vehicles: :meth:`open`, then :meth:`run` or
+    :meth:`serve_once`."""
 
     def __init__(
         self,
@@ -112,9 +118,15 @@ class SitlHost:
         battery: BatteryPack | None = None,
         battery_mah=None,
         battery_start_pct=None,
+        autopilot: str = "ardupilot",
     ) -> None:
         spawn = np.atleast_2d(np.asarray(spawn_enu_m, dtype=float))
         n = spawn.shape[0]
+        if autopilot not in AUTOPILOTS:
+            raise SitlError(f"autopilot must be one of {', '.join(AUTOPILOTS)}, got {autopilot!r}")
+        self.autopilot = autopilot
+        """Whose personality the vehicles have: ``ardupilot`` (ArduCopter) or ``px4``."""
+        vehicle_class = AUTOPILOTS[autopilot]
         if not 1 <= sysid_start <= 254:
             raise SitlError(f"sysid_start must be in 1..254, got {sysid_start}")
         if not speedup > 0:
@@ -146,7 +158,7 @@ class SitlHost:
         self.batteries = Batteries(packs)
         """Every vehicle's pack (stepped with the logic ticks)."""
         self.vehicles = [
-            SimVehicle(
+            vehicle_class(
                 sysid_of(sysid_start, i),
                 spawn[i],
                 self.home,
@@ -390,7 +402,8 @@ class SitlHost:
             try:
                 for m in v.update(now, self.tick_s, view, float(impacts[i])):
                     ep.send(m)
-                    log.warning("[%d] %s", v.sysid, m.text)
+                    if m.get_type() == "STATUSTEXT":
+                        log.warning("[%d] %s", v.sysid, m.text)
                 self._apply(i, v, view)
                 if ep.has_listener:
                     for m in v.streams(now, view):

@@ -34,6 +34,9 @@ at a drift: a vehicle braking from 6 m/s is below BRAKED_MPS within 2 s in still
 class FlightLogic(BatteryMonitor):
     """What changes with time alone."""
 
+    LANDED_TEXT = "Landed"
+    """Said when a GUIDED vehicle's land detector fires (empty: nothing is said)."""
+
     def update(self, now_s: float, dt_s: float, view: VehicleView, impact_mps: float) -> list:
         """Advance the mode logic; returns any STATUSTEXT to send."""
         out = []
@@ -76,9 +79,7 @@ class FlightLogic(BatteryMonitor):
             out += self._rtl(view)
         if self.mode == ap.LAND or (self.mode == ap.RTL and self._rtl_phase == "land"):
             if on_ground:
-                self._disarm()
-                out.append(self._text(mav.MAV_SEVERITY_INFO, "Land complete, disarming"))
-                return out
+                return out + self._touchdown(now_s)
         if self.in_air and self.mode == ap.GUIDED and on_ground and self._takeoff_alt_m is None:
             sp = self.setpoint(view)
             pushing_down = (sp.kind == "vel" and sp.vel_enu_mps[2] <= 0.0) or (
@@ -87,12 +88,18 @@ class FlightLogic(BatteryMonitor):
             if pushing_down:  # the land detector: motors to idle, ready to take off again
                 self.in_air = False
                 self._armed_at = now_s
-                out.append(self._text(mav.MAV_SEVERITY_INFO, "Landed"))
+                if self.LANDED_TEXT:
+                    out.append(self._text(mav.MAV_SEVERITY_INFO, self.LANDED_TEXT))
         delay = self.params["DISARM_DELAY"]
         if not self.in_air and delay > 0 and now_s - self._armed_at > delay:
             self._disarm()
             out.append(self._text(mav.MAV_SEVERITY_INFO, "Disarming motors (auto)"))
         return out
+
+    def _touchdown(self, now_s: float) -> list:
+        """LAND (or RTL's landing) touched down: ArduCopter disarms at once."""
+        self._disarm()
+        return [self._text(mav.MAV_SEVERITY_INFO, "Land complete, disarming")]
 
     def _check_gcs_failsafe(self, now_s: float, view: VehicleView) -> list:
         """Ground station silent for FS_GCS_TIMEOUT while flying: LAND (5) or RTL (1).

@@ -30,7 +30,7 @@ class Parameters(VehicleCore):
     def _on_param_set(self, msg, now_s: float, view: VehicleView) -> list:
         name = _param_name(msg.param_id)
         try:
-            self.params.set(name, float(msg.param_value))
+            self.params.set(name, self.params.from_wire(name, float(msg.param_value)))
         except ParamError as e:
             return [self._text(mav.MAV_SEVERITY_WARNING, str(e))]
         if name in GAIN_PARAMS:
@@ -41,7 +41,7 @@ class Parameters(VehicleCore):
     def _param_value(self, name: str):
         return mav.MAVLink_param_value_message(
             name.encode(),
-            self.params[name],
+            self.params.wire_value(name),
             self.params.type_of(name),
             len(self.params),
             self.params.index(name),

@@ -138,10 +138,21 @@ class ParamTable:
     def type_of(self, name: str) -> int:
         return self._types[name]
 
+    def wire_value(self, name: str) -> float:
+        """PARAM_VALUE.param_value: the number itself (ArduPilot's C-cast encoding)."""
+        return self._values[name]
+
+    def from_wire(self, name: str, wire: float) -> float:
+        """The value a PARAM_SET carries (C-cast: the number itself)."""
+        return wire
+
     def set(self, name: str, value: float) -> float:
         """Change one parameter; returns the value stored (integers are rounded)."""
         if name not in self._values:
-            raise ParamError(f"unknown parameter {name}")
+            from sitl_quad.mavlink.px4_params import PX4_NAMES
+
+            hint = " (a PX4 name; this vehicle runs ArduPilot)" if name in PX4_NAMES else ""
+            raise ParamError(f"unknown parameter {name}{hint}")
         if value != value or value in (float("inf"), float("-inf")):
             raise ParamError(f"{name}: value must be finite")
         low, high = _RANGES.get(name, (-math.inf, math.inf))

@@ -13,7 +13,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from sitl_quad.mavlink.commands import ACCEPTED, UNSUPPORTED, CommandArgs, CommandHandler, Outcome
 from sitl_quad.mavlink.telemetry import Telemetry
-from sitl_quad.mavlink.vehicle_state import DEFAULT_INTERVALS_S, VehicleView
+from sitl_quad.mavlink.vehicle_state import VehicleView
 
 # REQUEST_DATA_STREAM groups as ArduPilot maps them.
 STREAM_GROUPS = {
@@ -56,13 +56,13 @@ class Streams(Telemetry):
         if interval_us < 0:
             self.intervals_s.pop(msg_id, None)
         elif interval_us == 0:
-            self.intervals_s[msg_id] = DEFAULT_INTERVALS_S[msg_id]
+            self.intervals_s[msg_id] = self.DEFAULT_INTERVALS[msg_id]
         else:
             self.intervals_s[msg_id] = interval_us / 1e6
         self._next_due[msg_id] = now_s
 
     def _on_request_data_stream(self, msg, now_s: float, view: VehicleView) -> list:
-        ids = STREAM_GROUPS.get(msg.req_stream_id, ())
+        ids = [m for m in STREAM_GROUPS.get(msg.req_stream_id, ()) if m in self.DEFAULT_INTERVALS]
         for msg_id in ids:
             if not msg.start_stop or msg.req_message_rate <= 0:
                 self.intervals_s.pop(msg_id, None)
@@ -75,7 +75,7 @@ class Streams(Telemetry):
         self, args: CommandArgs, now_s: float, view: VehicleView
     ) -> Outcome:
         msg_id, interval_us = int(args.param1), args.param2
-        if msg_id not in DEFAULT_INTERVALS_S:
+        if msg_id not in self.DEFAULT_INTERVALS:
             return Outcome(UNSUPPORTED, f"No stream for message {msg_id}")
         self._set_interval(msg_id, interval_us, now_s)
         return Outcome(ACCEPTED)

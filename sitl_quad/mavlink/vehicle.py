@@ -64,14 +64,18 @@ class SimVehicle(Commands, Setpoints, Streams, Parameters, FlightLogic):
         if target is not None and target not in (0, self.sysid):
             self.counters.wrong_target += 1
             return []
-        if kind == "HEARTBEAT" and self.is_gcs(msg.get_srcSystem()):
-            # ArduCopter's handle_heartbeat: any HEARTBEAT from SYSID_MYGCS, whatever its type.
+        if kind == "HEARTBEAT" and self._feeds_gcs_failsafe(msg):
             self.last_gcs_s = now_s
             if self.gcs_failsafe:
                 self.gcs_failsafe = False  # the mode it chose stays, as on ArduCopter
                 return [self._text(mav.MAV_SEVERITY_INFO, "GCS Failsafe Cleared")]
         handler = _HANDLERS.get(kind)
-        return handler(self, msg, now_s, view) if handler else []
+        # By name, so that an autopilot personality's override of a handler is the one called.
+        return getattr(self, handler.__name__)(msg, now_s, view) if handler else []
+
+    def _feeds_gcs_failsafe(self, msg) -> bool:
+        """ArduCopter's handle_heartbeat: any HEARTBEAT from SYSID_MYGCS, whatever its type."""
+        return self.is_gcs(msg.get_srcSystem())
 
     def _on_mission_request_list(self, msg, now_s: float, view: VehicleView) -> list:
         return [

@@ -11,6 +11,7 @@ modules; :class:`~sitl_quad.mavlink.vehicle.SimVehicle` puts them together.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -94,6 +95,13 @@ class Counters:
 class VehicleCore:
     """The state of one vehicle and the transitions its handlers share."""
 
+    DEFAULT_INTERVALS: Mapping[int, float] = DEFAULT_INTERVALS_S
+    """The streams and their intervals at start (and what SET_MESSAGE_INTERVAL 0 restores)."""
+    PARAM_TABLE: type[ParamTable] = ParamTable
+    """The autopilot's parameter table (names, types, encoding)."""
+    BOOT_MODE: int = ap.STABILIZE
+    """The (ArduCopter-numbered) mode the flight logic starts in."""
+
     def __init__(
         self,
         sysid: int,
@@ -112,14 +120,14 @@ class VehicleCore:
         lat, lon, alt = enu_to_geodetic(self.spawn_enu_m, host_home)
         self.home = Home(float(lat), float(lon), float(alt))
         self.host_home = host_home
-        self.params = ParamTable(
+        self.params = self.PARAM_TABLE(
             sysid, gains, settle_s, batt_capacity_mah=batt_capacity_mah, batt_cells=batt_cells
         )
-        self.mode = ap.STABILIZE
+        self.mode = self.BOOT_MODE
         self.armed = False
         self.in_air = False
         self.counters = Counters()
-        self.intervals_s = dict(DEFAULT_INTERVALS_S)
+        self.intervals_s = dict(self.DEFAULT_INTERVALS)
         self._next_due = dict.fromkeys(self.intervals_s, 0.0)
         self._armed_at = 0.0
         self._takeoff_alt_m: float | None = None
