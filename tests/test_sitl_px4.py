@@ -203,7 +203,8 @@ def test_takeoff_altitude_is_amsl_and_nan_means_mis_takeoff_alt(host):
     assert _ack(replies, 22) == 0
     assert _mode(host) == px4.AUTO_TAKEOFF
     _tick_until(host, lambda: _mode(host) == px4.AUTO_LOITER, 20)
-    assert abs(host.fleet.pos_enu_m[0, 2] - 6.0) < 0.6
+    host.tick(8 * TICK_HZ)
+    assert abs(host.fleet.pos_enu_m[0, 2] - 6.0) < 0.05  # holds at the altitude, not short of it
     ext = v._one_shot(M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, host.sim_time_s, host._one_view(0))
     assert ext.landed_state == M.MAV_LANDED_STATE_IN_AIR
 

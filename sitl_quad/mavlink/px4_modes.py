@@ -425,8 +425,10 @@ class Px4FlightModes(SimVehicle):
             self._landed_s = now_s  # OFFBOARD flown down to the ground
         self._was_in_air = self.in_air
         if self.px4_mode == px4.AUTO_TAKEOFF and self.in_air and self._takeoff_alt_m is None:
-            self.px4_intent = px4.AUTO_LOITER  # the navigator asks for Hold when at altitude
-            self._fly(px4.AUTO_LOITER, view)
+            # At altitude the navigator asks for Hold, over the take-off point at its altitude
+            # (the hold target stays: re-holding where it is would stop 0.5 m short).
+            self.px4_intent = self.px4_mode = px4.AUTO_LOITER
+            self._after_disarm = px4.AUTO_LOITER
         out += self._offboard_loss(now_s, view)
         out += self._datalink_loss(now_s, view)
         if self.armed:
