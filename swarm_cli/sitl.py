@@ -58,14 +58,16 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="SYSID",
         help="the ground station's sysid, SYSID_MYGCS (repeatable; default 255): only its "
         "HEARTBEAT keeps the GCS failsafe quiet. As on ArduCopter, commands are obeyed from "
-        "any sysid; with --signing-key only signed packets are accepted",
+        "any sysid; with --signing-key only signed packets are accepted (PX4 mode: any "
+        "MAV_TYPE_GCS HEARTBEAT counts, as on PX4)",
     )
     p.add_argument(
         "--param",
         action="append",
         default=[],
         metavar="NAME=VALUE",
-        help="start every vehicle with this parameter (repeatable; e.g. FS_GCS_TIMEOUT=30)",
+        help="start every vehicle with this parameter, by its autopilot's name (repeatable; e.g. "
+        "FS_GCS_TIMEOUT=30, or COM_OF_LOSS_T=2 with --autopilot px4)",
     )
     add_wind_args(p)
     add_battery_args(p)
