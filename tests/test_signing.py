@@ -216,20 +216,15 @@ def test_only_sysid_mygcs_feeds_the_gcs_failsafe(gcs_sysids, failsafe):
     """A stranger's HEARTBEATs do not keep the failsafe quiet; --gcs-sysid names who does."""
     from sitl_quad.mavlink.host import SitlHost
 
-    host = SitlHost(
-        [[0.0, 0.0, 0.0]],
-        base_port=free_ports(1),
-        settle_s=0.5,
-        gcs_sysids=gcs_sysids,
-        params={"FS_GCS_TIMEOUT": 2},
+    host = SitlHost(  # ticked in process, never opened: no socket
+        [[0.0, 0.0, 0.0]], settle_s=0.5, gcs_sysids=gcs_sysids, params={"FS_GCS_TIMEOUT": 2}
     )
-    with host:
-        v = host.vehicles[0]
-        assert v.params["SYSID_MYGCS"] == gcs_sysids[0]
-        host.tick(20)
-        _hover(host)  # with SYSID_MYGCS's HEARTBEATs
-        for _ in range(4 * 20):  # 4 s of HEARTBEATs from MAVSDK's sysid only
-            host.inject(0, _gcs_heartbeat(245))
-            host.tick()
+    v = host.vehicles[0]
+    assert v.params["SYSID_MYGCS"] == gcs_sysids[0]
+    host.tick(20)
+    _hover(host)  # with SYSID_MYGCS's HEARTBEATs
+    for _ in range(4 * 20):  # 4 s of HEARTBEATs from MAVSDK's sysid only
+        host.inject(0, _gcs_heartbeat(245))
+        host.tick()
     assert v.gcs_failsafe is failsafe
     assert (v.mode == 9) is failsafe  # FS_GCS_ENABLE 5: LAND

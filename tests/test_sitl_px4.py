@@ -8,7 +8,6 @@ import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as M  # noqa: N812
-from sitl_client import free_ports
 
 from sitl_quad.errors import SitlError
 from sitl_quad.mavlink.host import SitlHost
@@ -24,24 +23,13 @@ POS_ONLY = 0b0000_1111_1111_1000  # 4088: position only, no yaw
 
 
 def _host(*, params=None, spawn=((0.0, 0.0, 0.0),)):
-    h = SitlHost(
-        [list(s) for s in spawn],
-        base_port=free_ports(len(spawn)),
-        settle_s=1.0,
-        autopilot="px4",
-        params=params,
-    )
-    h.open()
-    return h
+    """A PX4 host ticked in process: never opened, so no socket (a unit test)."""
+    return SitlHost([list(s) for s in spawn], settle_s=1.0, autopilot="px4", params=params)
 
 
 @pytest.fixture
 def host():
-    h = _host()
-    try:
-        yield h
-    finally:
-        h.close()
+    return _host()
 
 
 def _cmd(host, command, *params, comp=190):

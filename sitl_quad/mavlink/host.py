@@ -290,7 +290,11 @@ class SitlHost:
             self._drain(key.data)
 
     def tick(self, count: int = 1) -> None:
-        """Advance simulated time by ``count`` logic ticks now, whatever the wall clock says."""
+        """Advance simulated time by ``count`` logic ticks now, whatever the wall clock says.
+
+        Also on a host never opened: in-process tests tick it with no socket, its
+        messages going nowhere (replies to :meth:`inject` are returned).
+        """
         for _ in range(count):
             self._tick()
 
@@ -398,14 +402,15 @@ class SitlHost:
         geo = enu_to_geodetic(self.fleet.x[:, POS] if pos is None else pos, self.home)
         for i, v in enumerate(self.vehicles):
             view = self._view(i, vel, geo, pos, batt)
-            ep = self._endpoints[i]
+            ep = self._endpoints[i] if self._endpoints else None  # None: ticked in process
             try:
                 for m in v.update(now, self.tick_s, view, float(impacts[i])):
-                    ep.send(m)
+                    if ep is not None:
+                        ep.send(m)
                     if m.get_type() == "STATUSTEXT":
                         log.warning("[%d] %s", v.sysid, m.text)
                 self._apply(i, v, view)
-                if ep.has_listener:
+                if ep is not None and ep.has_listener:
                     for m in v.streams(now, view):
                         ep.send(m)
             except Exception:  # one vehicle's fault must not stop the others
