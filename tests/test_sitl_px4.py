@@ -423,8 +423,12 @@ def test_datalink_loss_is_off_by_default_and_nav_dll_act_acts():
             host, lambda: _mode(host) == px4.AUTO_LOITER, 20, every=lambda: host.inject(0, gcs)
         )
         silent_from = host.sim_time_s
-        _tick_until(host, lambda: _mode(host) == px4.AUTO_LAND, 8)  # NAV_DLL_ACT 3: Land
+        _tick_until(host, lambda: v.failsafe == "datalink-hold", 8)
         assert host.sim_time_s - silent_from > 5.0 - 1 / TICK_HZ  # COM_DL_LOSS_T after the last
+        assert _mode(host) == px4.AUTO_LOITER  # Hold for COM_FAIL_ACT_T (5 s) first
+        held_from = host.sim_time_s
+        _tick_until(host, lambda: _mode(host) == px4.AUTO_LAND, 8)  # NAV_DLL_ACT 3: Land
+        assert host.sim_time_s - held_from == pytest.approx(5.0, abs=1.5 / TICK_HZ)
         assert v.failsafe == "datalink"
         assert v.in_air
     finally:

@@ -28,7 +28,9 @@ src/modules/navigator/takeoff.cpp):
   without RC, so PX4's mode fallback ends in Return. While the intention is
   still OFFBOARD, setpoints that resume bring OFFBOARD back.
 - Data-link loss: NAV_DLL_ACT (default 0, off) after COM_DL_LOSS_T without a
-  HEARTBEAT from a ground station (any sysid of MAV_TYPE_GCS, as PX4 counts).
+  HEARTBEAT from a ground station (any sysid of MAV_TYPE_GCS, as PX4 counts),
+  after COM_FAIL_ACT_T in Hold (PX4's delay for a takeover; the OFFBOARD
+  fallback has none).
 - Take-off: MAV_CMD_NAV_TAKEOFF param7 is AMSL; NaN, or below home +
   MIS_TAKEOFF_ALT, takes MIS_TAKEOFF_ALT above home. AUTO.TAKEOFF, then
   AUTO.LOITER at the altitude. Sent disarmed, it is accepted and flown at arming.
@@ -121,7 +123,8 @@ class Px4FlightModes(SimVehicle):
         """The mode the user asked for (nav_state_user_intention)."""
         self._after_disarm = px4.AUTO_LOITER
         self.failsafe = ""
-        """What overrides the intention now: "" none, "offboard", "datalink"."""
+        """What overrides the intention now: "" none, "offboard", "datalink-hold" (the delay
+        before the data-link action), "datalink"."""
         self.home_enu_m = self.spawn_enu_m.copy()
         """PX4's home (host ENU): the first position, then where it armed."""
         self.home_set = False
@@ -134,6 +137,7 @@ class Px4FlightModes(SimVehicle):
         self._reject_text_s = -math.inf
         self._cmd_component = 0
         self._text_id = 0
+        self._dll_act_s = math.inf
 
     # ------------------------------------------------------------ identity
 
@@ -459,15 +463,23 @@ class Px4FlightModes(SimVehicle):
         return []
 
     def _datalink_loss(self, now_s: float, view: VehicleView) -> list:
+        """NAV_DLL_ACT after COM_DL_LOSS_T, in Hold for COM_FAIL_ACT_T first (time to take over)."""
         action = int(self.params["NAV_DLL_ACT"])
+        if self.failsafe == "datalink-hold" and now_s >= self._dll_act_s:
+            self._failsafe_to("datalink", _DLL_ACTIONS.get(action), view)
+            return []
         if (
             action == 0
-            or self.failsafe == "datalink"
+            or self.failsafe.startswith("datalink")
             or self.last_gcs_s is None
             or now_s - self.last_gcs_s <= self.params["COM_DL_LOSS_T"]
         ):
             return []
-        return self._failsafe_to("datalink", _DLL_ACTIONS.get(action), view)
+        delay = self.params["COM_FAIL_ACT_T"]
+        if delay <= 0.1 or action == 1:
+            return self._failsafe_to("datalink", _DLL_ACTIONS.get(action), view)
+        self._dll_act_s = now_s + delay
+        return self._failsafe_to("datalink-hold", px4.AUTO_LOITER, view)
 
     def _auto_disarm(self, now_s: float) -> list:
         if self.in_air or self._pending_takeoff_amsl is not None:

@@ -60,6 +60,7 @@ _PX4: dict[str, _Spec] = {
     # 0 Disabled, 1 Hold, 2 Return, 3 Land, 5 Disarm, 6 Terminate (4 is unused).
     "NAV_DLL_ACT": (INT32, 0, (0, 6), None, None),
     "COM_DL_LOSS_T": (INT32, 10, (5, 300), None, None),
+    "COM_FAIL_ACT_T": (REAL, 5.0, (0.0, 25.0), None, None),  # Hold before a failsafe acts
     # Geofence: reported and settable, not enforced here (no fence is simulated).
     "GF_ACTION": (INT32, 2, (0, 5), None, None),
     "GF_MAX_HOR_DIST": (REAL, 0.0, (0.0, 10000.0), None, None),
