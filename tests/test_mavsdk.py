@@ -8,6 +8,12 @@ offboard, land, wait for disarm. Each step asserts what the vehicle did, as MAVS
 telemetry reports it (altitude, mode, displacement, landed state), not only that the
 call returned; every wait is bounded.
 
+Both autopilots `swarm sitl` answers as, with the same script: ArduPilot (the default;
+MAVSDK keeps the take-off altitude itself and sends it in NAV_TAKEOFF, offboard is GUIDED,
+offboard.stop() is LOITER) and ``--autopilot px4`` (MAVSDK sets MIS_TAKEOFF_ALT by
+PARAM_SET and sends NaN for every parameter it leaves out; take-off is AUTO.TAKEOFF, then
+AUTO.LOITER; offboard.stop() is AUTO.LOITER; land() is AUTO.LAND).
+
 MAVSDK 4 runs its native library in this process (no mavsdk_server child): the test
 destroys it in a ``finally`` and checks no MAVSDK child process is left; the SITL host
 is ended by its pid in a ``finally``.
@@ -67,6 +73,7 @@ class Case:
 
 CASES = [
     pytest.param(Case((), Autopilot.ARDUPILOT, FlightMode.OFFBOARD), id="ardupilot"),
+    pytest.param(Case(("--autopilot", "px4"), Autopilot.PX4, FlightMode.HOLD), id="px4"),
 ]
 
 
