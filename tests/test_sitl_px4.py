@@ -153,7 +153,7 @@ def test_offboard_is_refused_without_setpoints_then_accepted_with_them(host):
 @pytest.mark.parametrize(
     ("action", "fallback"), [(0, px4.AUTO_RTL), (4, px4.AUTO_LAND), (5, px4.AUTO_LOITER)]
 )
-def test_offboard_loss_falls_back_after_com_of_loss_t(action, fallback):
+def test_offboard_loss_falls_back_after_com_of_loss_t(action, fallback, caplog):
     host = _host(params={"COM_OBL_RC_ACT": action, "RTL_RETURN_ALT": 5})
     try:
         _airborne(host)
@@ -164,6 +164,7 @@ def test_offboard_loss_falls_back_after_com_of_loss_t(action, fallback):
         lost_at = host.sim_time_s
         assert _ack(_cmd(host, 176, 1, px4.MAIN_OFFBOARD), 176) == 0
         out = []
+        caplog.clear()
         for _ in range(3 * TICK_HZ):
             before = _mode(host)
             host.tick()
@@ -174,6 +175,8 @@ def test_offboard_loss_falls_back_after_com_of_loss_t(action, fallback):
         assert 1.0 <= out[0][0] <= 1.0 + 2 / TICK_HZ  # COM_OF_LOSS_T
         hb = host.vehicles[0].heartbeat(host.sim_time_s)
         assert hb.system_status == M.MAV_STATE_CRITICAL  # in failsafe
+        said = [r.getMessage() for r in caplog.records if r.name == "sitl"]  # what the host sent
+        assert said[:2] == ["[1] Failsafe activated", "[1] No offboard signal"]
         if fallback == px4.AUTO_LOITER:  # the intention is still OFFBOARD: setpoints bring it back
             _velocity(host, vn=1.0)
             host.tick()

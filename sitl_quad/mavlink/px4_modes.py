@@ -58,6 +58,8 @@ from swarm_mavlink import ardupilot as ap
 from swarm_mavlink import px4
 
 REJECTED = mav.MAV_RESULT_TEMPORARILY_REJECTED
+DLL_REASON = "No connection to the ground control station"
+"""The data-link failsafe's reason (PX4's health text for it)."""
 QGC_COMPONENT = 190
 """MAV_COMP_ID_MISSIONPLANNER: PX4 explains a refused mode change only to this component."""
 
@@ -439,10 +441,18 @@ class Px4FlightModes(SimVehicle):
             out += self._auto_disarm(now_s)
         return out
 
-    def _failsafe_to(self, cause: str, mode: int | None, view: VehicleView) -> list:
-        """Fly ``mode`` (None: stop the motors) over the intention; "Failsafe activated"."""
+    def _failsafe_to(
+        self, cause: str, mode: int | None, view: VehicleView, reason: str = ""
+    ) -> list:
+        """Fly ``mode`` (None: stop the motors) over the intention; "Failsafe activated".
+
+        PX4 says why through its events protocol (which QGroundControl shows), not in
+        STATUSTEXT; with no events here, ``reason`` follows as a second STATUSTEXT.
+        """
         self.failsafe = cause
         text = list(self._say(mav.MAV_SEVERITY_CRITICAL, "Failsafe activated"))
+        if reason:
+            text += self._say(mav.MAV_SEVERITY_CRITICAL, reason)
         if mode is None:
             self._disarm()
             return text
@@ -456,7 +466,9 @@ class Px4FlightModes(SimVehicle):
         signal = self.can_run(px4.OFFBOARD, now_s)
         if self.px4_mode == px4.OFFBOARD and not signal:
             action = int(self.params["COM_OBL_RC_ACT"])
-            return self._failsafe_to("offboard", _OBL_ACTIONS.get(action), view)
+            return self._failsafe_to(
+                "offboard", _OBL_ACTIONS.get(action), view, "No offboard signal"
+            )
         if self.failsafe == "offboard" and signal and self.px4_intent == px4.OFFBOARD:
             self.failsafe = ""  # the signal is back: the intention is flown again
             self._fly(px4.OFFBOARD, view)
@@ -477,9 +489,9 @@ class Px4FlightModes(SimVehicle):
             return []
         delay = self.params["COM_FAIL_ACT_T"]
         if delay <= 0.1 or action == 1:
-            return self._failsafe_to("datalink", _DLL_ACTIONS.get(action), view)
+            return self._failsafe_to("datalink", _DLL_ACTIONS.get(action), view, DLL_REASON)
         self._dll_act_s = now_s + delay
-        return self._failsafe_to("datalink-hold", px4.AUTO_LOITER, view)
+        return self._failsafe_to("datalink-hold", px4.AUTO_LOITER, view, DLL_REASON)
 
     def _auto_disarm(self, now_s: float) -> list:
         if self.in_air or self._pending_takeoff_amsl is not None:
