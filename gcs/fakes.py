@@ -172,7 +172,20 @@ class FakeStation:
         return self._command(vehicle, "mode", lambda: self._set_mode(vehicle, custom_mode))
 
     def arm(self, vehicle: VehicleRecord, **kw) -> FakePending:
-        return self._command(vehicle, "arm", lambda: setattr(vehicle, "armed", True))
+        def arm() -> str | None:
+            sim = self._sims[vehicle.key]
+            if vehicle.autopilot == mav.MAV_AUTOPILOT_PX4 and (
+                vehicle.mode in (px4.AUTO_LAND, px4.AUTO_RTL)
+                or (
+                    vehicle.mode == px4.OFFBOARD
+                    and self.t_s - sim.setpoint_s > self.offboard_loss_s
+                )
+            ):
+                return "Arming denied: Resolve system health failures first"
+            vehicle.armed = True
+            return None
+
+        return self._command(vehicle, "arm", arm)
 
     def takeoff(self, vehicle: VehicleRecord, alt_m: float, **kw) -> FakePending:
         def climb() -> str | None:

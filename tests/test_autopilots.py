@@ -161,6 +161,16 @@ def test_a_px4_swarm_is_armed_taken_off_handed_to_offboard_and_lands():
     assert all(not v.armed for v in gs.vehicles)
 
 
+def test_a_px4_left_in_offboard_on_the_ground_is_put_in_hold_before_it_is_armed():
+    # PX4 goes back to OFFBOARD when it disarms after a landing begun there, and will not
+    # arm in it without setpoints: the ground station sets Hold first.
+    _, gs, _, mission = _mission(("px4",))
+    gs.vehicles[0].mode = px4.OFFBOARD
+    result = mission.run(timeout_s=300)
+    assert result.state == "done", result.reason
+    assert [name for _, name in gs.commands][:3] == ["mode", "arm", "takeoff"]
+
+
 def test_offboard_is_asked_for_only_after_setpoints_have_streamed():
     _, gs, _, mission = _mission(("px4",))
     asked = []

@@ -118,6 +118,11 @@ class Autopilot:
         """True: sent home by setting its RTL mode; False: by MAV_CMD_NAV_RETURN_TO_LAUNCH."""
         return True
 
+    def mode_before_arming(self, v: VehicleRecord) -> int | None:
+        """A mode to set on the ground before arming, when the one it is in would refuse
+        the arming; None: arm as it is (ArduCopter is put in GUIDED first anyway)."""
+        return None
+
 
 @dataclass(frozen=True)
 class Px4(Autopilot):
@@ -141,6 +146,14 @@ class Px4(Autopilot):
 
     def returns_by_mode(self) -> bool:
         return False
+
+    def mode_before_arming(self, v: VehicleRecord) -> int | None:
+        """PX4 will not arm in OFFBOARD without setpoints, nor in AUTO.LAND or AUTO.RTL; and
+        after a landing begun in OFFBOARD it goes back to OFFBOARD when it disarms (its mode
+        intention), so the next arming is refused until a mode is set: Hold first."""
+        if v.mode in (px4.OFFBOARD, px4.AUTO_LAND, px4.AUTO_RTL) and not v.armed:
+            return self.hold_mode
+        return None
 
 
 ARDUPILOT: Final = Autopilot(

@@ -24,7 +24,7 @@ class Member:
     pending: PendingCommand | None = None
     """The command in flight (preparation or landing), polled each pass."""
     pending_step: str = ""
-    """Which preparation step ``pending`` is: mode, arm, takeoff or handover."""
+    """Which preparation step ``pending`` is: mode, ground mode, arm, takeoff or handover."""
     mode_acked_s: float = 0.0
     """Ground-station time the control mode (GUIDED, OFFBOARD) was last accepted."""
     arm_acked_s: float = 0.0

@@ -47,7 +47,7 @@ class Preparation:
             try:
                 if not m.pending.poll():
                     return None
-                if m.pending_step in ("mode", "handover"):
+                if m.pending_step in ("mode", "handover", "ground mode"):
                     m.mode_acked_s = now_wall
                 elif m.pending_step == "arm":
                     m.arm_acked_s = now_wall
@@ -82,7 +82,13 @@ class Preparation:
         if flavour.takeoff_in_control_mode and "mode" not in m.steps_done and not in_control:
             self._send(m, "mode", self.gs.set_mode, flavour.control_mode)
         elif "arm" not in m.steps_done and not v.armed:
-            self._send(m, "arm", self.gs.arm)
+            before = flavour.mode_before_arming(v)
+            if before is None:
+                self._send(m, "arm", self.gs.arm)
+            elif "ground mode" not in m.steps_done:
+                self._send(m, "ground mode", self.gs.set_mode, before)
+            elif now_wall - m.mode_acked_s > MODE_CONFIRM_S:
+                m.steps_done.discard("ground mode")  # accepted, never seen: ask again
         elif (
             flavour.takeoff_in_control_mode
             and "takeoff" not in m.steps_done
