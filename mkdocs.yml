@@ -42,6 +42,7 @@ nav:
   - Flying:
       - SITL: sitl.md
       - Ground station: ground-station.md
+      - Autopilots (ArduCopter, PX4): autopilots.md
       - Missions beyond A to B: missions.md
       - Mesh: mesh.md
       - REST API: api.md

@@ -202,6 +202,7 @@ def console_vehicle(row: dict) -> dict:
     heading = row.get("heading_deg")
     return {
         "id": row["id"],
+        "autopilot": row.get("autopilot", "ardupilot"),
         "mode": row["mode"],
         "armed": row["armed"],
         "ready": row["ready"],

@@ -68,7 +68,7 @@ export class FleetTable {
     const html = rows.map(v => `<tr data-id="${v.id}"${hl.has(v.id) ? ' class="hl"' : ""}>` +
       `<td>${v.id}</td>` +
       `<td><span class="swatch" style="background:${STATES[v.state].colour}"></span>${esc(STATES[v.state].label)}</td>` +
-      `<td>${esc(v.mode)}</td><td>${v.armed ? "armed" : "—"}</td><td>${v.ready ? "ready" : "not ready"}</td>` +
+      `<td>${esc(v.mode)}${v.autopilot === "px4" ? ' <small class="autopilot">PX4</small>' : ""}</td><td>${v.armed ? "armed" : "—"}</td><td>${v.ready ? "ready" : "not ready"}</td>` +
       `<td>${v.battery_pct ?? "—"}${batteryAlarm(v)}</td><td>${(100 * v.link_quality).toFixed(0)} %</td>` +
       `<td>${v.last_heard_s.toFixed(1)}</td><td>${esc(v.mission ?? "—")}</td></tr>`).join("");
     this.tbody.innerHTML = html;
