@@ -32,6 +32,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def add_up_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--count", type=int, default=3, help="simulated vehicles (default 3)")
+    p.add_argument(
+        "--autopilot",
+        choices=("ardupilot", "px4"),
+        default="ardupilot",
+        help="the SITL vehicles answer as ArduCopter (default) or PX4 (swarm sitl --autopilot)",
+    )
     p.add_argument("--scenario", default="case2", help="spawn positions and home (default case2)")
     p.add_argument("--speedup", type=float, default=1.0, help="simulated time per wall time")
     p.add_argument("--base-port", type=int, default=14561, help="UDP port of vehicle 1")
@@ -60,6 +66,7 @@ def sitl_command(args: argparse.Namespace) -> list[str]:
         "swarm_cli",
         "sitl",
         *("--count", str(args.count), "--base-port", str(args.base_port)),
+        *("--autopilot", getattr(args, "autopilot", "ardupilot")),
         *("--scenario", args.scenario, "--speedup", f"{args.speedup:g}"),
         *(("--signing-key", args.signing_key) if getattr(args, "signing_key", None) else ()),
         *(("--battery-mah", args.battery_mah) if getattr(args, "battery_mah", None) else ()),

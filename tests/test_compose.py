@@ -85,3 +85,11 @@ def test_the_same_topology_as_swarm_up(compose):
         assert getattr(ours, field) == getattr(sitl, field), field
     assert up.api.rsplit(":", 1)[1] == gcs.api.rsplit(":", 1)[1]
     assert up.rate == gcs.rate
+
+
+def test_swarm_up_starts_its_sitl_as_the_autopilot_asked():
+    from swarm_cli.up import sitl_command
+
+    for argv, autopilot in ((["up"], "ardupilot"), (["up", "--autopilot", "px4"], "px4")):
+        up = build_parser().parse_args(argv)
+        assert build_parser().parse_args(sitl_command(up)[3:]).autopilot == autopilot
