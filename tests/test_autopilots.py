@@ -234,3 +234,39 @@ def test_a_px4_abort_that_holds_puts_every_vehicle_in_hold():
     result = mission.run(timeout_s=300)
     assert result.state == "aborted"
     assert all(v.mode == px4.AUTO_LOITER and v.armed for v in gs.vehicles)
+
+
+# ------------------------------------------------------------------ streams asked of each
+
+
+class _Link:
+    """A link that keeps what the station sends (never opened: no socket)."""
+
+    def __init__(self, name: str) -> None:
+        self.name, self.sent = name, []
+
+    def send(self, msg, sysid=None) -> None:
+        self.sent.append(msg)
+
+
+@pytest.mark.parametrize(
+    ("autopilot", "asks_ekf", "falls_back"),
+    [(mav.MAV_AUTOPILOT_ARDUPILOTMEGA, True, True), (mav.MAV_AUTOPILOT_PX4, False, False)],
+)
+def test_each_autopilot_is_asked_only_for_what_it_sends(autopilot, asks_ekf, falls_back):
+    from gcs.mavlink.station import GroundStation
+
+    gs = GroundStation(["udpout:127.0.0.1:9"])  # never opened
+    link = _Link("fake")
+    gs.links[link.name] = link
+    gs._fold(link, _heartbeat(autopilot, 0))
+    asked = {int(m.param1) for m in link.sent if getattr(m, "command", None) == 511}
+    assert mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED in asked
+    assert (mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT in asked) is asks_ekf
+    requested = {int(m.param1) for m in link.sent if getattr(m, "command", None) == 512}
+    assert requested == {mav.MAVLINK_MSG_ID_HOME_POSITION, mav.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN}
+    link.sent.clear()
+    refused = mav.MAVLink_command_ack_message(511, mav.MAV_RESULT_UNSUPPORTED)
+    gs._fold(link, _packed(refused))
+    # The older REQUEST_DATA_STREAM only where it exists (ArduPilot; PX4 never had it).
+    assert any(m.get_type() == "REQUEST_DATA_STREAM" for m in link.sent) is falls_back

@@ -80,6 +80,11 @@ class Autopilot:
     """What we mean (``gcs_loss_action``, ``land_speed_mps``...) -> its parameter."""
     land_speed_mps: float
     """Its default final descent rate (LAND_SPEED 50 cm/s, MPC_LAND_SPEED 0.7 m/s)."""
+    unsent_messages: frozenset[int] = frozenset()
+    """Messages it never sends (PX4: ArduPilot's EKF_STATUS_REPORT): not asked for."""
+    has_data_streams: bool = True
+    """It answers the older REQUEST_DATA_STREAM, the fallback when SET_MESSAGE_INTERVAL is
+    refused (ArduPilot does; PX4 does not implement it)."""
 
     # ----------------------------------------------------------------- modes
 
@@ -207,6 +212,8 @@ PX4: Final = Px4(
         "disarm_delay_s": ParamName("COM_DISARM_PRFLT"),
     },
     land_speed_mps=0.7,
+    unsent_messages=frozenset({mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT}),
+    has_data_streams=False,
 )
 """PX4 1.14+ multicopter in OFFBOARD (shared reference, section 10)."""
 

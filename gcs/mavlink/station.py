@@ -206,6 +206,7 @@ class GroundStation:
             if (
                 msg.command == mav.MAV_CMD_SET_MESSAGE_INTERVAL
                 and msg.result != mav.MAV_RESULT_ACCEPTED
+                and rec.flavour.has_data_streams
             ):
                 link.send(
                     packets.request_data_stream(rec.sysid, mav.MAV_DATA_STREAM_ALL, 4), rec.sysid
@@ -215,7 +216,8 @@ class GroundStation:
 
     def _request_streams(self, link: Link, rec: VehicleRecord) -> None:
         for msg_id, hz in self.streams_hz.items():
-            link.send(packets.set_message_interval(rec.sysid, msg_id, hz), rec.sysid)
+            if msg_id not in rec.flavour.unsent_messages:
+                link.send(packets.set_message_interval(rec.sysid, msg_id, hz), rec.sysid)
         # Home, and where its LOCAL_NED frame begins (on PX4 the EKF origin, not home).
         for msg_id in (mav.MAVLINK_MSG_ID_HOME_POSITION, mav.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN):
             link.send(
@@ -255,9 +257,10 @@ class GroundStation:
         self.streams_hz.update(changed)
         for rec in self.vehicles:
             for msg_id, hz in changed.items():
-                self.links[rec.link].send(
-                    packets.set_message_interval(rec.sysid, msg_id, hz), rec.sysid
-                )
+                if msg_id not in rec.flavour.unsent_messages:
+                    self.links[rec.link].send(
+                        packets.set_message_interval(rec.sysid, msg_id, hz), rec.sysid
+                    )
         return changed
 
     def wait_for(
