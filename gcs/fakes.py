@@ -12,8 +12,9 @@ state, liveliness change and mission record to the subscribers at once.
 A fake vehicle is an ArduCopter unless ``autopilots`` says "px4" for it; a
 fake PX4 keeps PX4's hand-over rules, as our SITL and a real PX4 do: it takes
 off in AUTO.TAKEOFF and holds in AUTO.LOITER, refuses OFFBOARD until
-setpoints have been arriving, and leaves OFFBOARD for AUTO.LOITER when they
-stop for ``offboard_loss_s`` (COM_OF_LOSS_T).
+setpoints have been arriving, and leaves OFFBOARD for AUTO.RTL when they stop
+for ``offboard_loss_s`` (COM_OF_LOSS_T; PX4's COM_OBL_RC_ACT default without
+RC ends in Return).
 
 This is the seam of Crazyswarm2's perfect-tracking backend: the swarm layer
 tested without the flight stack. The end-to-end tests over UDP stay the proof
@@ -228,9 +229,8 @@ class FakeStation:
                 and v.mode == px4.OFFBOARD
                 and self.t_s - sim.setpoint_s > self.offboard_loss_s
             ):
-                v.mode = px4.AUTO_LOITER  # COM_OBL_RC_ACT without RC: Hold
-                sim.vel_cmd_enu_mps = np.zeros(3)
-                v.statustexts.append("Failsafe activated: No offboard signal")
+                self._land(v, px4.AUTO_RTL)  # COM_OBL_RC_ACT 0 without RC: Return
+                v.statustexts.append("Failsafe activated")
             self._move(v, sim)
             v.time_boot_ms = round(self.t_s * 1000)
             v.last_heard_s = v.heartbeat_s = self.t_s

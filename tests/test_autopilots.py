@@ -17,7 +17,7 @@ from gcs.mavlink import packets
 from gcs.mavlink.autopilots import ARDUPILOT, PX4, autopilot_of, param_name
 from gcs.mavlink.fleet import FleetRegistry, VehicleRecord, height_above_home_m
 from gcs.mission import Phase
-from gcs.mission.divergence import left_guided
+from gcs.mission.divergence import departure_event, left_guided
 from scenarios import load_scenario
 from swarm_mavlink import ardupilot as ap
 from swarm_mavlink import px4
@@ -52,6 +52,12 @@ def test_the_heartbeat_picks_the_strategy_and_names_the_mode():
     assert a is not None
     assert a.flavour is ARDUPILOT
     assert left_guided(a) == "left GUIDED (mode BRAKE)"
+    assert departure_event(v, "x") == "vehicle 1 diverged (x): held"  # PX4's Hold holds it
+    v.mode = px4.AUTO_RTL  # PX4's offboard loss without RC: Return
+    assert left_guided(v) == "left OFFBOARD (mode AUTO.RTL)"
+    assert departure_event(v, left_guided(v)) == (
+        "vehicle 1 diverged (left OFFBOARD (mode AUTO.RTL)): not held, it flies AUTO.RTL on its own"
+    )
     generic = VehicleRecord(link="x", sysid=3, autopilot=mav.MAV_AUTOPILOT_GENERIC)
     assert autopilot_of(generic) is ARDUPILOT  # the protocol's common ground
 
@@ -202,7 +208,7 @@ def test_a_mixed_swarm_of_ardupilot_and_px4_arrives_in_formation():
     assert d.min() > 0.5 * s.params.potential.delta_m
 
 
-def test_a_px4_vehicle_whose_setpoints_stop_falls_to_hold_and_is_held_out():
+def test_a_px4_vehicle_whose_setpoints_stop_returns_on_its_own_and_the_rest_arrive():
     _, gs, _, mission = _mission(("px4",) * 3)
     lone = gs.vehicles[2]
     dropped = []
@@ -217,9 +223,8 @@ def test_a_px4_vehicle_whose_setpoints_stop_falls_to_hold_and_is_held_out():
     assert dropped
     assert result.state == "done", result.reason
     assert result.arrived
-    assert [why for sysid, why in mission.diverged] == ["left OFFBOARD (mode AUTO.LOITER)"]
-    assert lone.mode == px4.AUTO_LOITER
-    assert lone.armed
+    assert [why for sysid, why in mission.diverged] == ["left OFFBOARD (mode AUTO.RTL)"]
+    assert lone.mode == px4.AUTO_RTL  # PX4's own decision: not put in Hold, not landed by us
     assert mission.members[lone.key].phase == Phase.DONE
 
 

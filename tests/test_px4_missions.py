@@ -2,8 +2,8 @@
 
 Three PX4-mode vehicles fly case II to arrival; two ArduCopters and two PX4s
 fly one mission on two links; a PX4 whose OFFBOARD stream stops mid-flight
-falls back as PX4 does and the mission holds it out. Each test starts its own
-hosts (sped up) and ends them by pid.
+falls back as PX4 does (Return) and the mission takes it out of the swarm.
+Each test starts its own hosts (sped up) and ends them by pid.
 """
 
 import contextlib
@@ -40,11 +40,13 @@ def test_a_px4_swarm_flies_case2_to_arrival_and_lands():
             vehicles = wait_vehicles(gs, 3, what="three PX4 vehicles")
             assert all(v.flavour is PX4 for v in vehicles)
             mission = scenario_mission(gs, mesh, vehicles, s, on_arrival="land")
-            modes_seen = []
+            modes_seen = {v.sysid: set() for v in vehicles}
+            together = []  # every vehicle's mode at once, at each HEARTBEAT
 
             def heartbeat_modes(link, rec, msg):
-                if msg.get_type() == "HEARTBEAT":
-                    modes_seen.append({v.mode for v in vehicles})
+                if rec is not None and msg.get_type() == "HEARTBEAT":
+                    modes_seen[rec.sysid].add(rec.mode)
+                    together.append({v.mode for v in vehicles})
 
             gs.on_message.append(heartbeat_modes)
             result = mission.run(timeout_s=180)
@@ -53,8 +55,9 @@ def test_a_px4_swarm_flies_case2_to_arrival_and_lands():
         stop(host)
     assert result.state == "done", result.reason
     assert result.arrived
-    assert {px4.OFFBOARD} in modes_seen  # flown in OFFBOARD, all three at once
-    assert {px4.AUTO_LAND} in modes_seen  # landed by PX4's own AUTO.LAND
+    assert {px4.OFFBOARD} in together  # flown in OFFBOARD, all three at once
+    # Landed by PX4's own AUTO.LAND (each back in OFFBOARD, its mode intention, once disarmed).
+    assert all(px4.AUTO_LAND in seen for seen in modes_seen.values()), modes_seen
     assert landed
     pos = result.position_array([1, 2, 3])  # while flying, up to arrival
     d = _pairwise_m(pos)
@@ -102,7 +105,7 @@ def test_two_ardupilots_and_two_px4s_fly_one_mission_on_two_links():
     assert np.nanmin(d) > 0.5 * s.params.potential.delta_m
 
 
-def test_a_px4_whose_offboard_stream_stops_falls_back_and_is_held_out():
+def test_a_px4_whose_offboard_stream_stops_falls_back_and_leaves_the_swarm():
     s = load_scenario("case2")
     base = free_ports(3)
     host = start_fleet(base, 3, "--scenario", "case2", "--autopilot", "px4")
@@ -132,11 +135,11 @@ def test_a_px4_whose_offboard_stream_stops_falls_back_and_is_held_out():
     assert result.state == "done", result.reason
     assert result.arrived
     assert [sysid for sysid, _ in mission.diverged] == [3]
-    why = mission.diverged[0][1]
-    assert why.startswith("left OFFBOARD (mode "), why
-    assert lone_armed  # PX4's fallback holds it in the air: nobody lands it
-    assert lone_mode != px4.OFFBOARD
-    assert any("offboard" in t.lower() for t in texts), texts  # PX4 said why
+    # COM_OBL_RC_ACT 0 without RC: Return, PX4's own decision, neither overridden nor landed.
+    assert mission.diverged[0][1] == "left OFFBOARD (mode AUTO.RTL)"
+    assert lone_mode == px4.AUTO_RTL
+    assert lone_armed  # still on its way home when the other two arrived
+    assert "Failsafe activated" in texts
     final = result.position_array([1, 2])[-1]
     d = np.linalg.norm(final[0] - final[1])
     assert abs(d - s.params.potential.delta_m) < 0.05 * s.params.potential.delta_m

@@ -97,14 +97,21 @@ def left_guided(v: VehicleRecord) -> str | None:
 def departure_event(v: VehicleRecord, why: str) -> str:
     """The operator's event for a vehicle taken out of the swarm for ``why``.
 
-    One that went for its battery is not held (it is not in GUIDED, and is
-    never commanded back): "vehicle 3 left the swarm (battery failsafe (...):
-    RTL): not held, it flies RTL on its own". Any other: "vehicle 3 diverged
-    (...): held".
+    One that went for its battery is not held (it is not in its control mode,
+    and is never commanded back): "vehicle 3 left the swarm (battery failsafe
+    (...): RTL): not held, it flies RTL on its own". One that another failsafe
+    sent home (PX4's offboard loss without RC ends in Return) is not held
+    either: "vehicle 3 diverged (left OFFBOARD (mode AUTO.RTL)): not held, it
+    flies AUTO.RTL on its own". Any other: "vehicle 3 diverged (...): held"
+    (by us, or by the BRAKE or Hold it is in).
     """
-    if why.startswith(BATTERY_WHY) and not v.flavour.in_control(v):
-        mode = v.flavour.mode_name(v.mode)
-        return f"vehicle {v.agent_id} left the swarm ({why}): not held, it flies {mode} on its own"
+    flavour = v.flavour
+    mode = flavour.mode_name(v.mode)
+    on_its_own = f"not held, it flies {mode} on its own"
+    if why.startswith(BATTERY_WHY) and not flavour.in_control(v):
+        return f"vehicle {v.agent_id} left the swarm ({why}): {on_its_own}"
+    if not flavour.in_control(v) and v.mode in flavour.own_way_home:
+        return f"vehicle {v.agent_id} diverged ({why}): {on_its_own}"
     return f"vehicle {v.agent_id} diverged ({why}): held"
 
 
