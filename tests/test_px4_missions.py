@@ -28,31 +28,37 @@ def _pairwise_m(pos):
     return np.linalg.norm(pos[:, :, None] - pos[:, None], axis=3)[:, iu[0], iu[1]]
 
 
-def test_a_px4_swarm_flies_case2_to_arrival_and_lands():
+@contextlib.contextmanager
+def _px4_case2(name: str):
+    """Three PX4-mode vehicles at case II's start: (scenario, station, mesh, vehicles)."""
     s = load_scenario("case2")
     base = free_ports(3)
     host = start_fleet(base, 3, "--scenario", "case2", "--autopilot", "px4")
     try:
         with (
             GroundStation([f"udpout:127.0.0.1:{base}-{base + 2}"]) as gs,
-            Mesh("px4", listen=[tcp_endpoint()]) as mesh,
+            Mesh(name, listen=[tcp_endpoint()]) as mesh,
         ):
-            vehicles = wait_vehicles(gs, 3, what="three PX4 vehicles")
-            assert all(v.flavour is PX4 for v in vehicles)
-            mission = scenario_mission(gs, mesh, vehicles, s, on_arrival="land")
-            modes_seen = {v.sysid: set() for v in vehicles}
-            together = []  # every vehicle's mode at once, at each HEARTBEAT
-
-            def heartbeat_modes(link, rec, msg):
-                if rec is not None and msg.get_type() == "HEARTBEAT":
-                    modes_seen[rec.sysid].add(rec.mode)
-                    together.append({v.mode for v in vehicles})
-
-            gs.on_message.append(heartbeat_modes)
-            result = mission.run(timeout_s=180)
-            landed = all(not v.armed for v in vehicles)
+            yield s, gs, mesh, wait_vehicles(gs, 3, what="three PX4 vehicles")
     finally:
         stop(host)
+
+
+def test_a_px4_swarm_flies_case2_to_arrival_and_lands():
+    with _px4_case2("px4") as (s, gs, mesh, vehicles):
+        assert all(v.flavour is PX4 for v in vehicles)
+        mission = scenario_mission(gs, mesh, vehicles, s, on_arrival="land")
+        modes_seen = {v.sysid: set() for v in vehicles}
+        together = []  # every vehicle's mode at once, at each HEARTBEAT
+
+        def heartbeat_modes(link, rec, msg):
+            if rec is not None and msg.get_type() == "HEARTBEAT":
+                modes_seen[rec.sysid].add(rec.mode)
+                together.append({v.mode for v in vehicles})
+
+        gs.on_message.append(heartbeat_modes)
+        result = mission.run(timeout_s=180)
+        landed = all(not v.armed for v in vehicles)
     assert result.state == "done", result.reason
     assert result.arrived
     assert {px4.OFFBOARD} in together  # flown in OFFBOARD, all three at once
@@ -106,31 +112,21 @@ def test_two_ardupilots_and_two_px4s_fly_one_mission_on_two_links():
 
 
 def test_a_px4_whose_offboard_stream_stops_falls_back_and_leaves_the_swarm():
-    s = load_scenario("case2")
-    base = free_ports(3)
-    host = start_fleet(base, 3, "--scenario", "case2", "--autopilot", "px4")
-    try:
-        with (
-            GroundStation([f"udpout:127.0.0.1:{base}-{base + 2}"]) as gs,
-            Mesh("offboard-loss", listen=[tcp_endpoint()]) as mesh,
-        ):
-            vehicles = wait_vehicles(gs, 3, what="three PX4 vehicles")
-            lone = vehicles[2]
-            send_velocity = gs.send_velocity
-            cut = []
+    with _px4_case2("offboard-loss") as (s, gs, mesh, vehicles):
+        lone = vehicles[2]
+        send_velocity = gs.send_velocity
+        cut = []
 
-            def send_unless_cut(v, vel_enu_mps):
-                if not (cut and v is lone):
-                    send_velocity(v, vel_enu_mps)
+        def send_unless_cut(v, vel_enu_mps):
+            if not (cut and v is lone):
+                send_velocity(v, vel_enu_mps)
 
-            gs.send_velocity = send_unless_cut  # the link eats its setpoints from here on
-            mission = scenario_mission(gs, mesh, vehicles, s)
-            mission.tick_hooks.append(lambda t: cut.append(t) if t > 4.0 and not cut else None)
-            result = mission.run(timeout_s=180)
-            lone_mode, lone_armed = lone.mode, lone.armed
-            texts = list(lone.statustexts)
-    finally:
-        stop(host)
+        gs.send_velocity = send_unless_cut  # the link eats its setpoints from here on
+        mission = scenario_mission(gs, mesh, vehicles, s)
+        mission.tick_hooks.append(lambda t: cut.append(t) if t > 4.0 and not cut else None)
+        result = mission.run(timeout_s=180)
+        lone_mode, lone_armed = lone.mode, lone.armed
+        texts = list(lone.statustexts)
     assert cut
     assert result.state == "done", result.reason
     assert result.arrived
