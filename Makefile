@@ -21,8 +21,10 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/swarm demo
 
+# Two pytest-xdist workers: most end-to-end tests wait on simulated time at under half a core,
+# so two at a time halve the run (tests/conftest.py keeps the heavy ones off each other).
 test: $(STAMP) lint browser
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n 2 --dist loadgroup
 
 # The browser tests drive Debian's chromium through Playwright (never Playwright's own browser
 # download, which needs the internet). Installed here when missing and we are root with apt-get
@@ -42,7 +44,7 @@ browser:
 
 # The inner loop: unit and property tests, no processes, no sockets (about a minute).
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -m "not e2e" -q
+	$(BIN)/python -m pytest -m "not e2e" -q -n 2
 
 # ruff, the layer contracts (import-linter), types (mypy) and the docs site with its links.
 lint: $(STAMP)

@@ -21,7 +21,12 @@ def free_udp_block(count: int, start: int = 21000, stop: int = 32000) -> int:
     Chosen below Linux's ephemeral range (32768+) so the ground station's own
     udpout sockets cannot take one of them before the vehicles bind it.
     """
-    for base in range(start + os.getpid() % 1000 * 7, stop - count, 53):
+    span = stop - start - count
+    if span <= 0:
+        raise GcsError(f"no room for {count} ports between {start} and {stop}")
+    first = os.getpid() * 7 % span  # processes side by side start apart, then wrap around
+    for step in range(0, span, 53):
+        base = start + (first + step) % span
         socks = []
         try:
             for i in range(count):

@@ -52,6 +52,19 @@ starts processes, opens sockets or runs SITL/Zenoh; and two whose offline flight
 too long for the inner loop (the paper's cases still fly in it, in test_paper_cases)."""
 
 
+HEAVY_FILES = (
+    "test_api_fuzz.py",
+    "test_console.py",
+    "test_large_swarms.py",
+    "test_offline_pages.py",
+    "test_safety_live.py",
+)
+"""Files whose tests load a core by themselves (thirty-vehicle and 250-vehicle flights,
+headless Chromium, the schema fuzzer). ``make test`` runs two pytest-xdist workers; these
+share one group (``--dist loadgroup``), so no two of them run at once, and the other worker
+flies the light tests beside them."""
+
+
 def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line(
         "markers",
@@ -64,3 +77,5 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     for item in items:
         if item.path.name in E2E_FILES:
             item.add_marker(pytest.mark.e2e)
+        if item.path.name in HEAVY_FILES:
+            item.add_marker(pytest.mark.xdist_group("heavy"))

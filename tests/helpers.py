@@ -16,7 +16,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
 
-from swarm_cli.ports import free_tcp_port, free_udp_block
+from swarm_cli.ports import free_tcp_port
+from swarm_cli.ports import free_udp_block as _free_udp_block
 from swarm_cli.process import stop_process as _stop_process
 
 __all__ = [
@@ -32,6 +33,28 @@ __all__ = [
 ]
 
 REPO = Path(__file__).resolve().parent.parent
+
+UDP_PORTS = (21000, 32000)
+"""Where the tests' UDP blocks come from: below Linux's ephemeral range (32768+)."""
+
+
+def free_udp_block(count: int) -> int:
+    """A base port with ``count`` consecutive free UDP ports on loopback, in this pytest-xdist
+    worker's own share of :data:`UDP_PORTS`.
+
+    ``make test`` runs two workers at once; a block is free when it is checked and bound by
+    the vehicles a moment later, so two workers drawing from one range could both be handed
+    it in between. Each worker draws from its own slice instead (the whole range without
+    xdist).
+    """
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1") or 1)
+    index = int(worker[2:]) if worker.startswith("gw") and worker[2:].isdigit() else 0
+    lo, hi = UDP_PORTS
+    span = (hi - lo) // max(1, workers)
+    start = lo + min(index, workers - 1) * span
+    return _free_udp_block(count, start=start, stop=start + span)
+
 
 T = TypeVar("T")
 
