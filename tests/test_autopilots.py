@@ -194,6 +194,40 @@ def test_offboard_is_asked_for_only_after_setpoints_have_streamed():
     assert all(age <= gs.period_s + 1e-9 for age in asked)
 
 
+def _refuse_offboard(gs, times):
+    """The first ``times`` OFFBOARD requests of each vehicle are refused, as PX4 does before it
+    has had setpoints for long enough."""
+    set_mode, refused = gs.set_mode, {}
+
+    def refusing(v, mode, **kw):
+        if mode == px4.OFFBOARD and refused.get(v.key, 0) < times:
+            refused[v.key] = refused.get(v.key, 0) + 1
+            gs.refuse["mode"] = "Switching to Offboard is currently not available"
+        else:
+            gs.refuse.pop("mode", None)
+        return set_mode(v, mode, **kw)
+
+    gs.set_mode = refusing
+    return refused
+
+
+def test_a_refused_offboard_is_fed_longer_and_asked_again():
+    _, gs, _, mission = _mission(("px4",) * 2)
+    refused = _refuse_offboard(gs, times=2)
+    result = mission.run(timeout_s=300)
+    assert result.state == "done", result.reason
+    assert list(refused.values()) == [2, 2]
+
+
+def test_offboard_refused_over_and_over_fails_the_mission_naming_it():
+    _, gs, _, mission = _mission(("px4",))
+    _refuse_offboard(gs, times=100)
+    result = mission.run(timeout_s=300)
+    assert result.state == "failed"
+    assert "Switching to Offboard is currently not available" in result.reason
+    assert "of handover" in result.reason
+
+
 def test_a_mixed_swarm_of_ardupilot_and_px4_arrives_in_formation():
     s, gs, _, mission = _mission(("ardupilot", "px4", "ardupilot", "px4"))
     result = mission.run(timeout_s=300)

@@ -35,6 +35,8 @@ class Member:
     ready and waiting for the others."""
     feeding_since_s: float = 0.0
     """Ground-station time the feeding began."""
+    handovers_refused: int = 0
+    """Times the control mode was refused at hand-over (PX4: not enough setpoints yet)."""
     takeoff_acked_s: float = math.inf
     """When the take-off was accepted; a HEARTBEAT older than that says nothing about it."""
     restarts: int = 0

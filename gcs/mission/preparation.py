@@ -26,6 +26,8 @@ log = logging.getLogger("gcs.mission")
 
 MAX_PREPARE_RESTARTS = 3
 """Times a vehicle that fell back while taking off is prepared again before it is left out."""
+MAX_HANDOVER_REFUSALS = 5
+"""Times the control mode may be refused at hand-over (PX4's OFFBOARD) before it counts."""
 MODE_CONFIRM_S = 2.0
 """GUIDED is asked again when the HEARTBEAT has not said so this long after the ACK, s."""
 
@@ -56,11 +58,19 @@ class Preparation:
             except CommandError as e:
                 attempts, m.pending = m.pending.attempts, None
                 retried = attempts > 1
-                climbing = v.armed and v.pos_ned_m is not None and -v.pos_ned_m[2] > 0.3
+                climbing = v.armed and height_above_home_m(v) > 0.3
                 # A retried take-off whose first ACK was lost is refused ("already flying"):
                 # the first one was obeyed. Success; if it never climbs, the vehicle disarms
                 # on the ground (DISARM_DELAY) and the fell-back rule below starts it again.
                 retry_refused = retried and v.armed and v.flavour.in_control(v)
+                if m.pending_step == "handover" and m.handovers_refused < MAX_HANDOVER_REFUSALS:
+                    # PX4 refuses OFFBOARD until it has had setpoints for a while (lost ones
+                    # on a lossy link): feed it longer and ask again.
+                    m.handovers_refused += 1
+                    m.steps_done.discard("handover")
+                    m.feeding_since_s = now_wall
+                    log.info("vehicle %s: %s: feeding it and asking again", v.key, e)
+                    return None
                 if m.pending_step == "takeoff" and not v.armed:
                     # Disarmed on the ground before a take-off got through (DISARM_DELAY ran
                     # out while a lossy link ate the tries): arm it again, a bounded number
