@@ -21,10 +21,12 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/swarm demo
 
-# Two pytest-xdist workers: most end-to-end tests wait on simulated time at under half a core,
-# so two at a time halve the run (tests/conftest.py keeps the heavy ones off each other).
+# The unit and property tests on two pytest-xdist workers, then the end-to-end tests one at a
+# time: two flights side by side starve each other's ground station (the 20%-loss fault flight
+# came to 0.2 m between two vehicles with its commands at 70% of their rate), so they stay serial.
 test: $(STAMP) lint browser
-	$(BIN)/python -m pytest -n 2 --dist loadgroup
+	$(BIN)/python -m pytest -m "not e2e" -n 2 -q
+	$(BIN)/python -m pytest -m e2e
 
 # The browser tests drive Debian's chromium through Playwright (never Playwright's own browser
 # download, which needs the internet). Installed here when missing and we are root with apt-get

@@ -60,9 +60,9 @@ HEAVY_FILES = (
     "test_safety_live.py",
 )
 """Files whose tests load a core by themselves (thirty-vehicle and 250-vehicle flights,
-headless Chromium, the schema fuzzer). ``make test`` runs two pytest-xdist workers; these
-share one group (``--dist loadgroup``), so no two of them run at once, and the other worker
-flies the light tests beside them."""
+headless Chromium, the schema fuzzer). ``make test`` runs the end-to-end tests one at a
+time; in a parallel run of them (``pytest -m e2e -n 2 --dist loadgroup``, not the default:
+see the Makefile) these share one group, so no two of them run at once."""
 
 
 def pytest_configure(config: pytest.Config) -> None:
