@@ -32,6 +32,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from gcs.errors import CommandError
 from gcs.mavlink import packets
+from gcs.mavlink.autopilots import PX4
 from gcs.mavlink.fleet import LOST_AFTER_S, VehicleRecord
 from gcs.mesh import AgentState
 from swarm_core import frames
@@ -165,7 +166,7 @@ class FakeStation:
         return {}
 
     def set_mode(self, vehicle: VehicleRecord, custom_mode: int, **kw) -> FakePending:
-        is_px4 = vehicle.autopilot == mav.MAV_AUTOPILOT_PX4
+        is_px4 = vehicle.flavour is PX4
         if (is_px4 and custom_mode == px4.AUTO_RTL) or (not is_px4 and custom_mode == packets.RTL):
             return self._command(vehicle, "rtl", lambda: self._land(vehicle, custom_mode))
         if is_px4 and custom_mode == px4.AUTO_LAND:
@@ -175,7 +176,7 @@ class FakeStation:
     def arm(self, vehicle: VehicleRecord, **kw) -> FakePending:
         def arm() -> str | None:
             sim = self._sims[vehicle.key]
-            if vehicle.autopilot == mav.MAV_AUTOPILOT_PX4 and (
+            if vehicle.flavour is PX4 and (
                 vehicle.mode in (px4.AUTO_LAND, px4.AUTO_RTL)
                 or (
                     vehicle.mode == px4.OFFBOARD
@@ -190,7 +191,7 @@ class FakeStation:
 
     def takeoff(self, vehicle: VehicleRecord, alt_m: float, **kw) -> FakePending:
         def climb() -> str | None:
-            if vehicle.autopilot == mav.MAV_AUTOPILOT_PX4:
+            if vehicle.flavour is PX4:
                 if not vehicle.armed:
                     return "Takeoff denied: disarmed"
                 vehicle.mode = px4.AUTO_TAKEOFF
@@ -200,11 +201,11 @@ class FakeStation:
         return self._command(vehicle, "takeoff", climb)
 
     def land(self, vehicle: VehicleRecord, **kw) -> FakePending:
-        mode = px4.AUTO_LAND if vehicle.autopilot == mav.MAV_AUTOPILOT_PX4 else ap.LAND
+        mode = px4.AUTO_LAND if vehicle.flavour is PX4 else ap.LAND
         return self._command(vehicle, "land", lambda: self._land(vehicle, mode))
 
     def return_to_launch(self, vehicle: VehicleRecord, **kw) -> FakePending:
-        if vehicle.autopilot == mav.MAV_AUTOPILOT_PX4:
+        if vehicle.flavour is PX4:
             return self.set_mode(vehicle, px4.AUTO_RTL, **kw)
         return self.set_mode(vehicle, packets.RTL, **kw)
 
@@ -225,7 +226,7 @@ class FakeStation:
                     v.lost = True
                 continue
             if (
-                v.autopilot == mav.MAV_AUTOPILOT_PX4
+                v.flavour is PX4
                 and v.mode == px4.OFFBOARD
                 and self.t_s - sim.setpoint_s > self.offboard_loss_s
             ):
@@ -270,7 +271,7 @@ class FakeStation:
         """A PX4 refuses OFFBOARD without a recent setpoint, as PX4's commander does."""
         sim = self._sims[vehicle.key]
         if (
-            vehicle.autopilot == mav.MAV_AUTOPILOT_PX4
+            vehicle.flavour is PX4
             and mode == px4.OFFBOARD
             and self.t_s - sim.setpoint_s > self.offboard_loss_s
         ):

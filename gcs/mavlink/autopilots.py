@@ -80,6 +80,8 @@ class Autopilot:
     """What we mean (``gcs_loss_action``, ``land_speed_mps``...) -> its parameter."""
     land_speed_mps: float
     """Its default final descent rate (LAND_SPEED 50 cm/s, MPC_LAND_SPEED 0.7 m/s)."""
+    returns_by_mode: bool = True
+    """Sent home by setting its RTL mode (ArduCopter); False: by MAV_CMD_NAV_RETURN_TO_LAUNCH."""
     unsent_messages: frozenset[int] = frozenset()
     """Messages it never sends (PX4: ArduPilot's EKF_STATUS_REPORT): not asked for."""
     has_data_streams: bool = True
@@ -119,10 +121,6 @@ class Autopilot:
         """
         return (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, alt_m)
 
-    def returns_by_mode(self) -> bool:
-        """True: sent home by setting its RTL mode; False: by MAV_CMD_NAV_RETURN_TO_LAUNCH."""
-        return True
-
     def mode_before_arming(self, v: VehicleRecord) -> int | None:
         """A mode to set on the ground before arming, when the one it is in would refuse
         the arming; None: arm as it is (ArduCopter is put in GUIDED first anyway)."""
@@ -148,9 +146,6 @@ class Px4(Autopilot):
         As QGroundControl does: home's AMSL altitude plus the climb."""
         target = math.nan if home_amsl_m is None else home_amsl_m + alt_m
         return (-1.0, 0.0, 0.0, math.nan, math.nan, math.nan, target)
-
-    def returns_by_mode(self) -> bool:
-        return False
 
     def mode_before_arming(self, v: VehicleRecord) -> int | None:
         """PX4 will not arm in OFFBOARD without setpoints, nor in AUTO.LAND or AUTO.RTL; and
@@ -212,6 +207,7 @@ PX4: Final = Px4(
         "disarm_delay_s": ParamName("COM_DISARM_PRFLT"),
     },
     land_speed_mps=0.7,
+    returns_by_mode=False,
     unsent_messages=frozenset({mav.MAVLINK_MSG_ID_EKF_STATUS_REPORT}),
     has_data_streams=False,
 )

@@ -333,7 +333,7 @@ class GroundStation:
 
     def return_to_launch(self, vehicle: VehicleRecord, **kw) -> PendingCommand:
         """Home and land: ArduCopter's RTL mode, PX4's MAV_CMD_NAV_RETURN_TO_LAUNCH."""
-        if vehicle.flavour.returns_by_mode():
+        if vehicle.flavour.returns_by_mode:
             return self.set_mode(vehicle, packets.RTL, **kw)
         return self.command(vehicle, mav.MAV_CMD_NAV_RETURN_TO_LAUNCH, **kw)
 
