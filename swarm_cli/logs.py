@@ -1,5 +1,6 @@
-"""``swarm log``: review recorded runs (info, plot, export, compare), recover killed ones, and
-write the Foxglove layout that shows them (and the live swarm)."""
+"""``swarm log``: review recorded runs (info, plot, export, compare), recover killed ones, merge
+the files of one mission recorded by several processes, and write the Foxglove layout that
+shows them (and the live swarm)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import argparse
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("log", help="review and recover MCAP logs of runs")
+    p = sub.add_parser("log", help="review, recover and merge MCAP logs of runs")
     verbs = p.add_subparsers(dest="verb", metavar="VERB", required=True)
     info = verbs.add_parser("info", help="duration, vehicles, topics, outcome, key figures")
     info.add_argument("file")
@@ -33,6 +34,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     recover.add_argument("src", metavar="IN")
     recover.add_argument("dst", metavar="OUT")
     recover.set_defaults(handler=_recover)
+    merge = verbs.add_parser(
+        "merge",
+        help="merge one mission's MCAP files (the workers' and the central part's) into one",
+    )
+    merge.add_argument("dst", metavar="OUT", help="the merged file (must not exist)")
+    merge.add_argument("src", metavar="IN", nargs="+", help="the files to merge")
+    merge.set_defaults(handler=_merge)
     layout = verbs.add_parser(
         "layout",
         help="the Foxglove layout of our topics (3D, map, plots, events, mission), as JSON",
@@ -175,6 +183,27 @@ def _recover(args: argparse.Namespace) -> int:
     state = "complete file, nothing lost" if report.complete else "truncated file"
     print(f"{args.dst}: {report.messages} messages recovered")
     print(f"  {state}; reading stopped at {report.stopped_at}")
+    return 0
+
+
+def _merge(args: argparse.Namespace) -> int:
+    import sys
+
+    from flightlog.merge import merge_logs
+
+    report = merge_logs(args.dst, args.src)
+    for warning in report.warnings:
+        print(f"swarm log merge: warning: {warning}", file=sys.stderr)
+    width = max(len(str(i.path)) for i in report.inputs)
+    print(
+        f"{report.output}: {report.messages} messages on {report.channels} topics, "
+        f"{_fmt(report.duration_s, 's')} of log time"
+    )
+    for i in report.inputs:
+        state = "" if i.complete else f"  (truncated: stopped at {i.stopped_at})"
+        print(f"  {i.path!s:<{width}} {i.messages:>9} messages{state}")
+    if report.metadata or report.attachments:
+        print(f"  kept {report.metadata} metadata records, {report.attachments} attachments")
     return 0
 
 
