@@ -81,7 +81,7 @@ from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
 from mcap.records import Attachment, Channel, Chunk, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.stream_reader import StreamReader, breakup_chunk, get_chunk_data_stream
 from mcap.summary import Summary
 
 from flightlog.errors import LogFileError
@@ -461,24 +461,62 @@ def _first_mission(inp: _Input) -> bytes | None:
             break
         if index.message_index_offsets and not ids & index.message_index_offsets.keys():
             continue
-        for message in _read_chunk(inp, index.chunk_start_offset):
-            if message.channel_id in ids and (best is None or message.log_time < best[0]):
-                best = (message.log_time, message.data)
+        for log_time, channel_id, _, data in _read_chunk(inp, index.chunk_start_offset):
+            if channel_id in ids and (best is None or log_time < best[0]):
+                best = (log_time, data)
     return None if best is None else best[1]
 
 
-def _read_chunk(inp: _Input, offset: int) -> list[Message]:
-    """The messages of the chunk record at ``offset``, as stored."""
+def _read_chunk(inp: _Input, offset: int) -> list[_Stored]:
+    """The messages of the chunk record at ``offset``, in the chunk's order."""
     try:
         inp.file.seek(offset + _RECORD_HEAD.size)
         chunk = Chunk.read(ReadDataStream(inp.file))
-        records = breakup_chunk(chunk, validate_crc=not inp.validated)
+        stream, length = get_chunk_data_stream(chunk, validate_crc=not inp.validated)
+        return chunk_messages(stream.read(length))
     except Exception as e:  # a damaged chunk in a file that claims to be finished
         raise MergeError(
             f"{inp.path}: the chunk at byte {offset} cannot be read ({type(e).__name__}: {e}); "
             f"the file is damaged ('swarm log recover' keeps what precedes it)"
         ) from e
-    return [r for r in records if isinstance(r, Message)]
+
+
+_Stored = tuple[int, int, int, bytes]
+"""A message as stored: log time ns, channel id, publish time ns, data."""
+_MESSAGE_HEAD = struct.Struct("<HIQQ")
+"""A Message record's fields before its data: channel id, sequence, log and publish time."""
+_OP_MESSAGE = int(Opcode.MESSAGE)
+
+
+def chunk_messages(records: bytes) -> list[_Stored]:
+    """The Message records among a decompressed chunk's ``records``, as stored.
+
+    The ``mcap`` package's ``breakup_chunk`` gives the same messages (the tests hold the
+    two equal on the Recorder's chunks) but reads every field through a stream object,
+    three quarters of the merge's time; this reads a message's fixed fields with one
+    struct call. Other records (the chunk's schemas and channels, already known from
+    the summary or the walk) are stepped over. ValueError for a record cut short.
+    """
+    out: list[_Stored] = []
+    head = _RECORD_HEAD.unpack_from
+    fields = _MESSAGE_HEAD.unpack_from
+    skip = _RECORD_HEAD.size
+    fixed = _MESSAGE_HEAD.size
+    pos, size = 0, len(records)
+    while pos < size:
+        if pos + skip > size:
+            raise ValueError(f"a record head cut short at byte {pos} of the chunk")
+        opcode, length = head(records, pos)
+        body = pos + skip
+        pos = body + length
+        if pos > size:
+            raise ValueError(f"a record at byte {body - skip} runs past the chunk's end")
+        if opcode == _OP_MESSAGE:
+            if length < fixed:
+                raise ValueError(f"a message record of {length} bytes at byte {body - skip}")
+            channel_id, _, log_time, publish_time = fields(records, body)
+            out.append((log_time, channel_id, publish_time, records[body + fixed : pos]))
+    return out
 
 
 def _write(
@@ -680,17 +718,15 @@ def _chunk_run(
     inp: _Input, offset: int, bases: dict[int, Any], republished: list[int], k: int
 ) -> list[tuple[int, Any, bytes]]:
     """The chunk's messages as (log time, output channel, bytes), in log-time order."""
-    run = []
-    for m in _read_chunk(inp, offset):
-        base = bases.get(m.channel_id)
-        if base is None:
-            raise MergeError(
-                f"{inp.path}: a message of channel {m.channel_id} at byte {offset}, "
-                "a channel the file does not describe"
-            )
-        if m.publish_time != m.log_time:
-            republished[k] += 1
-        run.append((m.log_time, base, m.data))
+    stored = _read_chunk(inp, offset)
+    try:
+        run = [(t, bases[cid], data) for t, cid, _, data in stored]
+    except KeyError as e:
+        raise MergeError(
+            f"{inp.path}: a message of channel {e.args[0]} in the chunk at byte {offset}, "
+            "a channel the file does not describe"
+        ) from None
+    republished[k] += sum(1 for t, _, published, _ in stored if published != t)
     run.sort(key=_log_time)
     return run
 

@@ -14,11 +14,12 @@ from pathlib import Path
 import orjson
 import pytest
 from mcap.reader import make_reader
-from mcap.stream_reader import StreamReader
+from mcap.records import Chunk, Message
+from mcap.stream_reader import StreamReader, breakup_chunk, get_chunk_data_stream
 
 from flightlog.errors import FlightLogError, LogFileError
 from flightlog.logfile import read_run
-from flightlog.merge import MERGE_METADATA, MergeError, merge_logs
+from flightlog.merge import MERGE_METADATA, MergeError, chunk_messages, merge_logs
 from flightlog.recorder import TOPIC_EVENTS, TOPIC_MAVLINK_RAW, Recorder, topic_command, topic_fix
 from flightlog.review import info
 from flightlog.telemetry import SwarmTelemetry
@@ -470,3 +471,33 @@ def test_the_merged_file_reads_whole_record_by_record(mission, tmp_path):
     with out.open("rb") as f:
         kinds = {type(r).__name__ for r in StreamReader(f, validate_crcs=True).records}
     assert {"Header", "Footer", "Statistics", "ChunkIndex", "MetadataIndex"} <= kinds
+
+
+def test_the_fast_chunk_reader_gives_the_mcap_packages_messages(mission):
+    for path in mission:
+        with path.open("rb") as f:
+            chunks = [r for r in StreamReader(f, emit_chunks=True).records if type(r) is Chunk]
+        assert chunks
+        for chunk in chunks:
+            stream, length = get_chunk_data_stream(chunk, validate_crc=True)
+            records = stream.read(length)
+            theirs = [
+                (m.log_time, m.channel_id, m.publish_time, m.data)
+                for m in breakup_chunk(chunk, validate_crc=True)
+                if isinstance(m, Message)
+            ]
+            assert chunk_messages(records) == theirs
+            with pytest.raises(ValueError, match="runs past the chunk's end"):
+                chunk_messages(records[:-1])
+
+
+def test_a_truncated_log_of_another_mission_is_refused_too(mission, tmp_path):
+    buf = io.BytesIO()
+    rec = Recorder(buf)
+    write_central(rec, name="another mission", start_ns=T0_NS + 10**9)
+    rec.flush()
+    killed = tmp_path / "other-killed.mcap"
+    killed.write_bytes(buf.getvalue())
+    rec.close()
+    with pytest.raises(MergeError, match=r"other-killed\.mcap are logs of different missions"):
+        merge_logs(tmp_path / "run.mcap", [mission[0], killed])
