@@ -31,13 +31,17 @@ What it does:
   times and bytes) is written once. Records of one name that differ are all kept, in
   the order of the inputs: MCAP allows several records of a name, each says something
   of the input it came from (a worker's identity, say), and ``swarm log`` reads no
-  metadata, so nothing it shows can change. A metadata record with no keys is dropped
-  (the SDK's writer writes none). The output also gets one record of its own,
-  ``swarm.merge``, saying which inputs it was made of (their names, messages, and
-  whether each was complete).
+  metadata, so nothing it shows can change (``swarm.mission``, below, is the one
+  exception). A metadata record with no keys is dropped (the SDK's writer writes
+  none). The output also gets one record of its own, ``swarm.merge``, saying which
+  inputs it was made of (their names, messages, and whether each was complete).
 - **One mission.** Inputs are refused as different missions when it can be told: two
-  inputs whose first ``/swarm/mission`` records differ in mission name or start stamp.
-  The central part's file carries ``/swarm/mission``; a worker's file need not.
+  inputs whose ``swarm.mission`` metadata records (:data:`MISSION_METADATA`) differ,
+  the one name whose records must agree; or two inputs whose first ``/swarm/mission``
+  records differ in mission name or start stamp. The central part's file carries
+  ``/swarm/mission``; a worker's file need not (and should not, unless the same
+  record: ``swarm log`` takes the last one as the mission), so a worker's file is
+  checked only if it carries ``swarm.mission`` metadata.
 - **The writer.** The Recorder's: foxglove-sdk's MCAP writer with the same options
   (zstd, chunks of ``chunk_size``, 1 MiB by default, profile ``""``, compression on
   the calling thread). As in the Recorder's files, a message's publish time is its log
@@ -93,6 +97,10 @@ _RECORD_HEAD = struct.Struct("<BQ")
 """An MCAP record's opcode and body length."""
 MERGE_METADATA = "swarm.merge"
 """Name of the metadata record the merge adds: the inputs the file was made of."""
+MISSION_METADATA = "swarm.mission"
+"""Name of a metadata record that says which mission a file is of (any keys, e.g. ``name``
+and ``start_ns``): inputs whose records of this name differ are refused as different
+missions. The way for a file without /swarm/mission (a worker's) to be checked."""
 
 
 class MergeError(LogFileError):
@@ -234,13 +242,17 @@ def _open_input(path: Path, warnings: list[str]) -> _Input:
         inp = _walk(path, f)
         if not inp.complete:
             warnings.append(
-                f"{path}: truncated (the writer was stopped before finishing it); merged the "
-                f"{len(inp.chunks)} chunks that read whole, reading stopped at {inp.stopped_at}"
+                f"{path}: truncated (the writer was stopped before finishing it); merged its "
+                f"{_chunks(len(inp.chunks))} that read whole, reading stopped at {inp.stopped_at}"
             )
         return inp
     except BaseException:
         f.close()
         raise
+
+
+def _chunks(n: int) -> str:
+    return f"{n} chunk" if n == 1 else f"{n} chunks"
 
 
 def _from_summary(path: Path, f: IO[bytes]) -> _Input | None:
@@ -428,7 +440,20 @@ def _describe(key: _Key) -> str:
 
 
 def _check_one_mission(opened: list[_Input]) -> None:
-    """MergeError when two inputs' first /swarm/mission records are of different missions."""
+    """MergeError when two inputs are of different missions: their ``swarm.mission``
+    metadata records differ, or their first /swarm/mission records do."""
+    tagged: tuple[Path, dict[str, str]] | None = None
+    for inp in opened:
+        for m in inp.metadata:
+            if m.name != MISSION_METADATA:
+                continue
+            if tagged is None:
+                tagged = (inp.path, dict(m.metadata))
+            elif dict(m.metadata) != tagged[1]:
+                raise MergeError(
+                    f"{tagged[0]} and {inp.path} are logs of different missions "
+                    f"({MISSION_METADATA} metadata: {tagged[1]} and {dict(m.metadata)})"
+                )
     first: tuple[Path, str, object] | None = None
     for inp in opened:
         data = inp.first_mission if inp.validated else _first_mission(inp)

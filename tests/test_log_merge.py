@@ -380,6 +380,14 @@ def _other_schema(tmp_path: Path) -> Path:
     return p
 
 
+def _worker_of(tmp_path: Path, mission: str) -> Path:
+    p = tmp_path / "w9.mcap"
+    with Recorder.create(p) as rec:
+        write_worker(rec, 2)
+        add_metadata(rec, "swarm.mission", {"name": mission})
+    return p
+
+
 def _other_mission(tmp_path: Path) -> Path:
     p = tmp_path / "other.mcap"
     with Recorder.create(p) as rec:
@@ -404,8 +412,21 @@ def _other_mission(tmp_path: Path) -> Path:
             lambda m, t: [m[0], m[1], _other_mission(t)],
             r"central\.mcap and .*other\.mcap are logs of different missions",
         ),
+        (
+            lambda m, t: [m[1], _worker_of(t, "another mission")],
+            r"worker1\.mcap and .*w9\.mcap are logs of different missions \(swarm\.mission",
+        ),
     ],
-    ids=["no input", "missing", "directory", "not mcap", "twice", "schema clash", "two missions"],
+    ids=[
+        "no input",
+        "missing",
+        "directory",
+        "not mcap",
+        "twice",
+        "schema clash",
+        "two missions",
+        "two missions by metadata",
+    ],
 )
 def test_bad_inputs_are_refused_naming_them_and_nothing_is_written(
     mission, tmp_path, make_inputs, match
