@@ -242,7 +242,8 @@ def _open_input(path: Path, warnings: list[str]) -> _Input:
         inp = _walk(path, f)
         if not inp.complete:
             warnings.append(
-                f"{path}: truncated (the writer was stopped before finishing it); merged its "
+                f"{path}: truncated or damaged (no summary to read it by: its writer was "
+                f"stopped before finishing it, or the file was spoiled since); merged its "
                 f"{_chunks(len(inp.chunks))} that read whole, reading stopped at {inp.stopped_at}"
             )
         return inp
@@ -315,11 +316,8 @@ def _walk(path: Path, f: IO[bytes]) -> _Input:
         f.seek(pos)
         head = f.read(_RECORD_HEAD.size)
         if len(head) < _RECORD_HEAD.size:
-            inp.stopped_at = (
-                f"byte {pos}: the file ends there"
-                if head == b""
-                else (f"byte {pos}: a record cut short")
-            )
+            cut = "a record cut short" if head else "the file ends there"
+            inp.stopped_at = f"byte {pos}: {cut}"
             break
         opcode, length = _RECORD_HEAD.unpack(head)
         end = pos + _RECORD_HEAD.size + length
@@ -555,6 +553,7 @@ def _write(
     guarded = _GuardedStream(stream, 0)
     context = foxglove.Context()
     channels: dict[str, foxglove.Channel] = {}
+    writer = None
     done = False
     try:
         options = MCAPWriteOptions(profile="", chunk_size=chunk_size, compression_threads=0)
@@ -594,6 +593,9 @@ def _write(
             channel.close()
             foxglove.channel._channels_by_id.pop(channel.id(), None)
         if not done:
+            if writer is not None:  # now, not at its collection, into a file still open
+                with contextlib.suppress(RuntimeError):
+                    writer.close()
             with contextlib.suppress(OSError, ValueError):
                 stream.close()
             with contextlib.suppress(OSError):

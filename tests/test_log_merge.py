@@ -7,6 +7,7 @@ commands and map fixes, all three writing the shared /events.
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import io
 from pathlib import Path
@@ -17,6 +18,7 @@ from mcap.reader import make_reader
 from mcap.records import Chunk, Message
 from mcap.stream_reader import StreamReader, breakup_chunk, get_chunk_data_stream
 
+from flightlog import merge as merge_module
 from flightlog.errors import FlightLogError, LogFileError
 from flightlog.logfile import read_run
 from flightlog.merge import MERGE_METADATA, MergeError, chunk_messages, merge_logs
@@ -522,3 +524,30 @@ def test_a_truncated_log_of_another_mission_is_refused_too(mission, tmp_path):
     rec.close()
     with pytest.raises(MergeError, match=r"other-killed\.mcap are logs of different missions"):
         merge_logs(tmp_path / "run.mcap", [mission[0], killed])
+
+
+class _FillingFile:
+    """A file that takes ``room`` bytes and then fails as a full disk does."""
+
+    def __init__(self, stream, room: int) -> None:
+        self._stream, self._room = stream, room
+
+    def write(self, data) -> int:
+        if len(data) > self._room:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        self._room -= len(data)
+        return self._stream.write(data)
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
+def test_a_full_disk_is_one_merge_error_and_leaves_nothing(mission, tmp_path, monkeypatch):
+    real = merge_module._GuardedStream
+    monkeypatch.setattr(
+        merge_module, "_GuardedStream", lambda stream, pos: real(_FillingFile(stream, 4096), pos)
+    )
+    listing = sorted(tmp_path.iterdir())
+    with pytest.raises(MergeError, match=r"cannot write .*run\.mcap\.\d+\.part: No space left"):
+        merge_logs(tmp_path / "run.mcap", mission)
+    assert sorted(tmp_path.iterdir()) == listing
