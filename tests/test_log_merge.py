@@ -10,10 +10,13 @@ from __future__ import annotations
 import errno
 import hashlib
 import io
+import tempfile
 from pathlib import Path
 
 import orjson
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap.records import Chunk, Message
 from mcap.stream_reader import StreamReader, breakup_chunk, get_chunk_data_stream
@@ -551,3 +554,33 @@ def test_a_full_disk_is_one_merge_error_and_leaves_nothing(mission, tmp_path, mo
     with pytest.raises(MergeError, match=r"cannot write .*run\.mcap\.\d+\.part: No space left"):
         merge_logs(tmp_path / "run.mcap", mission)
     assert sorted(tmp_path.iterdir()) == listing
+
+
+_WRITES = st.lists(
+    st.tuples(st.sampled_from(["/a", "/b", TOPIC_EVENTS]), st.integers(0, 40)), max_size=40
+)
+
+
+@settings(max_examples=40)
+@given(inputs=st.lists(_WRITES, min_size=1, max_size=3), chunk_size=st.integers(150, 3000))
+def test_any_interleaving_merges_in_log_time_then_input_then_file_order(inputs, chunk_size):
+    """Small chunks (several per file, times out of order within and across them) and
+    ties: the merged file is every message, sorted by (log time, input, place in file)."""
+    with tempfile.TemporaryDirectory() as d:
+        paths = []
+        expected = []
+        for k, writes in enumerate(inputs):
+            path = Path(d) / f"in{k}.mcap"
+            with Recorder.create(path, chunk_size=chunk_size) as rec:
+                for i, (topic, t) in enumerate(writes):
+                    rec.write(topic, "foxglove.Log", t, {"k": k, "i": i, "pad": "x" * 40})
+                    expected.append((t, k, i, topic))
+            paths.append(path)
+        report = merge_logs(Path(d) / "out.mcap", paths, chunk_size=chunk_size)
+        got = []
+        for topic, t, data in _messages(Path(d) / "out.mcap"):
+            m = orjson.loads(data)
+            got.append((t, m["k"], m["i"], topic))
+    assert got == sorted(expected)
+    assert report.messages == len(expected)
+    assert report.channels == len({topic for _, _, _, topic in expected})
