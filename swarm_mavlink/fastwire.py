@@ -106,6 +106,7 @@ HOT_TYPES: tuple[str, ...] = (
 MAGIC_V1, MAGIC_V2 = mav.PROTOCOL_MARKER_V1, mav.PROTOCOL_MARKER_V2
 SIGNED = mav.MAVLINK_IFLAG_SIGNED
 SIGNATURE_LEN = mav.MAVLINK_SIGNATURE_BLOCK_LEN
+_MAVLINK = mav.MAVLink
 _V1_HEADER = struct.Struct("<BBBBBB")
 _V2_HEADER = struct.Struct("<BBBBBBBHB")
 _ZEROS = bytes(256)
@@ -189,7 +190,11 @@ def _layout(cls: Any) -> _Layout | None:
     layout = _Layout(cls, bytes([cls.crc_extra]), cls.unpacker, cls.unpacker.size, arrange, strings)
     frame = bytes(_zero_frame(cls))
     theirs, _ = parse_datagram(new_parser(), frame)
-    ours, _ = _parse(new_parser(), frame, {cls.id: layout})
+    LAYOUTS[cls.id] = layout  # on trial
+    try:
+        ours, _ = parse_datagram_fast(new_parser(), frame)
+    finally:
+        del LAYOUTS[cls.id]
     if len(theirs) != 1 or len(ours) != 1 or type(ours[0]) is not type(theirs[0]):
         return None
     a, b = dict(vars(ours[0])), dict(vars(theirs[0]))
@@ -207,16 +212,8 @@ def _layouts(names: Sequence[str]) -> dict[int, _Layout]:
     return out
 
 
-def _plain(parser: mav.MAVLink) -> bool:
-    """Whether ``parser`` is in the state :func:`wire.new_parser` leaves it in between datagrams."""
-    return (
-        type(parser) is mav.MAVLink
-        and parser.robust_parsing
-        and parser.callback is None
-        and parser.signing.secret_key is None
-        and parser.buf_index == len(parser.buf)
-        and not mav.MAVLINK_IGNORE_CRC
-    )
+LAYOUTS: dict[int, _Layout] = {}
+"""Message id -> decoding plan, for the hot types this pymavlink lets us decode."""
 
 
 def parse_datagram_fast(parser: mav.MAVLink, data: bytes) -> tuple[list[mav.MAVLink_message], bool]:
@@ -225,13 +222,15 @@ def parse_datagram_fast(parser: mav.MAVLink, data: bytes) -> tuple[list[mav.MAVL
     The meaningful messages of one datagram, and whether any of it was bad;
     ``parser`` ends in the same state (counters included) as there.
     """
-    return _parse(parser, data, LAYOUTS)
-
-
-def _parse(
-    parser: mav.MAVLink, data: bytes, layouts: dict[int, _Layout]
-) -> tuple[list[mav.MAVLink_message], bool]:
-    if not data or not _plain(parser):
+    if not (  # only a parser in the state new_parser() and parse_datagram() leave it in
+        data
+        and type(parser) is _MAVLINK
+        and parser.robust_parsing
+        and parser.callback is None
+        and parser.signing.secret_key is None
+        and parser.buf_index == len(parser.buf)
+        and not mav.MAVLINK_IGNORE_CRC
+    ):
         return parse_datagram(parser, data)
     if type(data) is not bytes:
         data = bytes(data)
@@ -240,46 +239,44 @@ def _parse(
     good: list[mav.MAVLink_message] = []
     bad = False
     frames = errors = signed = 0
-    crc_of, header_cls = _crc, mav.MAVLink_header
+    crc_of, header_cls, layouts = _crc, mav.MAVLink_header, LAYOUTS
     n, i = len(data), 0
     while i < n:
         magic = data[i]
-        if magic == MAGIC_V2 and i + 3 <= n:
-            mlen, incompat = data[i + 1], data[i + 2]
+        if magic == MAGIC_V2 and i + 12 <= n:
+            _, mlen, incompat, compat, seq, src, comp, low, high = _V2_HEADER.unpack_from(data, i)
             if incompat & ~SIGNED:
                 break  # pymavlink's BAD_DATA: the whole datagram goes to it
             sig = SIGNATURE_LEN if incompat else 0
             end = i + 12 + mlen + sig
             if end > n:
                 break
-            _, _, _, compat, seq, src, comp, low, high = _V2_HEADER.unpack_from(data, i)
             msg_id, start = low | high << 16, i + 10
-        elif magic == MAGIC_V1 and i + 3 <= n:
-            mlen = data[i + 1]
+        elif magic == MAGIC_V1 and i + 8 <= n:
+            _, mlen, seq, src, comp, msg_id = _V1_HEADER.unpack_from(data, i)
             end = i + 8 + mlen
             if end > n:
                 break
-            _, _, seq, src, comp, msg_id = _V1_HEADER.unpack_from(data, i)
             incompat = compat = sig = 0
             start = i + 6
         else:
-            break  # bytes that are not a frame, or a frame cut too short to size
+            break  # bytes that are not a frame, or a frame cut shorter than its header
         crc_at = end - 2 - sig
         crc = data[crc_at] | data[crc_at + 1] << 8
         layout = layouts.get(msg_id)
-        if layout is not None and crc == crc_of(
-            layout.crc_extra, crc_of(data[i + 1 : crc_at], 0xFFFF)
-        ):
-            if mlen >= layout.size:
-                t = layout.unpacker.unpack_from(data, start)
+        if layout is not None:
+            cls, crc_extra, unpacker, size, arrange, strings = layout
+        if layout is not None and crc == crc_of(crc_extra, crc_of(data[i + 1 : crc_at], 0xFFFF)):
+            if mlen >= size:
+                t = unpacker.unpack_from(data, start)
             else:  # MAVLink 2 drops the payload's trailing zeros: put them back
-                t = layout.unpacker.unpack(data[start:crc_at] + _ZEROS[: layout.size - mlen])
-            values = layout.arrange(t)
-            if layout.strings:
+                t = unpacker.unpack(data[start:crc_at] + _ZEROS[: size - mlen])
+            values = arrange(t)
+            if strings:
                 values = list(values)
-                for k in layout.strings:
+                for k in strings:
                     values[k] = values[k].rstrip(b"\x00")
-            m = layout.cls(*values)
+            m = cls(*values)
             msgbuf = bytearray(data[i:end])
             m._signed = False
             m._msgbuf = msgbuf
@@ -322,5 +319,4 @@ def _settle(parser: mav.MAVLink, nbytes: int, frames: int, errors: int, signed: 
     parser.have_prefix_error = False
 
 
-LAYOUTS: dict[int, _Layout] = _layouts(HOT_TYPES)
-"""Message id -> decoding plan, for the hot types this pymavlink lets us decode."""
+LAYOUTS.update(_layouts(HOT_TYPES))
