@@ -172,8 +172,16 @@ class SwarmTelemetry:
         ids=None,
         loop: dict | None = None,
         law_cmd_enu_mps: np.ndarray | None = None,
+        others=None,
     ) -> None:
         """Record one control tick: state, commands and metrics.
+
+        ``others``, (ids, positions ENU m, velocities ENU m/s) of agents flown by another
+        process (a worker, a ``swarm agent``) as heard on the mesh, are rows of the
+        swarm-wide topics too (poses, transforms, scene, metrics, separation), so one
+        writer draws and judges the whole swarm; their commands and fixes are written by
+        the process that flies them, and their gain and neighbour count in /swarm/metrics
+        are null.
 
         ``law_cmd_enu_mps`` (N, 3) is the swarm law's command before the safety
         filter, when one ran: each vehicle's command record then carries both, and
@@ -190,18 +198,26 @@ class SwarmTelemetry:
         t_ns = self._t_ns(t_s)
         rec = self._rec
         ids = self.ids if ids is None else np.asarray(ids).astype(int)
-        self._roster(t_s, ids)
+        own = len(ids)
+        every_id, every_pos, every_quat = ids, np.asarray(pos_enu_m, dtype=float), quat_wxyz
+        if others is not None and len(others[0]):
+            every_id = np.concatenate([ids, np.asarray(others[0]).astype(int)])
+            every_pos = np.vstack([every_pos, np.asarray(others[1], dtype=float).reshape(-1, 3)])
+            identity = np.zeros((len(others[0]), 4))
+            identity[:, 0] = 1.0  # attitude is not on the mesh
+            every_quat = np.vstack([quat_wxyz, identity])
+        self._roster(t_s, every_id)
         rec.write(
             TOPIC_POSES,
             "foxglove.PosesInFrame",
             t_ns,
-            fx.poses_in_frame(t_ns, pos_enu_m, quat_wxyz),
+            fx.poses_in_frame(t_ns, every_pos, every_quat),
         )
         rec.write(
             TOPIC_TF,
             "foxglove.FrameTransforms",
             t_ns,
-            fx.frame_transforms(t_ns, ids, pos_enu_m, quat_wxyz),
+            fx.frame_transforms(t_ns, every_id, every_pos, every_quat),
         )
         cmd = command.vel_cmd_enu_mps
         cmd_ned = enu_to_ned(cmd)
@@ -234,17 +250,19 @@ class SwarmTelemetry:
                 "max_change_mps": float(change.max()) if len(change) else 0.0,
                 "mean_change_mps": float(change[changed].mean()) if changed.any() else 0.0,
             }
-        links = self._metrics(t_s, t_ns, ids, pos_enu_m, command, loop, safety)
+        links = self._metrics(t_s, t_ns, every_id, every_pos, command, loop, safety, own=own)
         if t_s + 1e-9 >= self._next_view_s:
             self._next_view_s = t_s + self._view_period_s
+            every_cmd = np.zeros_like(every_pos)  # no arrow for a command computed elsewhere
+            every_cmd[:own] = cmd
             rec.write(
                 TOPIC_SCENE,
                 "foxglove.SceneUpdate",
                 t_ns,
                 fx.scene_update(
                     t_ns,
-                    pos_enu_m,
-                    cmd,
+                    every_pos,
+                    every_cmd,
                     links,
                     self.obstacles.shapes,
                     self.goal.position_enu_m,
@@ -288,8 +306,13 @@ class SwarmTelemetry:
         command: SwarmCommand,
         loop: dict | None = None,
         safety: dict | None = None,
+        *,
+        own: int | None = None,
     ) -> np.ndarray:
-        """Write /swarm/metrics; return the row pairs within communication range."""
+        """Write /swarm/metrics; return the row pairs within communication range.
+
+        Rows from ``own`` on are agents flown elsewhere: no gain nor count of theirs here.
+        """
         pot = self.params.potential
         n = pos.shape[0]
         comm = self.params.sensing.comm_range_m
@@ -317,6 +340,15 @@ class SwarmTelemetry:
             "n_neighbours": command.n_neighbours,
             "pairs_in_range": len(links),
         }
+        if own is not None and own < n:
+            message["k_pot"] = [
+                *np.asarray(command.k_pot, dtype=float).tolist(),
+                *[None] * (n - own),
+            ]
+            message["n_neighbours"] = [
+                *np.asarray(command.n_neighbours).astype(int).tolist(),
+                *[None] * (n - own),
+            ]
         if n <= PAIR_LIMIT and every_pair is not None:
             d_all = np.linalg.norm(pos[every_pair[:, 0]] - pos[every_pair[:, 1]], axis=1)
             j = pair_potential(d_all, pot)

@@ -11,7 +11,11 @@ Key expressions (``<swarm>`` is the swarm id):
 - ``swarm/<swarm>/agents/<sysid>``: the agent's liveliness token (PUT alive,
   DELETE gone: within milliseconds for a killed process, after the lease for
   a frozen one);
-- ``swarm/<swarm>/mission``: the central part's only message, JSON.
+- ``swarm/<swarm>/mission``: the central part's only message, JSON;
+- ``swarm/<swarm>/workers/<index>``: a ground-station worker's liveliness token
+  (``swarm gcs --workers K``): the central part sees its workers come and go;
+- ``swarm/<swarm>/workers/<index>/status``: what a worker's vehicles are doing (JSON,
+  once a second and at every change: its mission, its members' phases).
 
 Zenoh runs in peer mode with explicit endpoints and multicast scouting off
 (it does not work on this machine's loopback); one node listens, the others
@@ -243,6 +247,49 @@ class Mesh:
         sub = self._open_session.liveliness().declare_subscriber(
             self._key("agents", "*"), receive, history=True
         )
+        self._declared.append(sub)
+        return sub
+
+    def worker(self, index: int):
+        """Declare this process worker ``index`` of the ground station (a liveliness token,
+        withdrawn by :meth:`release` or when the process dies)."""
+        token = self._open_session.liveliness().declare_token(self._key("workers", int(index)))
+        self._declared.append(token)
+        return token
+
+    def on_workers(self, callback: Callable[[int, bool], None]):
+        """Call ``callback(index, alive)`` as the ground station's workers appear and go."""
+
+        def receive(sample) -> None:
+            parts = str(sample.key_expr).split("/")
+            if len(parts) == 4 and parts[2] == "workers" and parts[3].isdigit():
+                callback(int(parts[3]), sample.kind == zenoh.SampleKind.PUT)
+
+        sub = self._open_session.liveliness().declare_subscriber(
+            self._key("workers", "*"), receive, history=True
+        )
+        self._declared.append(sub)
+        return sub
+
+    def publish_worker_status(self, index: int, status: dict) -> None:
+        """Worker ``index`` tells the central part where its vehicles are (JSON)."""
+        self._open_session.put(self._key("workers", int(index), "status"), json.dumps(status))
+
+    def on_worker_status(self, callback: Callable[[int, dict], None]):
+        """Call ``callback(index, status)`` with every worker's status as it comes."""
+
+        def receive(sample) -> None:
+            parts = str(sample.key_expr).split("/")
+            try:
+                index, status = int(parts[3]), json.loads(sample.payload.to_bytes())
+            except (IndexError, ValueError):
+                with self._lock:
+                    self.counters.dropped["bad_mission"] += 1
+                return
+            if isinstance(status, dict):
+                callback(index, status)
+
+        sub = self._open_session.declare_subscriber(self._key("workers", "*", "status"), receive)
         self._declared.append(sub)
         return sub
 

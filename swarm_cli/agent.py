@@ -36,9 +36,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         dest="ids",
         type=int,
         action="append",
-        required=True,
+        default=[],
         help="a vehicle to fly, by id (network * 256 + sysid; the sysid on a link without "
         "#net=K); repeatable",
+    )
+    a.add_argument(
+        "--count",
+        type=int,
+        default=0,
+        help="instead of --id: fly every vehicle on the links, waiting until this many are heard",
     )
     a.add_argument("--vehicle", action="append", default=[], metavar="URL", help="udpout:HOST:PORT")
     a.add_argument("--listen", action="append", default=[], metavar="URL", help="udpin:HOST:PORT")
@@ -49,6 +55,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     a.add_argument(
         "--timeout", type=float, default=600.0, help="wall seconds for the whole mission"
     )
+    a.add_argument(
+        "--out",
+        metavar="FILE",
+        help="record this process's part of the mission's log here (MCAP: its vehicles' "
+        "/mavlink/raw, commands and fixes, its events), to merge with `swarm log merge`",
+    )
+    a.add_argument(
+        "--worker",
+        type=int,
+        metavar="K",
+        help="run as worker K of a `swarm gcs --workers` ground station (liveliness and "
+        "status on the mesh)",
+    )
     mesh_options(a)
     signing_option(a)
     a.set_defaults(handler=_agent)
@@ -58,11 +77,13 @@ def _agent(args: argparse.Namespace) -> int:
     import contextlib
     import logging
     import queue
+    import time
 
     from gcs.errors import LinkError
     from gcs.mavlink.station import GroundStation
     from gcs.mesh import Mesh
     from gcs.mission import MissionError, SwarmMission
+    from gcs.workers import StatusBeat
     from swarm_cli.signals import Stop
 
     setup_logging()
@@ -70,6 +91,10 @@ def _agent(args: argparse.Namespace) -> int:
     bad = [i for i in args.ids if not (1 <= i % 256 <= 254 and i < 65536)]
     if bad:
         raise LinkError(f"--id must be network * 256 + sysid with sysid 1-254, got {bad}")
+    if bool(args.ids) == bool(args.count):
+        raise LinkError("give the vehicles to fly: --id (repeatable) or --count, not both")
+    if args.count < 0:
+        raise LinkError(f"--count must be positive, got {args.count}")
     ids = sorted(set(args.ids))
     if not args.zenoh_listen and not args.zenoh_connect:
         raise LinkError("a standalone agent needs --zenoh-connect (or --zenoh-listen)")
@@ -86,17 +111,30 @@ def _agent(args: argparse.Namespace) -> int:
         mesh = stack.enter_context(
             Mesh(args.swarm_id, listen=args.zenoh_listen, connect=args.zenoh_connect)
         )
+        if args.worker is not None:
+            mesh.worker(args.worker)  # the central part sees this process come and go
         subscription = mesh.on_mission(records.put)
-        gs.wait_for(
-            lambda: {v.agent_id for v in gs.vehicles if v.home} >= set(ids),
-            timeout_s=args.timeout,
-            what=f"vehicle(s) {ids}",
-        )
+        if args.count:
+            gs.wait_for(
+                lambda: sum(1 for v in gs.vehicles if v.home) >= args.count,
+                timeout_s=args.timeout,
+                what=f"{args.count} vehicles",
+            )
+            ids = sorted(v.agent_id for v in gs.vehicles if v.home)[: args.count]
+        else:
+            gs.wait_for(
+                lambda: {v.agent_id for v in gs.vehicles if v.home} >= set(ids),
+                timeout_s=args.timeout,
+                what=f"vehicle(s) {ids}",
+            )
         vehicles = sorted((v for v in gs.vehicles if v.agent_id in ids), key=lambda v: v.agent_id)
         mission = None
+        beat = None if args.worker is None else StatusBeat(mesh, args.worker, ids)
 
         def next_mission() -> bool:
             nonlocal mission
+            if beat is not None:
+                beat.waiting(gs.now_s())
             while mission is None:
                 try:
                     record = records.get_nowait()
@@ -115,6 +153,7 @@ def _agent(args: argparse.Namespace) -> int:
                         record,
                         link_model=link_model,
                         adjust_params=lambda p: params_of(args, p),
+                        judges_arrival=args.worker is None,
                     )
                 except MissionError as e:
                     log.warning("ignoring a mission record: %s", e)
@@ -125,12 +164,31 @@ def _agent(args: argparse.Namespace) -> int:
         assert mission is not None  # next_mission is true only once it has set one
         mesh.release(subscription)  # the mission follows the central part from here
         gs.set_position_rate(1.0 / mission.period_s)
+        if args.out:
+            from gcs.workers import record_worker
+
+            who = f"worker {args.worker}" if args.worker is not None else f"agent {ids}"
+            record_worker(stack, gs, mission, args.out, start_ns=time.time_ns(), who=who)
+        if beat is not None:
+            beat.follow(mission)
         log.info("agents %s: mission %s (%s)", ids, mission.mission_id, mission.name)
         stop = Stop.install(mission.abort)
         try:
-            result = mission.run(timeout_s=args.timeout)
+            if beat is None:
+                result = mission.run(timeout_s=args.timeout)
+            else:  # mission.run, telling the central part where the vehicles are as it goes
+                mission.start(timeout_s=args.timeout)
+                try:
+                    while mission.poll():
+                        beat.send(mission, changed_only=True)
+                        gs.pump(0.01)
+                finally:
+                    result = mission.finish()
+                    beat.send(mission)  # the last word: its end
         finally:
             stop.restore()
+        if mission.telemetry is not None:
+            mission.telemetry.finish(mission.clock_s, aborted=None)
     print(
         f"agent {','.join(map(str, ids))}: {result.state}"
         + (" (arrived)" if result.arrived else "")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from swarm_cli.options import (
     foxglove_address_of,
@@ -57,6 +58,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="fly only the first COUNT vehicles (default: vehicles found later join)",
     )
+    g.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        metavar="K",
+        help="fly the swarm from K processes: this one flies the first share of the udpout "
+        "links and runs the mission, K - 1 workers (swarm agent) fly the others over the mesh; "
+        "a worker that dies is started again (default 1: one process)",
+    )
     mesh_options(g)
     service_options(g)
     foxglove_option(g)
@@ -106,6 +116,17 @@ def _gcs(args: argparse.Namespace) -> int:
         raise GcsError("give --scenario and --count for one mission, or --api to serve")
     foxglove_at = foxglove_address_of(args)
     setup_logging()
+    shares = [urls]
+    if args.workers != 1:
+        from gcs.workers import shard_links
+
+        shares = shard_links(urls, args.workers)
+        total = sum(map(len, shares))
+        if args.count != total:
+            raise GcsError(
+                f"--workers flies every link: --count must be the {total} links given, "
+                f"not {args.count}"
+            )
     s = load_scenario(args.scenario)
     params = params_of(args, s.params)
     link_model = link_model_of(args)
@@ -119,23 +140,28 @@ def _gcs(args: argparse.Namespace) -> int:
             bus = LiveBus()
             stack.enter_context(start_foxglove(bus, *foxglove_at))
         gs = stack.enter_context(
-            GroundStation(urls, position_hz=args.rate, signing_key=signing_key_of(args))
+            GroundStation(shares[0], position_hz=args.rate, signing_key=signing_key_of(args))
         )
         mesh = stack.enter_context(
             Mesh(args.swarm_id, listen=zenoh_listen, connect=args.zenoh_connect)
         )
+        count = args.count if len(shares) == 1 else len(shares[0])
+        pool = board = None
+        if len(shares) > 1:
+            pool, board = _start_workers(stack, args, shares, mesh, zenoh_listen)
         gs.wait_for(
-            lambda: len(gs.vehicles) >= args.count and all(v.home for v in gs.vehicles),
+            lambda: len(gs.vehicles) >= count and all(v.home for v in gs.vehicles),
             timeout_s=args.timeout,
-            what=f"{args.count} vehicles",
+            what=f"{count} vehicles",
         )
-        vehicles = sorted(gs.vehicles, key=lambda v: v.agent_id)[: args.count]
+        vehicles = sorted(gs.vehicles, key=lambda v: v.agent_id)[:count]
         telemetry = mission = None
         if args.out or bus is not None:  # recorded, watched live, or both
             sink: Any = _Discard()
             start_ns = time.time_ns()
             if args.out:
-                sink = rec = stack.enter_context(Recorder.create(Path(args.out) / "run.mcap"))
+                own = Path(args.out) / ("run.mcap" if pool is None else "parts/central.mcap")
+                sink = rec = stack.enter_context(Recorder.create(own))
                 # Mission time once the mission exists (it follows vehicle time, like the
                 # telemetry, so a sped-up run has one timeline); wall time before that.
                 raw = RawLog(
@@ -183,12 +209,18 @@ def _gcs(args: argparse.Namespace) -> int:
             name=s.name,
             path=s.path if found is None else found.path,
             planned="" if found is None else found.reason,
+            ready_elsewhere=None if board is None else board.ready,
         )
         stop = Stop.install(mission.abort)
         try:
-            result = mission.run(timeout_s=args.timeout)
+            if pool is None or board is None:
+                result = mission.run(timeout_s=args.timeout)
+            else:
+                result = _fly_with_workers(gs, mission, pool, board, args.timeout)
         finally:
             stop.restore()
+            if pool is not None:
+                pool.stop()  # they follow the mission's end, then exit
         if telemetry is not None and mission.telemetry is not None:
             telemetry.finish(
                 mission.clock_s,
@@ -196,12 +228,97 @@ def _gcs(args: argparse.Namespace) -> int:
             )
         if mission.log_error:
             print(f"swarm gcs: the log is incomplete: {mission.log_error}", file=sys.stderr)
+    if pool is not None and args.out:
+        _merge_parts(Path(args.out), pool)
     print(
         f"mission {s.name}: {result.state}"
         + (" (arrived)" if result.arrived else "")
         + (f" ({result.reason})" if result.reason else "")
     )
     return 0 if result.state == "done" else 1
+
+
+def _start_workers(stack, args, shares, mesh, zenoh_listen):
+    """The workers of ``--workers``: started now (they wait for the mission on the mesh),
+    ended with ``stack``; the pool and the board the central mission watches them by."""
+    from pathlib import Path
+
+    from gcs.workers import WorkerBoard
+    from swarm_cli.workers import WorkerPool
+
+    if args.zenoh_connect:
+        connect = args.zenoh_connect[0]  # a router: everyone meets there
+    else:
+        connect = zenoh_listen[0].replace("0.0.0.0", "127.0.0.1").replace("[::]", "[::1]")
+    extra = []
+    if getattr(args, "signing_key", None):
+        extra += ["--signing-key", args.signing_key]
+    for name in ("latency", "jitter", "loss"):
+        if getattr(args, name):
+            extra += [f"--{name}", str(getattr(args, name))]
+    if args.k_nearest is not None:
+        extra += ["--k-nearest", str(args.k_nearest)]
+    extra += ["--seed", str(args.seed)]
+    out_dir = None
+    if args.out:
+        out_dir = Path(args.out) / "parts"
+        out_dir.mkdir(parents=True, exist_ok=True)
+    pool = WorkerPool(
+        shares,
+        connect=connect,
+        swarm_id=args.swarm_id,
+        timeout_s=args.timeout,
+        out_dir=out_dir,
+        extra_args=extra,
+    )
+    board = WorkerBoard(mesh, pool.indices, mission_id=args.swarm_id)
+    stack.callback(board.close)
+    stack.callback(pool.stop, 5.0)  # on any way out, none is left running
+    pool.start()
+    return pool, board
+
+
+def _fly_with_workers(gs, mission, pool, board, timeout_s: float):
+    """``mission.run`` with the workers watched ten times a second: one that died is
+    started again, and their coming and going is an event of the mission."""
+    import time
+
+    from flightlog import foxglove as fx
+
+    mission.start(timeout_s=timeout_s)
+    next_watch = 0.0
+    try:
+        while mission.poll():
+            gs.pump(0.01)
+            if time.monotonic() >= next_watch:
+                next_watch = time.monotonic() + 0.1
+                for index, alive in board.pending_changes():
+                    level = fx.LOG_INFO if alive else fx.LOG_WARNING
+                    word = "up" if alive else "down"
+                    mission.say(mission.clock_s, level, f"worker {index} {word}")
+                pool.poll(mission)
+    finally:
+        result = mission.finish()
+    return result
+
+
+def _merge_parts(out: Path, pool) -> None:
+    """The central part's and the workers' logs, merged into ``out``/run.mcap; the parts are
+    removed once the merged file holds every message of theirs."""
+    import shutil
+    import sys
+
+    from flightlog.merge import MergeError, merge_logs
+
+    parts = [p for p in [out / "parts" / "central.mcap", *pool.outputs()] if p.exists()]
+    try:
+        report = merge_logs(out / "run.mcap", parts)
+    except MergeError as e:
+        print(f"swarm gcs: the log parts were kept in {out / 'parts'}: {e}", file=sys.stderr)
+        return
+    for warning in report.warnings:
+        print(f"swarm gcs: merging the log: {warning}", file=sys.stderr)
+    shutil.rmtree(out / "parts", ignore_errors=True)
 
 
 class _Discard:

@@ -39,6 +39,18 @@ loop; in batches of tens they are one array operation each (sensing.Heard.receiv
 an agent knows of its neighbours is at most this much older; they report every period."""
 STAMP_SLACK_S = 0.0015
 """time_boot_ms is whole milliseconds: a step is due this much before a full period."""
+GONE_HELD_S = 30.0
+"""An agent elsewhere whose token vanished while it was in the air (its process died: a
+worker being restarted, a ``swarm agent`` killed) is kept as a still obstacle where it was
+last heard for this long, or until it is back: its vehicle is braked and held there by its
+own autopilot (GUID_TIMEOUT), not gone."""
+GONE_COAST_S = 3.0
+"""How long such a vehicle may go on at its last velocity before its autopilot brakes it:
+ArduCopter's GUID_TIMEOUT default (PX4 gives up offboard after COM_OF_LOSS_T, 1 s). Found
+by killing a worker mid-flight: a still obstacle where it vanished let a neighbour come to
+1.94 m of a vehicle still coasting on its last command."""
+GONE_AIRBORNE_M = 1.0
+"""Height (mission frame up, m) above which a vanished agent is taken to be in the air."""
 
 
 class ControlLoop:
@@ -56,6 +68,12 @@ class ControlLoop:
         """Sysids with a live agent token that is not ours: flown by a ``swarm agent``."""
         self.remote: dict[int, tuple[tuple[float, float, float], float]] = {}
         """Latest state of every agent heard, not range-limited: the mission's own judgement."""
+        self.remote_vel: dict[int, tuple[float, float, float]] = {}
+        """The velocity (ENU m/s) in each one's latest state (for the log's swarm-wide view)."""
+        self.gone_held: dict[int, tuple[np.ndarray, np.ndarray, float]] = {}
+        """Agents elsewhere that vanished in the air: (last position ENU m, last velocity ENU
+        m/s, mission time it vanished), avoided as obstacles for ``GONE_HELD_S`` (see
+        :meth:`gone_obstacles_enu_m`)."""
         self._drained_at = -math.inf
 
     def on_message(self, link, rec: VehicleRecord | None, msg) -> None:
@@ -133,10 +151,18 @@ class ControlLoop:
             ours = sysid in m.ids()
             if alive and not ours:
                 self.elsewhere.add(sysid)
+                self.gone_held.pop(sysid, None)  # back (its worker restarted)
             if not alive:
+                last = self.remote.pop(sysid, None)
+                vel = self.remote_vel.pop(sysid, (0.0, 0.0, 0.0))
+                if sysid in self.elsewhere and last is not None and last[0][2] > GONE_AIRBORNE_M:
+                    self.gone_held[sysid] = (np.array(last[0]), np.array(vel), last[1])
                 self.elsewhere.discard(sysid)
                 m.heard.forget(sysid)
-                self.remote.pop(sysid, None)
+        for sysid, (_, _, since) in list(self.gone_held.items()):
+            if now - since > GONE_HELD_S:
+                del self.gone_held[sysid]
+
         states = []
         while True:
             try:
@@ -145,5 +171,18 @@ class ControlLoop:
                 break
             states.append(state)
             self.remote[state.sysid] = (state.pos_enu_m, now)
+            self.remote_vel[state.sysid] = state.vel_enu_mps
         m.heard.receive_many(states, now)
         m.heard.advance(now)
+
+    def gone_obstacles_enu_m(self, t_s: float) -> list[np.ndarray]:
+        """Where each vanished agent's vehicle may be from now on: on its last velocity
+        until its autopilot brakes it (``GONE_COAST_S`` after its last state), then still.
+        The stretch from here to there, a point every metre or so (ENU m)."""
+        out = []
+        for pos, vel, since in self.gone_held.values():
+            start, stop = min(t_s - since, GONE_COAST_S), GONE_COAST_S
+            length = float(np.linalg.norm(vel)) * (stop - start)
+            for tau in np.linspace(start, stop, max(2, int(length) + 2)):
+                out.append(pos + vel * max(tau, 0.0))
+        return out

@@ -90,6 +90,8 @@ class SwarmMission:
         keep_in=None,
         keep_out: tuple = (),
         fence=None,
+        ready_elsewhere: Callable[[], bool] | None = None,
+        judges_arrival: bool = True,
     ) -> None:
         check_settings(
             on_arrival,
@@ -127,10 +129,18 @@ class SwarmMission:
         """Keep every tick's positions in the result (tests); a long-running service does not."""
         self.central = central
         """The central part publishes the mission; a standalone agent (False) follows it."""
+        self.judges_arrival = judges_arrival
+        """A follower that is a worker of the central part (False) leaves the judgement of
+        arrival to it: one swarm, one arrival, whatever share each process sees."""
+        self.ready_elsewhere = ready_elsewhere
+        """The central part of a swarm flown by several processes (``swarm gcs --workers``)
+        waits for this to say the other processes' vehicles are ready too before it flies."""
         self.central_state: str | None = None
         """The central part's state, as last heard (followers only)."""
         self.tick_hooks: list[Callable[[float], None]] = []
         """Called with the mission time after every supervision tick (operators, tests)."""
+        self.state_hooks: list[Callable[[MissionState], None]] = []
+        """Called with the new state at every transition (a worker's status, operators)."""
         self.state: MissionState = S.PENDING
         self.reason = ""
         self.heard = Heard(comm_range_m=params.sensing.comm_range_m, model=link_model)
@@ -374,6 +384,8 @@ class SwarmMission:
         ready = bool(present) and all(p == P.READY for p in present)
         if not self.central:
             ready = ready and self.central_state in (S.FLYING, S.ARRIVED)
+        elif ready and self.ready_elsewhere is not None:
+            ready = self.ready_elsewhere()
         return ready
 
     def _member_failed(self, m: Member, reason: str) -> None:
@@ -406,6 +418,8 @@ class SwarmMission:
             log.info("mission %s: %s", self.mission_id, state)
             self.state = state
             self.publish_mission()
+            for hook in self.state_hooks:
+                hook(state)
 
     def publish_mission(self) -> None:
         """The mission record on the mesh (the central part), and when to do it again."""

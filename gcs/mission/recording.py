@@ -84,10 +84,13 @@ class MissionRecording:
         *,
         loop: dict | None,
         with_law: bool,
+        others=None,
     ) -> None:
         """One tick: the agents' last commands stacked as one SwarmCommand, with the truth.
 
         ``with_law``: the law's commands before the safety filter are recorded too.
+        ``others``: (ids, positions, velocities) of agents flown by other processes, as
+        heard (see :meth:`flightlog.telemetry.SwarmTelemetry.tick`).
         """
         writer = self.writer
         if writer is None or not live:
@@ -115,6 +118,7 @@ class MissionRecording:
                 ids=[m.vehicle.agent_id for m in live],
                 loop=loop,
                 law_cmd_enu_mps=law,
+                others=others,
             )
         except RecorderError as e:
             self.stop(str(e), t)

@@ -126,7 +126,9 @@ class Supervisor:
         m.recording.event(t, fx.LOG_ERROR, event)
 
     def held_as_obstacles(self) -> None:
-        """Vehicles of ours held in the air out of the swarm (diverged) become obstacles.
+        """Vehicles of ours held in the air out of the swarm (diverged) become obstacles, and
+        so do agents elsewhere that vanished in the air (their process died; see
+        :data:`gcs.mission.control.GONE_HELD_S`).
 
         Their states are not on the mesh (the law would pull the swarm toward them);
         the agents avoid them as spheres of ``HELD_RADIUS_M`` instead (eq. 7).
@@ -142,6 +144,11 @@ class Supervisor:
                     safety = m.params.safety
                     radius = max(HELD_RADIUS_M, safety.min_separation_m - safety.obstacle_margin_m)
                     held.append(Sphere(pos, radius))
+        if m.state == S.FLYING:  # agents elsewhere whose process died: held where they were
+            safety = m.params.safety
+            radius = max(HELD_RADIUS_M, safety.min_separation_m - safety.obstacle_margin_m)
+            for pos_enu_m in m.control.gone_obstacles_enu_m(m.clock_s):
+                held.append(Sphere(pos_enu_m, radius))
         m.agents.obstacles = ObstacleSet(m.obstacles.shapes + tuple(held))
 
     def judge(self, t: float) -> None:
@@ -163,16 +170,32 @@ class Supervisor:
             m.result.t_s.append(t)
             m.result.positions.append(pos)
             m.result.heard.append({x.vehicle.agent_id: x.agent.neighbours for x in commanded})
-        m.recording.tick(t, commanded, m.frame, loop=m.loop, with_law=m.params.safety.enabled)
-        for hook in m.tick_hooks:
-            hook(t)
         # The swarm as judged here: own vehicles' truth, plus agents elsewhere heard lately.
         swarm: dict[int, Any] = dict(pos)
         stale = m.heard.model.stale_s
         ours = m.ids()
-        for sysid, (heard_pos, when) in m.control.remote.items():
-            if sysid not in ours and t - when <= stale:
-                swarm[sysid] = heard_pos
+        elsewhere = [
+            sysid
+            for sysid, (_, when) in m.control.remote.items()
+            if sysid not in ours and t - when <= stale
+        ]
+        for sysid in elsewhere:
+            swarm[sysid] = m.control.remote[sysid][0]
+        others = (
+            elsewhere,
+            [m.control.remote[s][0] for s in elsewhere],
+            [m.control.remote_vel[s] for s in elsewhere],
+        )
+        m.recording.tick(
+            t,
+            commanded,
+            m.frame,
+            loop=m.loop,
+            with_law=m.params.safety.enabled,
+            others=others if elsewhere and m.central else None,  # the central part's view
+        )
+        for hook in m.tick_hooks:
+            hook(t)
         if not m.central and m.central_state in (S.ARRIVED, S.LANDING, S.DONE):
             m.arrived = True  # the central part judged the swarm arrived: so are we
             m.set_state(S.ARRIVED)
@@ -203,6 +226,8 @@ class Supervisor:
                 judgement = None
         elif m.path is not None:
             judgement = None  # the path has not begun: not arrived, whatever the distance
+        if not m.judges_arrival:
+            judgement = None  # a worker: the central part says when the swarm is there
         sep = m.progress["min_separation_m"]
         if m.separation.update(sep) is AlarmChange.RAISED:  # once per episode (hysteresis)
             limit = m.separation.limit_m

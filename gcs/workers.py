@@ -1,0 +1,241 @@
+"""The ground station over several processes: what the central part and its workers share.
+
+``swarm gcs --workers K`` flies one swarm from K processes: the central one
+flies the first share of the links and runs the mission (its record on the
+mesh, supervision, the log), and K - 1 workers (``swarm agent --worker I``)
+fly the other shares as followers of that mission, exactly as standalone
+agents do. They meet on the Zenoh mesh only: agent states, the mission
+record, and here a liveliness token and a status per worker, so the central
+part knows which workers live and when their vehicles are ready (it flies
+only once every worker's are), and a worker that dies is seen at once.
+
+Why the central part flies a share itself: a mission's state machine judges
+its own vehicles first (readiness, arrival, divergence), and a central part
+with none would need a second, remote-only copy of it. One process fewer
+also leaves a core to the vehicles on a small machine.
+
+A worker records its part of the mission's log (its vehicles' commands,
+fixes and /mavlink/raw, its events) to a file of its own; the swarm-wide
+topics are the central part's. ``swarm log merge`` makes them one file.
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import os
+import threading
+import time
+from pathlib import Path
+
+from flightlog.recorder import TOPIC_EVENTS, Recorder
+from flightlog.telemetry import SwarmTelemetry
+from gcs.errors import GcsError
+from gcs.mavlink.links import expand, split_network
+from gcs.mission.states import MissionState, Phase
+from gcs.rawlog import RawLog
+
+STATUS_PERIOD_S = 1.0
+"""A worker's status goes out at least this often (and at every change of its phases)."""
+
+
+class WorkerError(GcsError):
+    """The swarm cannot be shared out over workers as asked; the message says why."""
+
+
+def shard_links(urls: list[str], workers: int) -> list[list[str]]:
+    """The links (one vehicle each) split into ``workers`` contiguous shares, the first
+    the central part's; WorkerError when they cannot be.
+
+    Only ``udpout`` links are shared out: one vehicle per link, so each process knows
+    how many to wait for. A listening link (``udpin``) serves vehicles it learns of only
+    as they speak, and stays whole in one process.
+    """
+    if workers < 1:
+        raise WorkerError(f"--workers must be at least 1, got {workers}")
+    links = [u for url in urls for u in expand(url)]
+    listening = [u for u in links if split_network(u)[0].startswith("udpin:")]
+    if workers > 1 and listening:
+        raise WorkerError(
+            f"--workers shares out udpout links (one vehicle each); {listening[0]} listens: "
+            "give each vehicle its own udpout link, or fly it with one process"
+        )
+    if workers > len(links):
+        raise WorkerError(f"{workers} workers for {len(links)} links: at least one link each")
+    size, extra = divmod(len(links), workers)
+    shares, start = [], 0
+    for k in range(workers):
+        end = start + size + (1 if k < extra else 0)
+        shares.append(links[start:end])
+        start = end
+    return shares
+
+
+class WorkerSink:
+    """A worker's part of the mission's log: its vehicles' topics and its events.
+
+    The swarm-wide topics (the mission record, poses, transforms, scene,
+    metrics) are written by the central part alone: a worker's would hold
+    only its share of the swarm, and two writers of one topic would take turns
+    in every panel.
+    """
+
+    def __init__(self, recorder: Recorder, who: str) -> None:
+        self.recorder = recorder
+        self.who = who
+        """Put before each of its events (``worker 2``), so the merged log says whose."""
+
+    def write(self, topic: str, schema_name: str, log_time_ns: int, message: dict) -> None:
+        if topic == TOPIC_EVENTS:
+            message = {**message, "message": f"{self.who}: {message['message']}"}
+        if topic.startswith("/vehicles/") or topic == TOPIC_EVENTS:
+            self.recorder.write(topic, schema_name, log_time_ns, message)
+
+
+def record_worker(
+    stack: contextlib.ExitStack, gs, mission, path: str | Path, *, start_ns: int, who: str
+):
+    """Record a worker's part of ``mission`` to ``path`` (closed with ``stack``); its
+    events read ``who: ...``.
+
+    Its log time is wall time (the telemetry's: ``start_ns`` plus mission time, which
+    runs with the vehicles' clocks from when the mission was made), so parts written
+    by several processes merge onto one timeline.
+    """
+    rec = stack.enter_context(Recorder.create(path))
+    raw = RawLog(
+        rec,
+        time_ns=time.time_ns,
+        enabled=lambda: mission.telemetry is not None,
+        on_failure=mission.recording_stopped,
+        label=mission.mission_id,
+    )
+    gs.tap(raw.write)
+    mission.telemetry = SwarmTelemetry(
+        WorkerSink(rec, who),
+        ids=sorted(m.vehicle.agent_id for m in mission.members.values()),
+        params=mission.params,
+        goal=mission.goal,
+        obstacles=mission.obstacles,
+        home=mission.home,
+        start_ns=start_ns,
+        name=mission.name,
+        backend="mavlink",
+        control_rate_hz=1.0 / mission.period_s,
+    )
+    return rec
+
+
+def worker_status(index: int, ids: list[int], mission=None) -> dict:
+    """What worker ``index`` tells the central part: its mission, its vehicles' phases,
+    and whether they are ready (every one still heard at altitude, or flying)."""
+    status: dict = {"index": index, "pid": os.getpid(), "ids": list(ids)}
+    if mission is None:
+        return {**status, "mission_id": None, "state": "waiting", "phases": {}, "ready": False}
+    phases = [m.phase for m in mission.members.values()]
+    present = [p for p in phases if p != Phase.LOST]
+    ready = bool(present) and all(p in (Phase.READY, Phase.FLYING) for p in present)
+    return {
+        **status,
+        "mission_id": mission.mission_id,
+        "state": str(mission.state),
+        "phases": dict(collections.Counter(str(p) for p in phases)),
+        "ready": ready,
+    }
+
+
+class StatusBeat:
+    """A worker's status on the mesh: once a second, and at once when it changes."""
+
+    def __init__(self, mesh, index: int, ids: list[int]) -> None:
+        self.mesh, self.index, self.ids = mesh, index, list(ids)
+        self._last: dict | None = None
+        self._sent_s = -float("inf")
+
+    def waiting(self, now_s: float) -> None:
+        """Before the mission is heard: say so once a second."""
+        if now_s - self._sent_s >= STATUS_PERIOD_S:
+            self._publish(worker_status(self.index, self.ids), now_s)
+
+    def follow(self, mission) -> None:
+        """Report ``mission`` at every change of its state (call :meth:`send` after each
+        pass of its loop for its members' phases)."""
+        mission.state_hooks.append(lambda state: self.send(mission))
+
+    def send(self, mission, *, changed_only: bool = False) -> None:
+        status = worker_status(self.index, self.ids, mission)
+        now_s = time.monotonic()
+        if changed_only and status == self._last and now_s - self._sent_s < STATUS_PERIOD_S:
+            return
+        self._publish(status, now_s)
+
+    def _publish(self, status: dict, now_s: float) -> None:
+        self._last, self._sent_s = status, now_s
+        self.mesh.publish_worker_status(self.index, status)
+
+
+class WorkerBoard:
+    """What the central part knows of its workers, from the mesh (written on its threads).
+
+    ``expected`` is the worker indices the central part started. :meth:`ready` is the
+    central mission's ``ready_elsewhere``: every worker alive and saying its vehicles
+    are ready for this mission.
+    """
+
+    def __init__(self, mesh, expected: list[int], mission_id: str) -> None:
+        self.expected = list(expected)
+        self.mission_id = mission_id
+        self._lock = threading.Lock()
+        self.alive: dict[int, bool] = {}
+        self.status: dict[int, dict] = {}
+        self.changes: collections.deque[tuple[int, bool]] = collections.deque()
+        """(index, alive) as they came, for the central part to report."""
+        self._subs = [mesh.on_workers(self._on_alive), mesh.on_worker_status(self._on_status)]
+        self._mesh = mesh
+
+    def _on_alive(self, index: int, alive: bool) -> None:
+        with self._lock:
+            if self.alive.get(index) != alive:
+                self.changes.append((index, alive))
+            self.alive[index] = alive
+            if not alive:
+                self.status.pop(index, None)  # a new process will say where it is
+
+    def _on_status(self, index: int, status: dict) -> None:
+        with self._lock:
+            self.status[index] = status
+
+    def ready(self) -> bool:
+        with self._lock:
+            return all(
+                self.alive.get(k)
+                and self.status.get(k, {}).get("mission_id") == self.mission_id
+                and self.status[k].get("ready") is True
+                for k in self.expected
+            )
+
+    def pending_changes(self) -> list[tuple[int, bool]]:
+        with self._lock:
+            out = list(self.changes)
+            self.changes.clear()
+        return out
+
+    def summary(self) -> dict[int, str]:
+        """Each expected worker's state in a word (for the operator)."""
+        with self._lock:
+            out = {}
+            for k in self.expected:
+                if not self.alive.get(k):
+                    out[k] = "down"
+                else:
+                    out[k] = str(self.status.get(k, {}).get("state", "up"))
+            return out
+
+    def close(self) -> None:
+        for sub in self._subs:
+            self._mesh.release(sub)
+        self._subs = []
+
+
+FLYING_STATES = (MissionState.PREPARING, MissionState.FLYING)
+"""A worker that exits while the central mission is in one of these is started again."""
