@@ -100,6 +100,11 @@ HOT_TYPES: tuple[str, ...] = (
     "ODOMETRY",
     "HIGHRES_IMU",
     "PING",
+    # What a ground station sends a vehicle at rate (the SITL's side of the wire).
+    "SET_POSITION_TARGET_LOCAL_NED",
+    "SET_POSITION_TARGET_GLOBAL_INT",
+    "COMMAND_LONG",
+    "COMMAND_INT",
 )
 """The message types decoded here; every other id goes to pymavlink."""
 

@@ -8,9 +8,12 @@ frames of other types and unknown ids; corrupted, cut and garbage bytes),
 ``parse_datagram_fast`` and ``wire.parse_datagram`` must return the same
 messages (type, every attribute bit for bit, header, frame bytes), the same
 ``bad`` flag, and leave their parsers with the same counters.
+``FASTWIRE_EXAMPLES=20000`` makes it a long hunt (250 examples per property
+by default, a few seconds).
 """
 
 import math
+import os
 import struct
 
 import pytest
@@ -23,8 +26,10 @@ from swarm_mavlink.fastwire import HOT_TYPES, LAYOUTS, parse_datagram_fast
 from swarm_mavlink.signing import sign_outgoing
 from swarm_mavlink.wire import new_parser, parse_datagram
 
+EXAMPLES = int(os.environ.get("FASTWIRE_EXAMPLES", "250"))
+"""Examples per property: 250 in the suite (a few seconds); set higher for a long hunt."""
 PROPERTY = settings(
-    max_examples=250,
+    max_examples=EXAMPLES,
     deadline=None,
     database=None,
     derandomize=True,
@@ -33,13 +38,14 @@ PROPERTY = settings(
 HOT = sorted((cls.msgname, cls) for cls in (layout.cls for layout in LAYOUTS.values()))
 HOT_CLASSES = [cls for _, cls in HOT]
 OTHER_CLASSES = [
-    mav.MAVLink_command_long_message,
     mav.MAVLink_param_set_message,
     mav.MAVLink_mission_item_int_message,
     mav.MAVLink_radio_status_message,
-    mav.MAVLink_set_position_target_local_ned_message,
+    mav.MAVLink_request_data_stream_message,
     mav.MAVLink_file_transfer_protocol_message,
 ]
+"""Types left to pymavlink, mixed in with the hot ones."""
+assert not {cls.id for cls in OTHER_CLASSES} & set(LAYOUTS)
 UNKNOWN_IDS = [60000, 255, 16777215]  # ids this dialect does not define
 assert all(i not in mav.mavlink_map for i in UNKNOWN_IDS)
 
@@ -117,6 +123,7 @@ def frame(
     *,
     v1: bool,
     incompat: int,
+    compat: int = 0,
     seq: int,
     sysid: int,
     compid: int,
@@ -133,7 +140,7 @@ def frame(
             0xFD,
             len(payload),
             incompat,
-            0,
+            compat,
             seq,
             sysid,
             compid,
@@ -163,6 +170,7 @@ def handmade(draw, classes):
         payload,
         v1=v1,
         incompat=draw(st.sampled_from([0, 1])),
+        compat=draw(st.sampled_from([0, 0, 1, 255])),  # ignored by MAVLink 2 receivers
         seq=draw(st.integers(0, 255)),
         sysid=draw(st.integers(0, 255)),
         compid=draw(st.integers(0, 255)),
@@ -180,10 +188,11 @@ def packed(draw, classes):
 @st.composite
 def unknown(draw):
     """A well-formed frame of an id the dialect does not know."""
+    msg_id = draw(st.sampled_from(UNKNOWN_IDS))
     return frame(
-        draw(st.sampled_from(UNKNOWN_IDS)),
+        msg_id,
         draw(st.binary(max_size=40)),
-        v1=False,
+        v1=msg_id < 256 and draw(st.booleans()),
         incompat=draw(st.sampled_from([0, 1])),
         seq=1,
         sysid=1,
