@@ -26,6 +26,8 @@ import argparse
 import collections
 import contextlib
 import math
+import os
+import shutil
 import sys
 import tempfile
 import time
@@ -47,12 +49,15 @@ from _common import (
 from _machine import machine, print_machine
 from mcap.reader import make_reader
 
+from flightlog.merge import merge_logs
 from flightlog.recorder import Recorder
 from flightlog.telemetry import SwarmTelemetry
 from gcs.mavlink.station import GroundStation
 from gcs.mesh import Mesh
 from gcs.mission import SwarmMission
+from gcs.workers import WorkerBoard, shard_links
 from scenarios import load_scenario
+from swarm_cli.workers import WorkerPool
 from swarm_core import Goal
 from swarm_mavlink.geo import enu_to_geodetic
 
@@ -61,13 +66,47 @@ HOST_SPACING_M = 300.0
 P99_LIMIT_MS = 20.0
 
 
-def measure(n: int, seconds: float, rate_hz: float, base: int, out_dir: Path) -> dict:
+def _proc_cpu_s(pid: int) -> float:
+    """CPU seconds (user + system) a process has used, from /proc (0 once it is gone)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _worker_window(path: Path, w0: float, w1: float) -> dict:
+    """One worker's commands, latencies and counters within the wall window [w0, w1]."""
+    with np.load(path) as z:
+        commands, counters = z["commands"], z["counters"]
+        written = int(z["mcap_written"])
+    inside = (
+        commands[(commands[:, 0] >= w0) & (commands[:, 0] <= w1)] if len(commands) else commands
+    )
+    row = {"latency": inside[:, 1].tolist(), "ids": inside[:, 2].astype(int).tolist()}
+    within = counters[(counters[:, 0] >= w0) & (counters[:, 0] <= w1)]
+    if len(within) >= 2:
+        first, last = within[0], within[-1]
+        row |= {
+            "received": int(last[1] - first[1]),
+            "missed": int(last[2] - first[2]),
+            "cpu_core_fraction": float((last[3] - first[3]) / max(last[0] - first[0], 1e-9)),
+        }
+    row["mcap_written"] = written
+    return row
+
+
+def measure(n: int, seconds: float, rate_hz: float, base: int, out_dir: Path, workers: int) -> dict:
     s = load_scenario("case2")
     params = clipped_case2(s.params)
     counts = [min(PER_HOST, n - i) for i in range(0, n, PER_HOST)]
     hosts, urls = [], []
     window: dict = {}
-    path = out_dir / f"fullstack_{n}.mcap"
+    run_dir = out_dir / f"fullstack_{n}_{workers}"
+    parts = run_dir / "parts"
+    parts.mkdir(parents=True, exist_ok=True)
+    path = parts / "central.mcap"
+    pool = None
     try:
         for k, count in enumerate(counts):
             lat, lon, alt = enu_to_geodetic(np.array([k * HOST_SPACING_M, 0.0, 0.0]), s.home)
@@ -81,11 +120,27 @@ def measure(n: int, seconds: float, rate_hz: float, base: int, out_dir: Path) ->
                 )
             )
             urls.append(f"udpout:127.0.0.1:{port}-{port + count - 1}#net={k}")
+        shares = shard_links(urls, workers)
         with contextlib.ExitStack() as stack:
-            gs = stack.enter_context(GroundStation(urls, position_hz=rate_hz))
-            mesh = stack.enter_context(Mesh("bench", listen=[tcp_endpoint()]))
+            endpoint = tcp_endpoint()
+            gs = stack.enter_context(GroundStation(shares[0], position_hz=rate_hz))
+            mesh = stack.enter_context(Mesh("bench", listen=[endpoint]))
+            board = None
+            if workers > 1:
+                pool = WorkerPool(
+                    shares,
+                    connect=endpoint,
+                    swarm_id="bench",
+                    timeout_s=seconds + 400,
+                    out_dir=parts,
+                    stats_dir=parts,
+                    max_restarts=0,
+                )
+                board = WorkerBoard(mesh, pool.indices, mission_id="mission")
+                stack.callback(board.close)
+                pool.start()
             rec = stack.enter_context(Recorder.create(path))
-            wait_vehicles(gs, n, timeout_s=120)
+            wait_vehicles(gs, len(shares[0]), timeout_s=120)
             if any(h.poll() is not None for h in hosts):
                 raise RuntimeError("a SITL host exited (its ports were taken?)")
             vehicles = sorted(gs.vehicles, key=lambda v: v.agent_id)
@@ -96,12 +151,8 @@ def measure(n: int, seconds: float, rate_hz: float, base: int, out_dir: Path) ->
                 m = holder.get("mission")
                 return time.time_ns() if m is None else start_ns + round(m.clock_s * 1e9)
 
-            commands = collections.Counter()
-
             def on_send(link, buf, msg, sysid) -> None:
                 rec.write_mavlink(clock_ns(), "out", link.name, sysid, msg, buf)
-                if window and "wall" not in window and msg.get_msgId() == 84:
-                    commands[(link.name, sysid)] += 1  # SET_POSITION_TARGET_LOCAL_NED
 
             gs.on_message.append(
                 lambda link, r, msg: rec.write_mavlink(
@@ -133,32 +184,94 @@ def measure(n: int, seconds: float, rate_hz: float, base: int, out_dir: Path) ->
                 altitude_m=20.0,
                 rate_hz=rate_hz,
                 telemetry=telemetry,
+                ready_elsewhere=None if board is None else board.ready,
             )
+            mission.health.trace = []
             holder["mission"] = mission
+            pids = [("sitl", h.pid, c) for h, c in zip(hosts, counts, strict=True)]
 
             def window_hook(t_s: float) -> None:
                 if not window:
                     window.update(window_open(mission, vehicles), t0=t_s)
+                    window["proc0"] = [_proc_cpu_s(pid) for _, pid, _ in pids]
                 elif time.monotonic() - window["wall0"] >= seconds:
                     window.update(window_close(window, mission, vehicles), sim=t_s - window["t0"])
+                    window["proc1"] = [_proc_cpu_s(pid) for _, pid, _ in pids]
+                    window["wall1"] = time.monotonic()
                     raise Enough
 
             mission.tick_hooks.append(window_hook)
             with contextlib.suppress(Enough):
-                mission.run(timeout_s=seconds + 240)
+                mission.start(timeout_s=seconds + 240)
+                try:
+                    while mission.poll():
+                        gs.pump(0.01)
+                        if pool is not None:
+                            pool.poll(mission)
+                finally:
+                    if "wall1" in window:  # the workers follow an abort to a hold, then end
+                        mission.abort("benchmark over", land=False)
+                        deadline = time.monotonic() + 30
+                        while time.monotonic() < deadline and mission.poll():
+                            gs.pump(0.01)
+                    mission.finish()
             telemetry.finish(mission.clock_s)
+            if pool is not None:
+                pool.stop(timeout_s=60)
             written = rec.messages_written
     finally:
+        if pool is not None:
+            pool.stop(timeout_s=5)
         for h in hosts:
             stop(h)
-    if "wall" not in window:
+    if "wall1" not in window:
         raise RuntimeError(f"N={n}: the mission never flew for {seconds} s")
-    with open(path, "rb") as f:
+    w0, w1 = window["wall0"], window["wall1"]
+    trace = np.array(mission.health.trace, dtype=float).reshape(-1, 3)
+    inside = trace[(trace[:, 0] >= w0) & (trace[:, 0] <= w1)]
+    latency = inside[:, 1].tolist()
+    commanded = collections.Counter(inside[:, 2].astype(int).tolist())
+    received, missed = window["received"], window["missed"]
+    processes = [
+        {
+            "role": "central",
+            "vehicles": len(vehicles),
+            "cpu_core_fraction": window["cpu"] / window["wall"],
+        }
+    ]
+    worker_files = sorted(parts.glob("worker-*.npz"))
+    written_parts = written
+    for f in worker_files:
+        got = _worker_window(f, w0, w1)
+        latency += got["latency"]
+        commanded.update(got["ids"])
+        received += got.get("received", 0)
+        missed += got.get("missed", 0)
+        written_parts += max(got["mcap_written"], 0)
+        processes.append(
+            {
+                "role": f"worker {f.stem.split('-')[1]}",
+                "vehicles": len(set(got["ids"])),
+                "cpu_core_fraction": got.get("cpu_core_fraction", math.nan),
+            }
+        )
+    for (role, _, count), c0, c1 in zip(pids, window["proc0"], window["proc1"], strict=True):
+        processes.append(
+            {"role": role, "vehicles": count, "cpu_core_fraction": (c1 - c0) / window["wall"]}
+        )
+    for p in processes:
+        p["cpu_per_vehicle_pct"] = 100 * p["cpu_core_fraction"] / max(p["vehicles"], 1)
+    merged = run_dir / "run.mcap"
+    t_merge = time.perf_counter()
+    merge_logs(merged, sorted(parts.glob("*.mcap")))
+    merge_s = time.perf_counter() - t_merge
+    with open(merged, "rb") as f:
         read = sum(1 for _ in make_reader(f).iter_messages())
-    lat = np.array(window["latency"]) * 1e3
-    per_vehicle = np.array([commands.get(v.key, 0) for v in vehicles]) / window["wall"]
+    lat = np.array(latency) * 1e3
+    per_vehicle = np.array([commanded.get(i, 0) for i in _all_ids(counts)]) / window["wall"]
     row = {
         "n": n,
+        "workers": workers,
         "hosts": len(counts),
         "rate_hz": rate_hz,
         "wall_s": window["wall"],
@@ -168,20 +281,27 @@ def measure(n: int, seconds: float, rate_hz: float, base: int, out_dir: Path) ->
         "latency_p50_ms": float(np.percentile(lat, 50)) if lat.size else math.nan,
         "latency_p99_ms": float(np.percentile(lat, 99)) if lat.size else math.nan,
         "gcs_cpu_core_fraction": window["cpu"] / window["wall"],
-        "mavlink_received": window["received"],
-        "mavlink_missed": window["missed"],
-        "mcap_written": written,
+        "processes": processes,
+        "mavlink_received": received,
+        "mavlink_missed": missed,
+        "mcap_written": written_parts,
         "mcap_read": read,
-        "mcap_bytes": path.stat().st_size,
+        "mcap_bytes": merged.stat().st_size,
+        "merge_s": merge_s,
     }
     row["pass"] = bool(
         row["commands_per_vehicle_s_min"] >= 0.95 * rate_hz
         and row["latency_p99_ms"] < P99_LIMIT_MS
         and row["mavlink_missed"] == 0
-        and written == read
+        and written_parts == read
     )
-    path.unlink()
+    shutil.rmtree(run_dir)
     return row
+
+
+def _all_ids(counts: list[int]) -> list[int]:
+    """Every vehicle's agent id: host k is network k, sysids from 1."""
+    return [k * 256 + i + 1 for k, c in enumerate(counts) for i in range(c)]
 
 
 def main() -> int:
@@ -189,17 +309,23 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=20.0, help="measured wall seconds per N")
     ap.add_argument("--counts", default="100,250,500,750,1000", help="vehicle counts")
     ap.add_argument("--rate", type=float, default=10.0, help="control rate, Hz (default 10)")
+    ap.add_argument(
+        "--workers",
+        default="1",
+        help="ground-station processes, comma-separated (each N is run with each; default 1)",
+    )
     ap.add_argument("--json", default=str(REPO / "benchmarks/results/bench_fullstack.json"))
     args = ap.parse_args()
     print("Full-stack benchmark (real time: SITL hosts + ground station + agents + MCAP)")
     print_machine()
     rows = []
     with tempfile.TemporaryDirectory(prefix="fullstack") as out:
-        for k, n in enumerate(int(x) for x in args.counts.split(",")):
-            r = measure(n, args.seconds, args.rate, 21000 + 2000 * (k % 5), Path(out))
+        runs = [(int(x), int(w)) for x in args.counts.split(",") for w in args.workers.split(",")]
+        for k, (n, workers) in enumerate(runs):
+            r = measure(n, args.seconds, args.rate, 21000 + 2000 * (k % 5), Path(out), workers)
             rows.append(r)
             print(
-                f"  N={n:<5} {r['hosts']} host(s)  cmd/s/vehicle min "
+                f"  N={n:<5} {workers} process(es) {r['hosts']} host(s)  cmd/s/vehicle min "
                 f"{r['commands_per_vehicle_s_min']:5.1f}"
                 f" mean {r['commands_per_vehicle_s_mean']:5.1f}  latency p50 "
                 f"{r['latency_p50_ms']:6.2f} p99 {r['latency_p99_ms']:7.2f} ms  RTF "
@@ -208,6 +334,13 @@ def main() -> int:
                 f"{r['mcap_read']}/{r['mcap_written']}  {'PASS' if r['pass'] else 'MISS'}",
                 flush=True,
             )
+            for p in r["processes"]:
+                print(
+                    f"      {p['role']:<9} {p['vehicles']:>5} vehicles  "
+                    f"{100 * p['cpu_core_fraction']:5.1f}% core  "
+                    f"{p['cpu_per_vehicle_pct']:.3f}% per vehicle",
+                    flush=True,
+                )
     passed = [r["n"] for r in rows if r["pass"]]
     print(f"  largest N passing: {max(passed) if passed else 'none'}")
     write_json(args.json, {"machine": machine(), "rows": rows, "largest_n": max(passed, default=0)})

@@ -239,3 +239,37 @@ class WorkerBoard:
 
 FLYING_STATES = (MissionState.PREPARING, MissionState.FLYING)
 """A worker that exits while the central mission is in one of these is started again."""
+
+
+class ProcessStats:
+    """What a benchmark measures of one ground-station process (``swarm agent --stats``):
+    every command's wall time, latency and vehicle, and once a second its MAVLink counters
+    and CPU time, saved at the end for the benchmark to cut to the stretch it measured.
+
+    The wall clock is ``time.monotonic``, one clock for every process of a machine.
+    """
+
+    def __init__(self, gs, mission, recorder: Recorder | None = None) -> None:
+        self.gs, self.mission, self.recorder = gs, mission, recorder
+        mission.health.trace = []
+        self.counters: list[tuple[float, int, int, float]] = []
+        self._next_s = 0.0
+
+    def sample(self) -> None:
+        """(wall, packets received, packets missed, CPU s): call it from the loop."""
+        now = time.monotonic()
+        if now >= self._next_s:
+            self._next_s = now + 1.0
+            ids = {m.vehicle.key for m in self.mission.members.values()}
+            own = [v for v in self.gs.vehicles if v.key in ids]
+            received = sum(v.received for v in own)
+            missed = sum(v.missed for v in own)
+            self.counters.append((now, received, missed, time.process_time()))
+
+    def save(self, path: str | Path) -> None:
+        import numpy as np
+
+        trace = np.array(self.mission.health.trace or [], dtype=float).reshape(-1, 3)
+        counters = np.array(self.counters, dtype=float).reshape(-1, 4)
+        written = -1 if self.recorder is None else self.recorder.messages_written
+        np.savez(path, commands=trace, counters=counters, pid=os.getpid(), mcap_written=written)

@@ -68,6 +68,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="run as worker K of a `swarm gcs --workers` ground station (liveliness and "
         "status on the mesh)",
     )
+    a.add_argument(
+        "--stats",
+        metavar="FILE",
+        help="for benchmarks: write every command's time, latency and vehicle, and the "
+        "MAVLink counters once a second, to FILE (.npz) at the end",
+    )
     mesh_options(a)
     signing_option(a)
     a.set_defaults(handler=_agent)
@@ -164,31 +170,43 @@ def _agent(args: argparse.Namespace) -> int:
         assert mission is not None  # next_mission is true only once it has set one
         mesh.release(subscription)  # the mission follows the central part from here
         gs.set_position_rate(1.0 / mission.period_s)
+        rec = None
         if args.out:
             from gcs.workers import record_worker
 
             who = f"worker {args.worker}" if args.worker is not None else f"agent {ids}"
-            record_worker(stack, gs, mission, args.out, start_ns=time.time_ns(), who=who)
+            rec = record_worker(stack, gs, mission, args.out, start_ns=time.time_ns(), who=who)
         if beat is not None:
             beat.follow(mission)
         log.info("agents %s: mission %s (%s)", ids, mission.mission_id, mission.name)
+        stats = None
+        if args.stats:
+            from gcs.workers import ProcessStats
+
+            stats = ProcessStats(gs, mission, rec)
         stop = Stop.install(mission.abort)
         try:
-            if beat is None:
+            if beat is None and stats is None:
                 result = mission.run(timeout_s=args.timeout)
             else:  # mission.run, telling the central part where the vehicles are as it goes
                 mission.start(timeout_s=args.timeout)
                 try:
                     while mission.poll():
-                        beat.send(mission, changed_only=True)
+                        if beat is not None:
+                            beat.send(mission, changed_only=True)
+                        if stats is not None:
+                            stats.sample()
                         gs.pump(0.01)
                 finally:
                     result = mission.finish()
-                    beat.send(mission)  # the last word: its end
+                    if beat is not None:
+                        beat.send(mission)  # the last word: its end
         finally:
             stop.restore()
         if mission.telemetry is not None:
             mission.telemetry.finish(mission.clock_s, aborted=None)
+        if stats is not None:
+            stats.save(args.stats)
     print(
         f"agent {','.join(map(str, ids))}: {result.state}"
         + (" (arrived)" if result.arrived else "")

@@ -52,10 +52,13 @@ class WorkerPool:
         out_dir: Path | None = None,
         extra_args: list[str] | None = None,
         max_restarts: int = MAX_RESTARTS,
+        stats_dir: Path | None = None,
     ) -> None:
         self.workers = [Worker(k, links) for k, links in enumerate(shares) if k > 0]
         self.connect, self.swarm_id, self.timeout_s = connect, swarm_id, timeout_s
         self.out_dir = out_dir
+        self.stats_dir = stats_dir
+        """Where each start writes its ``--stats`` (benchmarks; None: not asked)."""
         self.extra_args = list(extra_args or [])
         self.max_restarts = max_restarts
         self.failed: str | None = None
@@ -75,6 +78,8 @@ class WorkerPool:
             part = self.out_dir / f"worker-{w.index}-{w.starts}.mcap"
             w.outputs.append(part)
             cmd += ["--out", str(part)]
+        if self.stats_dir is not None:
+            cmd += ["--stats", str(self.stats_dir / f"worker-{w.index}-{w.starts}.npz")]
         return cmd + self.extra_args
 
     def _spawn(self, w: Worker) -> None:

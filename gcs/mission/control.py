@@ -135,7 +135,7 @@ class ControlLoop:
         commands = m.agents.step(sysids, m.clock_s, pos, vel, sigma)
         for x, command in zip(due, commands, strict=True):
             m.gs.send_velocity(x.vehicle, command)
-            m.health.command_sent(time.perf_counter() - x.rx_perf_s)
+            m.health.command_sent(time.perf_counter() - x.rx_perf_s, x.vehicle.agent_id)
         m.agents.publish(sysids, m.clock_s, pos, vel)
 
     def drain(self) -> None:

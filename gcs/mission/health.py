@@ -66,6 +66,9 @@ class LoopHealth:
         """Every command's latency, telemetry readable to command sent, s (the last ones)."""
         self.loop: dict | None = None
         """The control loop's health over the last window."""
+        self.trace: list[tuple[float, float, int]] | None = None
+        """(wall clock, latency s, agent id) of every command while a benchmark asks for them
+        (``swarm agent --stats``): None, and nothing kept, otherwise."""
         self.degraded = False
         """The loop could not keep up in the last window (reported; streams were lowered)."""
         self.latency_counts = [0] * (len(LATENCY_BUCKETS_S) + 1)
@@ -82,8 +85,11 @@ class LoopHealth:
         """Velocity commands sent so far in the mission."""
         return self._sent
 
-    def command_sent(self, latency_s: float) -> None:
-        """One command sent, ``latency_s`` after the report it answers was readable."""
+    def command_sent(self, latency_s: float, agent_id: int = 0) -> None:
+        """One command sent to ``agent_id``, ``latency_s`` after the report it answers was
+        readable."""
+        if self.trace is not None:
+            self.trace.append((self.wall_clock(), latency_s, agent_id))
         self.latency_s.append(latency_s)
         self._window_latency.append(latency_s)
         self.latency_counts[bisect.bisect_left(LATENCY_BUCKETS_S, latency_s)] += 1

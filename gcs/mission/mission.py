@@ -129,6 +129,8 @@ class SwarmMission:
         """Keep every tick's positions in the result (tests); a long-running service does not."""
         self.central = central
         """The central part publishes the mission; a standalone agent (False) follows it."""
+        self.abort_follows_central = False
+        """The abort came from the central part's: land or hold as it does."""
         self.judges_arrival = judges_arrival
         """A follower that is a worker of the central part (False) leaves the judgement of
         arrival to it: one swarm, one arrival, whatever share each process sees."""
@@ -451,6 +453,7 @@ class SwarmMission:
             self.central_state in (S.ABORTING, S.ABORTED, S.FAILED)
             and self.landing.abort_reason is None
         ):
+            self.abort_follows_central = True
             self.abort(f"the central part's mission is {self.central_state}")
 
     def _fail(self, reason: str) -> None:

@@ -30,6 +30,9 @@ if TYPE_CHECKING:
 log = logging.getLogger("gcs.mission")
 
 S, P = MissionState, Phase
+CENTRAL_WAIT_S = 10.0
+"""A follower braked after its central part's abort waits this long to hear whether the
+central part lands or holds, then lands (as an abort does by default)."""
 HELD_RADIUS_M = 1.0
 """A vehicle held out of the swarm is avoided as a sphere this size, m."""
 
@@ -55,7 +58,15 @@ class Supervisor:
                 m.say(t, *event)
             self.judge(t)
         elif m.state == S.ABORTING and t >= m.landing.brake_until_s:
-            if m.landing.land_after_abort:
+            land = m.landing.land_after_abort
+            if m.abort_follows_central:
+                # As the central part ends it: its vehicles land, or they hold (an abort to a
+                # hold, a failure). Still braking there: brake here too, for a while.
+                if m.central_state == S.ABORTING and t < m.landing.brake_until_s + CENTRAL_WAIT_S:
+                    return
+                if m.central_state != S.ABORTING:
+                    land = m.central_state == S.LANDING
+            if land:
                 m.land_all(S.LANDING)
             else:
                 if not m.landing.holding:
