@@ -10,6 +10,8 @@ endpoint sends them. Both parsers parse that second's datagrams through one
 parser each (as a Link keeps one per address), unsigned and signed (the signed
 frames carry the 13 signature bytes a Verifier lets through). Reported in
 microseconds per message; the two results are checked equal before timing.
+Also timed: each type of that mix alone, and the vehicle's side (what the
+SITL host parses: 10 Hz velocity setpoints and the 1 Hz HEARTBEAT).
 Results go to benchmarks/results/bench_fastwire.json.
 """
 
@@ -65,6 +67,42 @@ def vehicle_second(signed: bool) -> list[bytes]:
     return out
 
 
+def station_second() -> list[bytes]:
+    """One vehicle-second of what the ground station sends it: 10 Hz velocity setpoints, 1 Hz
+    HEARTBEAT (the SITL host's side of the wire)."""
+    from pymavlink.dialects.v20 import ardupilotmega as mav
+
+    from gcs.mavlink import packets
+
+    packer = mav.MAVLink(None, srcSystem=255, srcComponent=mav.MAV_COMP_ID_MISSIONPLANNER)
+    msgs = [packets.heartbeat()]
+    msgs += [packets.velocity_target(7, 1000 + 100 * k, (1.2, -0.7, 0.1)) for k in range(10)]
+    out = []
+    for m in msgs:
+        out.append(m.pack(packer))
+        packer.seq = (packer.seq + 1) % 256
+    return out
+
+
+def msgname(datagram: bytes) -> str:
+    """The type of a datagram's (first, MAVLink 2) frame."""
+    from pymavlink.dialects.v20 import ardupilotmega as mav
+
+    return mav.mavlink_map[int.from_bytes(datagram[7:10], "little")].msgname
+
+
+def per_message_us(parse, parser, data: list[bytes], seconds: float) -> dict:
+    """Timing stats of parsing ``data`` one datagram at a time, per message (us in the keys)."""
+
+    def run() -> None:
+        for d in data:
+            parse(parser, d)
+
+    times = time_calls(run, warmup=20, min_time_s=seconds, min_reps=50, max_reps=100_000)
+    stats = stats_ms(times, per=len(data))
+    return {**stats, "median_us_per_message": stats["median_ms"] * 1e3}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=2.0, help="timed per measure, at least")
@@ -73,17 +111,20 @@ def main() -> int:
 
     from collections import Counter
 
-    from pymavlink.dialects.v20 import ardupilotmega as mav
-
     from swarm_mavlink.fastwire import LAYOUTS, parse_datagram_fast
     from swarm_mavlink.wire import new_parser, parse_datagram
 
     print("MAVLink datagram parsing: pymavlink vs fastwire (in process, one core)")
     print_machine()
     result: dict = {"machine": machine(), "tick_s": TICK_S, "results": {}}
-    for signed in (False, True):
-        data = vehicle_second(signed)
-        kinds = Counter(mav.mavlink_map[d[7] | d[8] << 8 | d[9] << 16].msgname for d in data)
+    mixes = {
+        "unsigned": lambda: vehicle_second(False),
+        "signed": lambda: vehicle_second(True),
+        "to_vehicle": station_second,
+    }
+    for label, make in mixes.items():
+        data = make()
+        kinds = Counter(msgname(d) for d in data)
         handled = sum(
             n for k, n in kinds.items() if any(c.cls.msgname == k for c in LAYOUTS.values())
         )
@@ -92,22 +133,11 @@ def main() -> int:
         assert [(str(m), b) for ms, b in ref for m in ms] == [
             (str(m), b) for ms, b in fast for m in ms
         ], "the two parsers disagree"
-        label = "signed" if signed else "unsigned"
         print(f"\n{label}: {len(data)} datagrams per vehicle-second, {handled} of hot types")
         print("  " + ", ".join(f"{k} {n}" for k, n in kinds.most_common()))
         row: dict = {"datagrams_per_vehicle_s": len(data), "hot": handled, "mix": dict(kinds)}
         for name, parse in (("pymavlink", parse_datagram), ("fastwire", parse_datagram_fast)):
-            parser = new_parser()
-
-            def second(parse=parse, parser=parser, data=data) -> None:
-                for d in data:
-                    parse(parser, d)
-
-            times = time_calls(
-                second, warmup=20, min_time_s=args.seconds, min_reps=50, max_reps=100_000
-            )
-            stats = stats_ms(times, per=len(data))
-            row[name] = {**stats, "median_us_per_message": stats["median_ms"] * 1e3}
+            stats = row[name] = per_message_us(parse, new_parser(), data, args.seconds)
             print(
                 f"  {name:<10} {stats['median_ms'] * 1e3:6.2f} us/message (median)"
                 f"  min {stats['min_ms'] * 1e3:.2f}  p90 {stats['p90_ms'] * 1e3:.2f}"
@@ -121,6 +151,16 @@ def main() -> int:
             f"  speed-up {speedup:.2f}x; {saved_ms * 1e3:.0f} us of CPU saved per vehicle-second"
             f" ({saved_ms * 100:.1f}% of a core at 1000 vehicles)"
         )
+        if label == "unsigned":  # where the time goes, type by type
+            row["by_type_us"] = {}
+            for kind in kinds:
+                one = [next(d for d in data if msgname(d) == kind)]
+                a, b = (
+                    per_message_us(p, new_parser(), one, args.seconds / 10)["median_us_per_message"]
+                    for p in (parse_datagram, parse_datagram_fast)
+                )
+                row["by_type_us"][kind] = {"pymavlink": a, "fastwire": b}
+                print(f"    {kind:<26} {a:6.2f} -> {b:5.2f} us")
         result["results"][label] = row
     out = write_json(args.json, result)
     print(f"\nwrote {out}")
