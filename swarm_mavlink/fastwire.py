@@ -115,6 +115,8 @@ _MAVLINK = mav.MAVLink
 _V1_HEADER = struct.Struct("<BBBBBB")
 _V2_HEADER = struct.Struct("<BBBBBBBHB")
 _ZEROS = bytes(256)
+_EXPECTED_LENGTH = mav.HEADER_LEN_V1 + 2
+"""What pymavlink's parser expects next between datagrams (wire.parse_datagram sets it)."""
 
 _BIT_REVERSED = bytes(int(f"{b:08b}"[::-1], 2) for b in range(256))
 
@@ -269,28 +271,34 @@ def parse_datagram_fast(parser: mav.MAVLink, data: bytes) -> tuple[list[mav.MAVL
         crc_at = end - 2 - sig
         crc = data[crc_at] | data[crc_at + 1] << 8
         layout = layouts.get(msg_id)
+        hot = False
         if layout is not None:
             cls, crc_extra, unpacker, size, arrange, strings = layout
-        if layout is not None and crc == crc_of(crc_extra, crc_of(data[i + 1 : crc_at], 0xFFFF)):
-            if mlen >= size:
-                t = unpacker.unpack_from(data, start)
-            else:  # MAVLink 2 drops the payload's trailing zeros: put them back
-                t = unpacker.unpack(data[start:crc_at] + _ZEROS[: size - mlen])
-            values = arrange(t)
-            if strings:
-                values = list(values)
-                for k in strings:
-                    values[k] = values[k].rstrip(b"\x00")
-            m = cls(*values)
-            msgbuf = bytearray(data[i:end])
-            m._signed = False
-            m._msgbuf = msgbuf
-            m._payload = msgbuf[6 : end - i - 2 - sig]
-            m._crc = crc
-            m._header = header_cls(msg_id, incompat, compat, mlen, seq, src, comp)
-            good.append(m)
-            signed += sig != 0
-        else:
+            hot = crc == crc_of(crc_extra, crc_of(data[i + 1 : crc_at], 0xFFFF))
+        if hot:
+            try:
+                if mlen >= size:
+                    t = unpacker.unpack_from(data, start)
+                else:  # MAVLink 2 drops the payload's trailing zeros: put them back
+                    t = unpacker.unpack(data[start:crc_at] + _ZEROS[: size - mlen])
+                values = arrange(t)
+                if strings:
+                    values = list(values)
+                    for k in strings:
+                        values[k] = values[k].rstrip(b"\x00")
+                m = cls(*values)
+            except Exception:  # a constructor refusing a value: pymavlink says what it is
+                hot = False
+            else:
+                msgbuf = bytearray(data[i:end])
+                m._signed = False
+                m._msgbuf = msgbuf
+                m._payload = msgbuf[6 : end - i - 2 - sig]
+                m._crc = crc
+                m._header = header_cls(msg_id, incompat, compat, mlen, seq, src, comp)
+                good.append(m)
+                signed += sig != 0
+        if not hot:
             frame = bytearray(data[i:end])
             try:
                 m = parser.decode(frame)
@@ -317,11 +325,16 @@ def _settle(parser: mav.MAVLink, nbytes: int, frames: int, errors: int, signed: 
     """Leave ``parser`` as pymavlink's parse and :func:`wire.parse_datagram` would."""
     parser.total_bytes_received += nbytes
     parser.total_packets_received += frames
-    parser.total_receive_errors += errors
-    parser.signing.sig_count += signed
-    parser.buf, parser.buf_index = bytearray(), 0
-    parser.expected_length = mav.HEADER_LEN_V1 + 2
-    parser.have_prefix_error = False
+    if errors:
+        parser.total_receive_errors += errors
+    if signed:
+        parser.signing.sig_count += signed
+    if parser.buf_index:  # (the buffer is empty: parsing starts only then)
+        parser.buf, parser.buf_index = bytearray(), 0
+    if parser.expected_length != _EXPECTED_LENGTH:
+        parser.expected_length = _EXPECTED_LENGTH
+    if parser.have_prefix_error:
+        parser.have_prefix_error = False
 
 
 LAYOUTS.update(_layouts(HOT_TYPES))

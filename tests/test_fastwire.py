@@ -417,3 +417,42 @@ def test_stdlib_crc_is_mavlinks_x25(data, start):
 def test_wire_is_still_the_parser_of_record():
     """The fall-back is ``wire.parse_datagram`` itself, not a copy of it."""
     assert fastwire.parse_datagram is wire.parse_datagram
+
+
+def test_a_constructor_that_refuses_is_pymavlinks_to_judge(monkeypatch):
+    """A hot type whose constructor raises: the frame is handed to pymavlink (BAD_DATA)."""
+
+    def refuse(self, *args, **kwargs):
+        raise ValueError("no")
+
+    data = pack(_extreme(mav.MAVLink_attitude_message), PLAIN) + pack(
+        _extreme(mav.MAVLink_heartbeat_message), PLAIN
+    )
+    monkeypatch.setattr(mav.MAVLink_attitude_message, "__init__", refuse)
+    ours, theirs = new_parser(), new_parser()
+    got, expected = parse_datagram_fast(ours, data), parse_datagram(theirs, data)
+    assert expected[1] is True
+    assert [m.get_type() for m in expected[0]] == ["HEARTBEAT"]
+    assert got[1] is True
+    assert [snapshot(m) for m in got[0]] == [snapshot(m) for m in expected[0]]
+    assert parser_state(ours) == parser_state(theirs)
+
+
+def test_an_exception_out_of_pymavlink_loses_the_datagram_as_there(monkeypatch):
+    """parse_datagram returns nothing, bad, when pymavlink raises past its robust parsing."""
+    real = mav.MAVLink.decode
+
+    def fragile(self, msgbuf):
+        if msgbuf[7] == mav.MAVLINK_MSG_ID_PARAM_SET:
+            raise RuntimeError("a pymavlink bug")
+        return real(self, msgbuf)
+
+    hot = pack(_extreme(mav.MAVLink_attitude_message), PLAIN)
+    other = pack(mav.MAVLink_param_set_message(1, 1, b"X", 1.0, 9), PLAIN)
+    monkeypatch.setattr(mav.MAVLink, "decode", fragile)
+    for data in (hot + other, other + hot, hot + other + hot):
+        ours, theirs = new_parser(), new_parser()
+        got, expected = parse_datagram_fast(ours, data), parse_datagram(theirs, data)
+        assert expected == ([], True)
+        assert got == ([], True)
+        assert parser_state(ours) == parser_state(theirs)
