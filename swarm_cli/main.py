@@ -24,6 +24,7 @@ COMMAND_MODULES = (
     "swarm_cli.sitl",
     "swarm_cli.up",
     "swarm_cli.mission",
+    "swarm_cli.router",
 )
 
 
