@@ -45,6 +45,7 @@ nav:
       - Autopilots (ArduCopter, PX4): autopilots.md
       - Missions beyond A to B: missions.md
       - Mesh: mesh.md
+      - Several hosts: multihost.md
       - REST API: api.md
       - Web console: console.md
       - Metrics: metrics.md
