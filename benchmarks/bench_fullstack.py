@@ -187,6 +187,7 @@ def measure(n: int, seconds: float, rate_hz: float, base: int, out_dir: Path, wo
                 ready_elsewhere=None if board is None else board.ready,
             )
             mission.health.trace = []
+            mission.log_start_ns = start_ns  # the workers' log parts on this timeline
             holder["mission"] = mission
             pids = [("sitl", h.pid, c) for h, c in zip(hosts, counts, strict=True)]
 
@@ -207,7 +208,7 @@ def measure(n: int, seconds: float, rate_hz: float, base: int, out_dir: Path, wo
                     while mission.poll():
                         gs.pump(0.01)
                         if pool is not None:
-                            pool.poll(mission)
+                            pool.poll(mission, board)
                 finally:
                     if "wall1" in window:  # the workers follow an abort to a hold, then end
                         mission.abort("benchmark over", land=False)

@@ -37,6 +37,8 @@ from gcs.rawlog import RawLog
 
 STATUS_PERIOD_S = 1.0
 """A worker's status goes out at least this often (and at every change of its phases)."""
+WHERE_PERIOD_S = 10.0
+"""Where its vehicles are reached (a long list) goes with its status this often."""
 
 
 class WorkerError(GcsError):
@@ -92,20 +94,31 @@ class WorkerSink:
             self.recorder.write(topic, schema_name, log_time_ns, message)
 
 
+def log_start_ns(record: dict) -> int:
+    """Log time, ns, at which a follower made from the central part's ``record`` (just now)
+    puts its mission time 0: the central part's log time of the clock it published, so
+    every part of the log is on the central part's timeline (the vehicles' clocks run
+    alike: a sped-up SITL stays one timeline). Wall time now if the central part does not
+    record."""
+    start, clock = record.get("log_start_ns"), record.get("clock_s")
+    if isinstance(start, int) and isinstance(clock, int | float) and clock >= 0:
+        return start + round(clock * 1e9)
+    return time.time_ns()
+
+
 def record_worker(
     stack: contextlib.ExitStack, gs, mission, path: str | Path, *, start_ns: int, who: str
 ):
     """Record a worker's part of ``mission`` to ``path`` (closed with ``stack``); its
     events read ``who: ...``.
 
-    Its log time is wall time (the telemetry's: ``start_ns`` plus mission time, which
-    runs with the vehicles' clocks from when the mission was made), so parts written
-    by several processes merge onto one timeline.
+    Its log time is ``start_ns`` plus mission time (:func:`log_start_ns`), for the
+    telemetry and /mavlink/raw alike, as the central part stamps its own.
     """
     rec = stack.enter_context(Recorder.create(path))
     raw = RawLog(
         rec,
-        time_ns=time.time_ns,
+        time_ns=lambda: start_ns + round(mission.clock_s * 1e9),
         enabled=lambda: mission.telemetry is not None,
         on_failure=mission.recording_stopped,
         label=mission.mission_id,
@@ -126,10 +139,14 @@ def record_worker(
     return rec
 
 
-def worker_status(index: int, ids: list[int], mission=None) -> dict:
+def worker_status(index: int, ids: list[int], mission=None, *, vehicles=None) -> dict:
     """What worker ``index`` tells the central part: its mission, its vehicles' phases,
-    and whether they are ready (every one still heard at altitude, or flying)."""
+    and whether they are ready (every one still heard at altitude, or flying); with
+    ``vehicles`` (records), where each is reached (``[url, sysid, autopilot]``), so the
+    central part can brake them if this process dies."""
     status: dict = {"index": index, "pid": os.getpid(), "ids": list(ids)}
+    if vehicles is not None:
+        status["vehicles"] = [[v.link, v.sysid, v.autopilot] for v in vehicles]
     if mission is None:
         return {**status, "mission_id": None, "state": "waiting", "phases": {}, "ready": False}
     phases = [m.phase for m in mission.members.values()]
@@ -147,15 +164,18 @@ def worker_status(index: int, ids: list[int], mission=None) -> dict:
 class StatusBeat:
     """A worker's status on the mesh: once a second, and at once when it changes."""
 
-    def __init__(self, mesh, index: int, ids: list[int]) -> None:
+    def __init__(self, mesh, index: int, ids: list[int], vehicles=()) -> None:
         self.mesh, self.index, self.ids = mesh, index, list(ids)
+        self.vehicles = list(vehicles)
+        """Its vehicles' records: where they are reached goes out now and then."""
         self._last: dict | None = None
         self._sent_s = -float("inf")
+        self._where_s = -float("inf")
 
     def waiting(self, now_s: float) -> None:
         """Before the mission is heard: say so once a second."""
         if now_s - self._sent_s >= STATUS_PERIOD_S:
-            self._publish(worker_status(self.index, self.ids), now_s)
+            self._publish(worker_status(self.index, self.ids, vehicles=self.vehicles), now_s)
 
     def follow(self, mission) -> None:
         """Report ``mission`` at every change of its state (call :meth:`send` after each
@@ -167,10 +187,14 @@ class StatusBeat:
         now_s = time.monotonic()
         if changed_only and status == self._last and now_s - self._sent_s < STATUS_PERIOD_S:
             return
+        self._last = status
+        if now_s - self._where_s >= WHERE_PERIOD_S:  # a board that came late learns it too
+            self._where_s = now_s
+            status = worker_status(self.index, self.ids, mission, vehicles=self.vehicles)
         self._publish(status, now_s)
 
     def _publish(self, status: dict, now_s: float) -> None:
-        self._last, self._sent_s = status, now_s
+        self._sent_s = now_s
         self.mesh.publish_worker_status(self.index, status)
 
 
@@ -188,6 +212,9 @@ class WorkerBoard:
         self._lock = threading.Lock()
         self.alive: dict[int, bool] = {}
         self.status: dict[int, dict] = {}
+        self.vehicles: dict[int, list[tuple[str, int, int]]] = {}
+        """Where each worker's vehicles are reached, kept from its statuses (and after it
+        died: it is what the central part brakes them by)."""
         self.changes: collections.deque[tuple[int, bool]] = collections.deque()
         """(index, alive) as they came, for the central part to report."""
         self._subs = [mesh.on_workers(self._on_alive), mesh.on_worker_status(self._on_status)]
@@ -204,6 +231,18 @@ class WorkerBoard:
     def _on_status(self, index: int, status: dict) -> None:
         with self._lock:
             self.status[index] = status
+            where = status.get("vehicles")
+            if isinstance(where, list):
+                self.vehicles[index] = [
+                    (str(w[0]), int(w[1]), int(w[2]))
+                    for w in where
+                    if isinstance(w, list) and len(w) == 3
+                ]
+
+    def vehicles_of(self, index: int) -> list[tuple[str, int, int]]:
+        """Where worker ``index``'s vehicles are reached (url, sysid, autopilot), as it said."""
+        with self._lock:
+            return list(self.vehicles.get(index, ()))
 
     def ready(self) -> bool:
         with self._lock:

@@ -83,7 +83,6 @@ def _agent(args: argparse.Namespace) -> int:
     import contextlib
     import logging
     import queue
-    import time
 
     from gcs.errors import LinkError
     from gcs.mavlink.station import GroundStation
@@ -135,7 +134,8 @@ def _agent(args: argparse.Namespace) -> int:
             )
         vehicles = sorted((v for v in gs.vehicles if v.agent_id in ids), key=lambda v: v.agent_id)
         mission = None
-        beat = None if args.worker is None else StatusBeat(mesh, args.worker, ids)
+        made_from: dict = {}
+        beat = None if args.worker is None else StatusBeat(mesh, args.worker, ids, vehicles)
 
         def next_mission() -> bool:
             nonlocal mission
@@ -164,6 +164,7 @@ def _agent(args: argparse.Namespace) -> int:
                 except MissionError as e:
                     log.warning("ignoring a mission record: %s", e)
                     continue
+                made_from.update(record)
             return True
 
         gs.wait_for(next_mission, timeout_s=args.timeout, what="a mission on the mesh")
@@ -172,10 +173,11 @@ def _agent(args: argparse.Namespace) -> int:
         gs.set_position_rate(1.0 / mission.period_s)
         rec = None
         if args.out:
-            from gcs.workers import record_worker
+            from gcs.workers import log_start_ns, record_worker
 
             who = f"worker {args.worker}" if args.worker is not None else f"agent {ids}"
-            rec = record_worker(stack, gs, mission, args.out, start_ns=time.time_ns(), who=who)
+            start_ns = log_start_ns(made_from)
+            rec = record_worker(stack, gs, mission, args.out, start_ns=start_ns, who=who)
         if beat is not None:
             beat.follow(mission)
         log.info("agents %s: mission %s (%s)", ids, mission.mission_id, mission.name)

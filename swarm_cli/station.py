@@ -211,6 +211,8 @@ def _gcs(args: argparse.Namespace) -> int:
             planned="" if found is None else found.reason,
             ready_elsewhere=None if board is None else board.ready,
         )
+        if telemetry is not None:
+            mission.log_start_ns = start_ns  # the workers' parts go on this timeline
         stop = Stop.install(mission.abort)
         try:
             if pool is None or board is None:
@@ -296,7 +298,7 @@ def _fly_with_workers(gs, mission, pool, board, timeout_s: float):
                     level = fx.LOG_INFO if alive else fx.LOG_WARNING
                     word = "up" if alive else "down"
                     mission.say(mission.clock_s, level, f"worker {index} {word}")
-                pool.poll(mission)
+                pool.poll(mission, board)
     finally:
         result = mission.finish()
     return result

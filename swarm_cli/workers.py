@@ -85,22 +85,31 @@ class WorkerPool:
     def _spawn(self, w: Worker) -> None:
         cmd = self._command(w)
         w.starts += 1
-        w.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, env=os.environ.copy())
+        w.proc = subprocess.Popen(
+            cmd, stdin=subprocess.DEVNULL, env=os.environ.copy(), preexec_fn=_die_with_parent
+        )
         log.info("worker %d started (pid %d, %d links)", w.index, w.proc.pid, len(w.links))
 
     def start(self) -> None:
         for w in self.workers:
             self._spawn(w)
 
-    def poll(self, mission) -> None:
-        """After a supervision tick: start again a worker that exited while the mission
-        prepares or flies; abort the mission once one has exited too often."""
+    def poll(self, mission, board=None) -> None:
+        """Start again a worker that exited while the mission prepares or flies (its
+        vehicles braked first, through ``board``'s record of where they are, by the
+        mission's station); abort the mission once one has exited too often."""
         for w in self.workers:
             if w.proc is None or w.proc.poll() is None:
                 continue
             code, w.proc = w.proc.returncode, None
             if code == 0 or mission.state not in FLYING_STATES:
                 continue  # its mission ended (it judged the swarm arrived), or the central one
+            if board is not None:
+                where = board.vehicles_of(w.index)
+                sent = mission.gs.brake_elsewhere(where)
+                log.warning(
+                    "worker %d died: braked its %d vehicles (%d packets)", w.index, len(where), sent
+                )
             if w.starts > self.max_restarts:
                 self.failed = f"worker {w.index} exited {w.starts} times (last code {code})"
                 mission.say(mission.clock_s, fx.LOG_ERROR, self.failed)
@@ -110,7 +119,7 @@ class WorkerPool:
                 mission.clock_s,
                 fx.LOG_WARNING,
                 f"worker {w.index} exited (code {code}): starting it again; its "
-                f"{len(w.links)} vehicles hold where they are until it is back",
+                f"{len(w.links)} vehicles were braked and hold where they are until it is back",
             )
             self._spawn(w)
 
@@ -130,3 +139,16 @@ class WorkerPool:
 
     def outputs(self) -> list[Path]:
         return [p for w in self.workers for p in w.outputs if p.exists()]
+
+
+def _die_with_parent() -> None:
+    """In the child, before it runs: SIGTERM it when the central process dies, however it
+    dies (a worker must not fly on, nor hold its ports, without the mission it follows).
+    Linux's PR_SET_PDEATHSIG; elsewhere nothing (the workers' --timeout still ends them)."""
+    import contextlib
+    import ctypes
+    import signal
+
+    # The thread that forks must outlive the child for this: the central part's main one.
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG

@@ -309,7 +309,9 @@ def test_a_follower_rebuilds_the_mission_the_central_part_published():
     vehicles = [VehicleRecord(link="x", sysid=9)]
     follower = SwarmMission.from_record(None, FakeMesh(), vehicles, record)
     assert not follower.central
-    assert follower.record() == {**record, "state": "pending"}
+    published = {k: v for k, v in record.items() if k not in ("clock_s", "log_start_ns")}
+    assert follower.record() == {**published, "state": "pending"}
+    assert record["clock_s"] >= 0  # the central part's clock, to put a follower's log on
 
 
 # ------------------------------------------------------------------ divergence alone

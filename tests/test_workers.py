@@ -299,3 +299,14 @@ def test_a_follower_lands_when_its_central_part_lands():
     assert [name for _, name in gs.commands].count("land") == 2
     assert follower.state == MissionState.ABORTED  # landed: an abort that landed
     assert not follower.landing.holding
+
+
+def test_a_followers_log_starts_on_the_central_parts_timeline():
+    from gcs.workers import log_start_ns
+
+    assert log_start_ns({"log_start_ns": 5_000_000_000, "clock_s": 12.5}) == 17_500_000_000
+    import time
+
+    before = time.time_ns()
+    assert log_start_ns({"log_start_ns": None, "clock_s": 3.0}) >= before  # not recorded
+    assert log_start_ns({"log_start_ns": 10, "clock_s": -1.0}) >= before  # nonsense: wall

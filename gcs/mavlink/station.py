@@ -18,6 +18,7 @@ import time
 from collections.abc import Callable
 from typing import cast
 
+import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from gcs.errors import LinkError
@@ -357,6 +358,38 @@ class GroundStation:
             vehicle.sysid, vehicle.time_boot_ms, packets.velocity_enu_to_ned(vel_enu_mps)
         )
         self.send(vehicle, msg)
+
+    def brake_elsewhere(self, vehicles: list[tuple[str, int, int]]) -> int:
+        """Brake vehicles that another process flies, now, on links opened for it and closed
+        at once: ``(url, sysid, HEARTBEAT autopilot)`` each. An ArduCopter is sent a zero
+        velocity (it brakes and GUID_TIMEOUT keeps it there); a PX4 is put in Hold, as
+        :meth:`hold` does (no answer is waited for). The packets it sends; a link that
+        cannot be opened is skipped (logged).
+
+        Why: when the process flying them dies, they would go on at their last command
+        for GUID_TIMEOUT (3 s), into their neighbours (``swarm gcs --workers``).
+        """
+        sent = 0
+        for url, sysid, autopilot in vehicles:
+            try:
+                link = open_link(url, sysid=self.sysid, signing_key=self.signing_key)
+            except LinkError as e:
+                log.warning("cannot brake vehicle %s on %s: %s", sysid, url, e)
+                continue
+            try:
+                probe = VehicleRecord(link=url, sysid=sysid, autopilot=autopilot)
+                flavour = probe.flavour
+                if flavour.needs_setpoint_stream:
+                    params = flavour.set_mode_params(flavour.hold_mode)
+                    msg = packets.command_long(sysid, mav.MAV_CMD_DO_SET_MODE, *params)
+                else:
+                    msg = packets.velocity_target(sysid, 0, np.zeros(3))
+                for _ in range(2):  # a lossy link: twice
+                    link.send(msg, sysid)
+                    sent += 1
+            finally:
+                link.close()
+        return sent
 
     def send_position_hold(self, vehicle: VehicleRecord) -> bool:
         """Tell a vehicle in its control mode to hold its last reported position; False if

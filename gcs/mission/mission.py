@@ -129,6 +129,9 @@ class SwarmMission:
         """Keep every tick's positions in the result (tests); a long-running service does not."""
         self.central = central
         """The central part publishes the mission; a standalone agent (False) follows it."""
+        self.log_start_ns: int | None = None
+        """The central part's log time of mission time 0, ns, when it records (published
+        with the record, so the parts written by other processes share its timeline)."""
         self.abort_follows_central = False
         """The abort came from the central part's: land or hold as it does."""
         self.judges_arrival = judges_arrival
@@ -426,7 +429,10 @@ class SwarmMission:
     def publish_mission(self) -> None:
         """The mission record on the mesh (the central part), and when to do it again."""
         if self.central:
-            self.mesh.publish_mission(self.record())
+            # With its clock now, and where its log's time begins: a follower's part of the
+            # log is put on this timeline (see :func:`gcs.workers.log_start_ns`).
+            clock = {"clock_s": self.clock_s, "log_start_ns": self.log_start_ns}
+            self.mesh.publish_mission({**self.record(), **clock})
         self.next_publish_s = self.clock_s + 1.0
 
     def _begin_path(self, start_enu_m: np.ndarray | None = None, elapsed_s: float = 0.0) -> None:
