@@ -21,8 +21,9 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from swarm_mavlink.fastwire import parse_datagram_fast
 from swarm_mavlink.signing import Verifier, sign_outgoing
-from swarm_mavlink.wire import new_parser, parse_datagram
+from swarm_mavlink.wire import new_parser
 
 RCVBUF_BYTES = 4 << 20
 """Receive buffer per socket: loopback drops datagrams above ~50k/s with the default."""
@@ -166,7 +167,7 @@ class Endpoint:
             d.rejected_signing = self.verifier.counters.rejected - before
             if not data:
                 return d
-        d.messages, d.bad = parse_datagram(self.parser, data)
+        d.messages, d.bad = parse_datagram_fast(self.parser, data)
         if d.messages:
             self.sender.heard(addr)  # replies go to it from now on
         return d
