@@ -80,6 +80,9 @@ class Agents:
         self.dt_s = dt_s
         """The control period a command is held for, s (what the safety filter plans over)."""
         self.agents: dict[int, Agent] = {}
+        self.publish_many: Callable[[list[AgentState]], None] | None = None
+        """Publish several agents' states in one sample (the mesh's ``publish_states``);
+        None: each agent's own publisher, one sample each."""
         self.last_safety: SafetyResult | None = None
         """What the safety filter did at the last step (None with the filter off)."""
 
@@ -185,7 +188,13 @@ class Agents:
         """Tell the mesh the agents' states (rows as in :meth:`step`)."""
         pos = np.asarray(pos_enu_m, dtype=float).reshape(-1, 3).tolist()
         vel = np.asarray(vel_enu_mps, dtype=float).reshape(-1, 3).tolist()
+        states = []
         for sysid, p, u in zip(sysids, pos, vel, strict=True):
             agent = self.agents[sysid]
             c = tuple(agent.centre_enu_m.tolist())
-            agent.publish(AgentState(sysid, t_s, tuple(p), tuple(u), c))
+            states.append(AgentState(sysid, t_s, tuple(p), tuple(u), c))
+        if self.publish_many is not None:
+            self.publish_many(states)
+        else:
+            for state in states:
+                self.agents[state.sysid].publish(state)

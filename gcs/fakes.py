@@ -366,6 +366,13 @@ class FakeMesh:
         self._on_mission.append(callback)
         return ("mission", callback)
 
+    def publish_states(self, states: list[AgentState]) -> None:
+        """A batch, as :meth:`gcs.mesh.Mesh.publish_states` (delivered state by state)."""
+        for state in states:
+            self.states.append(state)
+            for callback in list(self._on_states):
+                callback(state)
+
     def publish_mission(self, mission: dict) -> None:
         record = json.loads(json.dumps(mission))
         self.missions.append(record)

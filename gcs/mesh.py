@@ -8,6 +8,10 @@ Key expressions (``<swarm>`` is the swarm id):
   ENU), 82 bytes rather than JSON; the older 58-byte layout without the centre
   (:data:`STATE_LAYOUT_V1`) is still accepted, with the centre unknown (NaN), so
   a swarm of mixed versions does not drop each other's states;
+- ``swarm/<swarm>/states/<session>``: the states of every agent one process stepped
+  together, back to back in that layout (82 bytes each), one sample for them all: a
+  process of 500 agents sends 10 samples a second instead of 5000, and each receiver
+  takes one callback for them (what a state says is checked alike, its key aside);
 - ``swarm/<swarm>/agents/<sysid>``: the agent's liveliness token (PUT alive,
   DELETE gone: within milliseconds for a killed process, after the lease for
   a frozen one);
@@ -87,8 +91,9 @@ def decode_state(payload: bytes, key_sysid: int) -> AgentState | None:
     return state if isinstance(state, AgentState) else None
 
 
-def decode_or_fault(payload: bytes, key_sysid: int) -> AgentState | str:
-    """:func:`decode_state`, saying why a payload is refused: one of :data:`DROP_REASONS`."""
+def decode_or_fault(payload: bytes, key_sysid: int | None) -> AgentState | str:
+    """:func:`decode_state`, saying why a payload is refused: one of :data:`DROP_REASONS`
+    (``key_sysid`` None: a state of a batch, whose key names no agent)."""
     if len(payload) == STATE_LAYOUT.size:
         sysid, t, *rest = STATE_LAYOUT.unpack(payload)
         centre = tuple(rest[6:])
@@ -101,7 +106,7 @@ def decode_or_fault(payload: bytes, key_sysid: int) -> AgentState | str:
         centre = NO_CENTRE
     else:
         return "bad_size"
-    if sysid != key_sysid:
+    if key_sysid is not None and sysid != key_sysid:
         return "sysid_mismatch"
     if not all(math.isfinite(x) for x in (t, *rest[:6])):
         return "non_finite"
@@ -179,6 +184,9 @@ class Mesh:
         self._session: zenoh.Session | None = None
         self._declared: list = []
         self._lock = threading.Lock()
+        self._agents: set[int] = set()
+        """The agents declared here: a batch may carry their states only."""
+        self._batches = None
 
     @property
     def _open_session(self) -> zenoh.Session:
@@ -214,12 +222,28 @@ class Mesh:
         """Declare agent ``sysid`` (publisher and liveliness token); call the result to publish."""
         pub = self._open_session.declare_publisher(self._key("agents", sysid, "state"))
         self._declared.append(pub)
+        self._agents.add(int(sysid))
         endpoint = AgentEndpoint(self, sysid, pub)
         endpoint.join()
         return endpoint
 
+    def publish_states(self, states: list[AgentState]) -> None:
+        """The states of agents declared here (:meth:`agent`), in one sample; MeshError for
+        a state of an agent that is not (one process cannot speak for another's)."""
+        if not states:
+            return
+        foreign = sorted({s.sysid for s in states} - self._agents)
+        if foreign:
+            raise MeshError(f"agents {foreign} are not declared here: their states are not ours")
+        if self._batches is None:
+            zid = str(self._open_session.info.zid())
+            self._batches = self._open_session.declare_publisher(self._key("states", zid))
+            self._declared.append(self._batches)
+        self._batches.put(b"".join(map(encode_state, states)))
+
     def on_states(self, callback: Callable[[AgentState], None]):
-        """Call ``callback`` with every trusted state of every agent of the swarm."""
+        """Call ``callback`` with every trusted state of every agent of the swarm, one by
+        one or from a batch (returns what :meth:`release` takes)."""
 
         def receive(sample) -> None:
             sysid = _sysid_from_key(str(sample.key_expr))
@@ -232,9 +256,30 @@ class Mesh:
                 self.counters.received += 1
             callback(state)
 
-        sub = self._open_session.declare_subscriber(self._key("agents", "*", "state"), receive)
-        self._declared.append(sub)
-        return sub
+        def receive_batch(sample) -> None:
+            payload = sample.payload.to_bytes()
+            size = STATE_LAYOUT.size
+            if not payload or len(payload) % size:
+                with self._lock:
+                    self.counters.dropped["bad_size"] += 1
+                return
+            states = [
+                decode_or_fault(payload[i : i + size], None) for i in range(0, len(payload), size)
+            ]
+            good = [s for s in states if isinstance(s, AgentState)]
+            with self._lock:
+                for fault in states:
+                    if isinstance(fault, str):
+                        self.counters.dropped[fault] += 1
+                self.counters.received += len(good)
+            for state in good:
+                callback(state)
+
+        session = self._open_session
+        one = session.declare_subscriber(self._key("agents", "*", "state"), receive)
+        many = session.declare_subscriber(self._key("states", "*"), receive_batch)
+        self._declared += [one, many]
+        return _Both(one, many)
 
     def on_liveliness(self, callback: Callable[[int, bool], None]):
         """Call ``callback(sysid, alive)`` as agents appear and go (history included)."""
@@ -313,10 +358,24 @@ class Mesh:
 
     def release(self, declared) -> None:
         """Undeclare what an ``on_*`` call or an agent declared (a finished mission's)."""
+        if isinstance(declared, _Both):
+            for part in declared:
+                self.release(part)
+            return
         if declared in self._declared:
             self._declared.remove(declared)
             with contextlib.suppress(zenoh.ZError):
                 declared.undeclare()
+
+
+class _Both(tuple):
+    """The two subscriptions of :meth:`Mesh.on_states` (one agent's key, batches), released
+    together."""
+
+    __slots__ = ()
+
+    def __new__(cls, one, many):
+        return super().__new__(cls, (one, many))
 
 
 class AgentEndpoint:
@@ -349,3 +408,4 @@ class AgentEndpoint:
         """The agent's mission is over: withdraw the token and the publisher."""
         self.leave()
         self.mesh.release(self._pub)
+        self.mesh._agents.discard(self.sysid)

@@ -59,9 +59,12 @@ def test_two_hosts_and_two_ground_stations_fly_one_swarm_over_zenoh(tmp_path):
     assert agent.returncode == 0, agent_out
     assert "agent 257,258,259: done (arrived)" in agent_out
     log = read_run(tmp_path / "run.mcap")
-    assert log.trajectory.ids.tolist() == [1, 2, 3]  # the gcs records its own vehicles
-    # ... whose agents heard each other and the three agents of the other process.
-    assert np.all(log.trajectory.n_neighbours[-20:] == 5)
+    # The gcs records the whole swarm as it heard it (the other process's three as well),
+    assert log.trajectory.ids.tolist() == [1, 2, 3, 257, 258, 259]
+    # ... and its own agents' commands: they heard each other and the three of the other.
+    ours = [log.trajectory.ids.tolist().index(k) for k in (1, 2, 3)]
+    assert np.all(log.trajectory.n_neighbours[-20:, ours] == 5)
+    assert not any(t.startswith("/vehicles/257") for t in log.topics)  # not its own
     # No vehicle of either process was lost or taken out on the way. (Six agents in a plane
     # settle with their closest pairs near delta / 2, 4.6 m: the separation alarm may fire;
     # that is the law's equilibrium, not the two processes'.)

@@ -132,3 +132,46 @@ def test_malformed_and_spoofed_states_are_dropped_and_counted(meshes):
     session.put("swarm/s1/agents/5/state", good)
     states.wait(lambda xs: len(xs) >= 1, "the one good state")
     assert {s.sysid for s in states.items} == {5}
+
+
+def test_a_process_sends_its_agents_states_in_one_sample_and_only_theirs(meshes):
+    a, b = meshes
+    states = Inbox()
+    b.on_states(states.add)
+    a.agent(3)
+    a.agent(4)
+    batch = [AgentState(k, 1.0, (float(k), 0.0, 10.0), (0.0, 0.0, 0.0)) for k in (3, 4)]
+    wait_until(
+        lambda: {s.sysid for s in states.items} == {3, 4},
+        WAIT_S,
+        "both states of the batch",
+        step_s=0.02,
+        poke=lambda: a.publish_states(batch),
+    )
+    assert states.items[0].pos_enu_m == (3.0, 0.0, 10.0)
+    with pytest.raises(MeshError, match=r"agents \[9\] are not declared here"):
+        a.publish_states([*batch, AgentState(9, 1.0, (0, 0, 0), (0, 0, 0))])
+
+
+@pytest.mark.e2e
+def test_a_batch_drops_its_bad_states_and_keeps_the_good_ones(meshes):
+    a, b = meshes
+    states = Inbox()
+    b.on_states(states.add)
+    good = encode_state(AgentState(5, 1.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
+    nan = encode_state(AgentState(6, math.nan, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
+    session = a._session
+
+    def send() -> None:
+        session.put("swarm/s1/states/x", good[:-1])  # not whole states: the sample goes
+        session.put("swarm/s1/states/x", nan + good)  # one bad, one good
+
+    wait_until(
+        lambda: states.items and b.counters.dropped["non_finite"] >= 1,
+        WAIT_S,
+        "the good state of the batch, its bad one dropped",
+        step_s=0.02,
+        poke=send,
+    )
+    assert b.counters.dropped["bad_size"] >= 1
+    assert {s.sysid for s in states.items} == {5}

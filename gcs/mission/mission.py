@@ -154,6 +154,7 @@ class SwarmMission:
         )
         if fence is not None:
             self.agents.walls_of = fence.walls  # the safety filter keeps them inside
+        self.agents.publish_many = getattr(mesh, "publish_states", None)  # one sample a step
         self.members: dict[tuple[str, int], Member] = {}
         self.clock = MissionClock()
         self.recording = MissionRecording(telemetry, mission_id)
