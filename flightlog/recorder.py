@@ -49,7 +49,15 @@ TOPIC_SCENE = "/swarm/scene"
 TOPIC_METRICS = "/swarm/metrics"
 TOPIC_EVENTS = "/events"
 TOPIC_MAVLINK_RAW = "/mavlink/raw"
-"""Reserved for the live ground station: every MAVLink packet in or out (the tlog)."""
+"""Reserved for the live ground station: every MAVLink packet in or out (the tlog), in
+batches (swarm.MavlinkPackets)."""
+RAW_BATCH_PACKETS = 256
+"""Packets per /mavlink/raw record at most: one MCAP message per packet cost 2.6 us of the
+ground station's time, one per batch 0.65 us a packet (32 000 packets a second at 1000
+vehicles)."""
+RAW_BATCH_S = 0.1
+"""A batch is written once its first packet is this old (s of the recorder's clock), so a
+quiet link's packets are on file within the flush period all the same."""
 
 
 def topic_fix(sysid: int) -> str:
@@ -180,6 +188,11 @@ class Recorder:
         self._schemas: dict[str, foxglove.Schema] = {}
         self._channels: dict[str, tuple[foxglove.Channel, str]] = {}
         self.messages_written = 0
+        self.packets_written = 0
+        """MAVLink packets written to /mavlink/raw (in ``messages_written`` batches)."""
+        self._raw: list[dict] = []
+        self._raw_first_ns = 0
+        self._raw_since = 0.0
         try:
             seekable = stream.seekable()
         except (OSError, ValueError):
@@ -261,12 +274,17 @@ class Recorder:
     def write_mavlink(
         self, log_time_ns: int, direction: str, link: str, sysid: int | None, msg, packet: bytes
     ) -> None:
-        """One MAVLink packet, as it went over the wire, on /mavlink/raw (``direction`` in/out)."""
+        """One MAVLink packet, as it went over the wire, on /mavlink/raw (``direction`` in/out).
+
+        Packets are written in batches (:data:`RAW_BATCH_PACKETS`, :data:`RAW_BATCH_S`);
+        :meth:`flush` and :meth:`close` write what is waiting.
+        """
+        if self._closed:
+            raise RecorderError("recorder is closed")
         t_ns = int(log_time_ns)
-        self.write(
-            TOPIC_MAVLINK_RAW,
-            "swarm.MavlinkPacket",
-            t_ns,
+        if not self._raw:
+            self._raw_first_ns, self._raw_since = t_ns, self._clock()
+        self._raw.append(
             {
                 "timestamp": {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000},
                 "direction": direction,
@@ -275,8 +293,24 @@ class Recorder:
                 "msgid": msg.get_msgId(),
                 "type": msg.get_type(),
                 "packet_hex": packet.hex(),
-            },
+            }
         )
+        if len(self._raw) >= RAW_BATCH_PACKETS or self._clock() - self._raw_since >= RAW_BATCH_S:
+            self._write_raw()
+
+    def _write_raw(self) -> None:
+        """The packets waiting, as one /mavlink/raw record at its first packet's time."""
+        if not self._raw:
+            return
+        batch, self._raw = self._raw, []
+        t_ns = self._raw_first_ns
+        self.write(
+            TOPIC_MAVLINK_RAW,
+            "swarm.MavlinkPackets",
+            t_ns,
+            {"timestamp": batch[0]["timestamp"], "packets": batch},
+        )
+        self.packets_written += len(batch)
 
     @property
     def bytes_written(self) -> int:
@@ -293,6 +327,8 @@ class Recorder:
         ground station between missions) calls it from its loop as well, so
         the one-second bound holds without writes.
         """
+        if self._raw and self._clock() - self._raw_since >= RAW_BATCH_S:
+            self._write_raw()
         if self._clock() - self._last_flush >= self._flush_period_s:
             self.flush()
 
@@ -301,6 +337,8 @@ class Recorder:
         if self._closed:
             return
         self._check("flush")
+        if self._raw:
+            self._write_raw()
         try:
             self._writer.flush()
         except RuntimeError as e:  # the SDK's own (the stream's failures are kept apart)
@@ -318,6 +356,8 @@ class Recorder:
         """
         if self._closed:
             return
+        with contextlib.suppress(RecorderError):  # the stream failed: close says so below
+            self._write_raw()  # what is waiting is written first
         self._closed = True
         try:
             try:

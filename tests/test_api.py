@@ -246,7 +246,7 @@ def test_a_mission_flies_to_arrival_conflicts_are_409_and_the_log_downloads(stac
         assert TOKEN.encode() not in stored.read_bytes(), stored
     run = read_run(path)
     assert run.trajectory.ids.tolist() == [1, 2, 3]
-    assert run.topics["/mavlink/raw"].count > 500
+    assert run.topics["/mavlink/raw"].count > 5  # batches of packets (up to 256 or 0.1 s)
     assert any(text.startswith("mission finished") for _, _, text in run.events)
     listed = client.get("/missions", headers=AUTH).json()
     assert listed[0]["id"] == mission["id"]

@@ -120,14 +120,21 @@ def test_swarm_gcs_command_flies_and_records_everything(tmp_path):
         stop(host)
     assert gcs.returncode == 0, out
     assert "done (arrived)" in out
-    validator = jsonschema.Draft202012Validator(json.loads(schema_text("swarm.MavlinkPacket")))
-    counts = {}
+    validator = jsonschema.Draft202012Validator(json.loads(schema_text("swarm.MavlinkPackets")))
+    counts, packets, heartbeats_in = {}, 0, 0
     with open(tmp_path / "run.mcap", "rb") as f:
         for _, channel, message in make_reader(f).iter_messages():
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
             if channel.topic == "/mavlink/raw":
-                validator.validate(orjson.loads(message.data))
-    assert counts["/mavlink/raw"] > 1000
+                batch = orjson.loads(message.data)
+                validator.validate(batch)
+                packets += len(batch["packets"])
+                heartbeats_in += sum(
+                    p["type"] == "HEARTBEAT" and p["direction"] == "in" for p in batch["packets"]
+                )
+    assert packets > 1000
+    assert packets > 10 * counts["/mavlink/raw"]  # in batches
+    assert heartbeats_in >= 3 * 10  # three vehicles at 1 Hz for well over 10 s
     assert counts["/swarm/poses"] > 100
     assert {"/vehicles/1/command", "/vehicles/2/command", "/vehicles/3/command"} <= set(counts)
 

@@ -94,7 +94,8 @@ def test_every_message_validates_against_its_schema(shapes_run):
         assert schema.data == schema_text(schema.name)  # the official text is in the file
         validators[schema.name].validate(orjson.loads(message.data))
         seen[schema.name] = seen.get(schema.name, 0) + 1
-    assert set(seen) == set(FOXGLOVE) | set(OURS) - {"swarm.MavlinkPacket"}  # live runs only
+    live_only = {"swarm.MavlinkPacket", "swarm.MavlinkPackets"}  # a packet, their batch
+    assert set(seen) == set(FOXGLOVE) | set(OURS) - live_only
 
 
 def test_foxglove_schemas_are_the_official_ones():

@@ -18,7 +18,13 @@ FOXGLOVE = (
     "foxglove.SceneUpdate",
     "foxglove.Log",
 )
-OURS = ("swarm.Mission", "swarm.Metrics", "swarm.VelocityCommand", "swarm.MavlinkPacket")
+OURS = (
+    "swarm.Mission",
+    "swarm.Metrics",
+    "swarm.VelocityCommand",
+    "swarm.MavlinkPacket",
+    "swarm.MavlinkPackets",
+)
 
 
 @functools.cache
