@@ -143,6 +143,8 @@ def test_the_board_is_ready_only_with_every_worker_alive_and_ready_for_this_miss
 
 
 class _Heard:
+    model = SimpleNamespace(stale_s=1.0)
+
     def __init__(self) -> None:
         self.forgotten: list[int] = []
 
@@ -310,3 +312,21 @@ def test_a_followers_log_starts_on_the_central_parts_timeline():
     before = time.time_ns()
     assert log_start_ns({"log_start_ns": None, "clock_s": 3.0}) >= before  # not recorded
     assert log_start_ns({"log_start_ns": 10, "clock_s": -1.0}) >= before  # nonsense: wall
+
+
+def test_an_agent_elsewhere_gone_silent_in_the_air_is_avoided_until_heard_again():
+    mission, loop = _loop(0.0)
+    loop.gone.put((7, True))
+    loop.inbox.put(_state(7, (0.0, 0.0, 20.0), (1.0, 0.0, 0.0)))
+    loop.drain()
+    mission.clock_s = 0.9  # within stale_s: heard, not avoided
+    loop.drain()
+    assert loop.gone_held == {}
+    mission.clock_s = 1.5  # its token is still there, its states stopped (a cut link)
+    loop.drain()
+    points = np.array(loop.gone_obstacles_enu_m(1.5))
+    assert np.allclose(points[0], [1.5, 0.0, 20.0])
+    assert np.allclose(points[-1], [GONE_COAST_S, 0.0, 20.0])
+    loop.inbox.put(_state(7, (2.0, 0.0, 20.0), (0.0, 0.0, 0.0)))
+    loop.drain()
+    assert loop.gone_held == {}  # heard again

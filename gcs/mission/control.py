@@ -172,8 +172,23 @@ class ControlLoop:
             states.append(state)
             self.remote[state.sysid] = (state.pos_enu_m, now)
             self.remote_vel[state.sysid] = state.vel_enu_mps
+            self.gone_held.pop(state.sysid, None)  # heard again
         m.heard.receive_many(states, now)
         m.heard.advance(now)
+        # An agent elsewhere still there (its token) but silent, last heard in the air: its
+        # vehicle went quiet (a cut link, a stalled process). The others stop hearing it
+        # after stale_s; from then on it is avoided where it may be, as a vanished one.
+        stale = m.heard.model.stale_s
+        for sysid in self.elsewhere:
+            last = self.remote.get(sysid)
+            if (
+                last is not None
+                and sysid not in self.gone_held
+                and now - last[1] > stale
+                and last[0][2] > GONE_AIRBORNE_M
+            ):
+                vel = self.remote_vel.get(sysid, (0.0, 0.0, 0.0))
+                self.gone_held[sysid] = (np.array(last[0]), np.array(vel), last[1])
 
     def gone_obstacles_enu_m(self, t_s: float) -> list[np.ndarray]:
         """Where each vanished agent's vehicle may be from now on: on its last velocity
@@ -181,8 +196,16 @@ class ControlLoop:
         The stretch from here to there, a point every metre or so (ENU m)."""
         out = []
         for pos, vel, since in self.gone_held.values():
-            start, stop = min(t_s - since, GONE_COAST_S), GONE_COAST_S
-            length = float(np.linalg.norm(vel)) * (stop - start)
-            for tau in np.linspace(start, stop, max(2, int(length) + 2)):
-                out.append(pos + vel * max(tau, 0.0))
+            out += coast_points_enu_m(pos, vel, t_s - since)
         return out
+
+
+def coast_points_enu_m(pos_enu_m, vel_enu_mps, elapsed_s: float) -> list[np.ndarray]:
+    """Where a vehicle last seen at ``pos_enu_m`` flying ``vel_enu_mps``, ``elapsed_s`` ago,
+    may be from now on: on that velocity until its autopilot brakes it (``GONE_COAST_S``
+    after the last command it had), then still. The stretch from here to there, a point
+    every metre or so (ENU m)."""
+    pos, vel = np.asarray(pos_enu_m, dtype=float), np.asarray(vel_enu_mps, dtype=float)
+    start, stop = min(max(elapsed_s, 0.0), GONE_COAST_S), GONE_COAST_S
+    length = float(np.linalg.norm(vel)) * (stop - start)
+    return [pos + vel * tau for tau in np.linspace(start, stop, max(2, int(length) + 2))]

@@ -132,6 +132,9 @@ class SwarmMission:
         self.log_start_ns: int | None = None
         """The central part's log time of mission time 0, ns, when it records (published
         with the record, so the parts written by other processes share its timeline)."""
+        self.central_heard_s = -float("inf")
+        """When the central part's record last came (the station's clock): a follower
+        that hears it leaves the judgement of arrival to it."""
         self.abort_follows_central = False
         """The abort came from the central part's: land or hold as it does."""
         self.judges_arrival = judges_arrival
@@ -449,6 +452,7 @@ class SwarmMission:
         if not isinstance(record, dict) or record.get("mission_id") != self.mission_id:
             return
         self.central_state = record.get("state")
+        self.central_heard_s = self.gs.now_s()
         begun = record.get("path") or {}
         if self.path is not None and self.reference is None and "start_enu_m" in begun:
             try:

@@ -17,7 +17,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from flightlog import foxglove as fx
+from gcs.frame import MissionFrame
 from gcs.mission.arrival import Judgement, judge_swarm
+from gcs.mission.control import coast_points_enu_m
 from gcs.mission.divergence import SILENT_S, departure_event, left_guided, off_track
 from gcs.mission.member import Member
 from gcs.mission.states import MissionState, Phase
@@ -30,6 +32,8 @@ if TYPE_CHECKING:
 log = logging.getLogger("gcs.mission")
 
 S, P = MissionState, Phase
+CENTRAL_HEARD_S = 3.0
+"""A follower hears its central part while its record (sent at 1 Hz) is this fresh, s."""
 CENTRAL_WAIT_S = 10.0
 """A follower braked after its central part's abort waits this long to hear whether the
 central part lands or holds, then lands (as an abort does by default)."""
@@ -155,11 +159,24 @@ class Supervisor:
                     safety = m.params.safety
                     radius = max(HELD_RADIUS_M, safety.min_separation_m - safety.obstacle_margin_m)
                     held.append(Sphere(pos, radius))
-        if m.state == S.FLYING:  # agents elsewhere whose process died: held where they were
+        if m.state == S.FLYING:
             safety = m.params.safety
             radius = max(HELD_RADIUS_M, safety.min_separation_m - safety.obstacle_margin_m)
+            # Agents elsewhere whose process died or went silent: where they may be.
             for pos_enu_m in m.control.gone_obstacles_enu_m(m.clock_s):
                 held.append(Sphere(pos_enu_m, radius))
+            # Ours gone silent in the air (its link cut: lost, or about to be): the same.
+            silent_after_s = m.heard.model.stale_s
+            now_s, rate = m.gs.now_s(), getattr(m.gs, "vehicle_clock_rate", 1.0)
+            for member in m.members.values():
+                v = member.vehicle
+                silent_s = now_s - v.last_heard_s
+                if member.phase not in (P.FLYING, P.LOST) or silent_s <= silent_after_s:
+                    continue
+                pos, vel = m.frame.position_enu_m(v), MissionFrame.velocity_enu_mps(v)
+                if v.armed and pos is not None and vel is not None and pos[2] > 1.0:
+                    for p in coast_points_enu_m(pos, vel, silent_s * rate):
+                        held.append(Sphere(p, radius))
         m.agents.obstacles = ObstacleSet(m.obstacles.shapes + tuple(held))
 
     def judge(self, t: float) -> None:
@@ -237,8 +254,13 @@ class Supervisor:
                 judgement = None
         elif m.path is not None:
             judgement = None  # the path has not begun: not arrived, whatever the distance
-        if not m.judges_arrival:
-            judgement = None  # a worker: the central part says when the swarm is there
+        hears_central = m.gs.now_s() - m.central_heard_s < CENTRAL_HEARD_S
+        if not m.judges_arrival or (not m.central and hears_central):
+            # The central part says when the swarm is there: it hears every agent, where a
+            # follower judging its own vehicles' residuals ended 28 s before it (a cut link
+            # had left some of the central part's vehicles behind; found by the
+            # multi-host test). Only a follower that lost the central part judges alone.
+            judgement = None
         sep = m.progress["min_separation_m"]
         if m.separation.update(sep) is AlarmChange.RAISED:  # once per episode (hysteresis)
             limit = m.separation.limit_m
