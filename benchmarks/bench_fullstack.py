@@ -219,7 +219,7 @@ def measure(n: int, seconds: float, rate_hz: float, base: int, out_dir: Path, wo
             telemetry.finish(mission.clock_s)
             if pool is not None:
                 pool.stop(timeout_s=60)
-            written = rec.messages_written
+        written = rec.messages_written  # closed: the last batch of packets is in
     finally:
         if pool is not None:
             pool.stop(timeout_s=5)
@@ -262,6 +262,13 @@ def measure(n: int, seconds: float, rate_hz: float, base: int, out_dir: Path, wo
         )
     for p in processes:
         p["cpu_per_vehicle_pct"] = 100 * p["cpu_core_fraction"] / max(p["vehicles"], 1)
+    parts_read = 0
+    for part in sorted(parts.glob("*.mcap")):
+        with open(part, "rb") as f:
+            try:
+                parts_read += sum(1 for _ in make_reader(f).iter_messages())
+            except Exception as e:  # a worker's part cut short: counted as far as it reads
+                print(f"  {part.name}: {e}", flush=True)
     merged = run_dir / "run.mcap"
     t_merge = time.perf_counter()
     merge_logs(merged, sorted(parts.glob("*.mcap")))
@@ -287,6 +294,7 @@ def measure(n: int, seconds: float, rate_hz: float, base: int, out_dir: Path, wo
         "mavlink_missed": missed,
         "mcap_written": written_parts,
         "mcap_read": read,
+        "mcap_parts_read": parts_read,
         "mcap_bytes": merged.stat().st_size,
         "merge_s": merge_s,
     }

@@ -186,7 +186,7 @@ class Mesh:
         self._lock = threading.Lock()
         self._agents: set[int] = set()
         """The agents declared here: a batch may carry their states only."""
-        self._batches = None
+        self._batches: zenoh.Publisher | None = None
 
     @property
     def _open_session(self) -> zenoh.Session:

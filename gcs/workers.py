@@ -310,5 +310,8 @@ class ProcessStats:
 
         trace = np.array(self.mission.health.trace or [], dtype=float).reshape(-1, 3)
         counters = np.array(self.counters, dtype=float).reshape(-1, 4)
-        written = -1 if self.recorder is None else self.recorder.messages_written
+        written = -1
+        if self.recorder is not None:
+            self.recorder.flush()  # the packets still waiting for their batch are written
+            written = self.recorder.messages_written
         np.savez(path, commands=trace, counters=counters, pid=os.getpid(), mcap_written=written)

@@ -322,11 +322,37 @@ def test_an_agent_elsewhere_gone_silent_in_the_air_is_avoided_until_heard_again(
     mission.clock_s = 0.9  # within stale_s: heard, not avoided
     loop.drain()
     assert loop.gone_held == {}
-    mission.clock_s = 1.5  # its token is still there, its states stopped (a cut link)
+    mission.clock_s = 1.5  # stale to the law, but not yet taken for a silent one
     loop.drain()
-    points = np.array(loop.gone_obstacles_enu_m(1.5))
-    assert np.allclose(points[0], [1.5, 0.0, 20.0])
+    assert loop.gone_held == {}
+    mission.clock_s = 2.5  # its token is still there, its states stopped (a cut link)
+    loop.drain()
+    points = np.array(loop.gone_obstacles_enu_m(2.5))
+    assert np.allclose(points[0], [2.5, 0.0, 20.0])
     assert np.allclose(points[-1], [GONE_COAST_S, 0.0, 20.0])
     loop.inbox.put(_state(7, (2.0, 0.0, 20.0), (0.0, 0.0, 0.0)))
     loop.drain()
     assert loop.gone_held == {}  # heard again
+
+
+def test_past_the_cap_only_the_silent_points_nearest_our_vehicles_are_avoided_and_it_is_said():
+    from gcs.mission.supervision import MAX_HELD_POINTS, Supervisor
+
+    said = []
+    here = SimpleNamespace(vehicle="v1")
+    mission = SimpleNamespace(
+        clock_s=3.0,
+        frame=SimpleNamespace(position_enu_m=lambda v: np.array([0.0, 0.0, 10.0])),
+        flying=lambda: [here],
+        say=lambda t, level, text: said.append(text),
+    )
+    sup = Supervisor(mission)  # type: ignore[arg-type]
+    few = [np.array([float(k), 0.0, 10.0]) for k in range(10)]
+    assert len(sup._nearest(few)) == 10
+    many = [np.array([float(k), 0.0, 10.0]) for k in range(MAX_HELD_POINTS + 50, 0, -1)]
+    kept = np.array(sup._nearest(many))
+    assert len(kept) == MAX_HELD_POINTS
+    assert kept[:, 0].max() == MAX_HELD_POINTS  # the nearest, those at 1..200 m
+    sup._nearest(many)
+    assert len(said) == 1  # once per episode
+    assert "the loop or the mesh is overloaded" in said[0]

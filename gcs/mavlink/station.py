@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import math
+import select
 import selectors
 import time
 from collections.abc import Callable
@@ -358,6 +359,15 @@ class GroundStation:
             vehicle.sysid, vehicle.time_boot_ms, packets.velocity_enu_to_ned(vel_enu_mps)
         )
         self.send(vehicle, msg)
+
+    def has_pending(self, vehicle: VehicleRecord) -> bool:
+        """Datagrams wait unread on the vehicle's link (the loop is behind, the vehicle is
+        not silent)."""
+        link = self.links.get(vehicle.link)
+        if link is None:
+            return False
+        readable, _, _ = select.select([link.sock], [], [], 0)
+        return bool(readable)
 
     def brake_elsewhere(self, vehicles: list[tuple[str, int, int]]) -> int:
         """Brake vehicles that another process flies, now, on links opened for it and closed

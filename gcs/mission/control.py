@@ -49,6 +49,13 @@ GONE_COAST_S = 3.0
 ArduCopter's GUID_TIMEOUT default (PX4 gives up offboard after COM_OF_LOSS_T, 1 s). Found
 by killing a worker mid-flight: a still obstacle where it vanished let a neighbour come to
 1.94 m of a vehicle still coasting on its last command."""
+SILENT_ELSEWHERE_S = 2.0
+"""An agent elsewhere whose states stopped this long (its token still there) is avoided
+where it may coast: twice the mesh's staleness, so a peer that is only slow (a busy
+process, a burst of loss) is not taken for a cut one."""
+COAST_SPACING_M = 1.0
+"""Points along a coast this far apart at most: spheres of the separation limit's size
+(over 1 m) overlap, so the stretch is covered end to end."""
 GONE_AIRBORNE_M = 1.0
 """Height (mission frame up, m) above which a vanished agent is taken to be in the air."""
 
@@ -178,7 +185,7 @@ class ControlLoop:
         # An agent elsewhere still there (its token) but silent, last heard in the air: its
         # vehicle went quiet (a cut link, a stalled process). The others stop hearing it
         # after stale_s; from then on it is avoided where it may be, as a vanished one.
-        stale = m.heard.model.stale_s
+        stale = SILENT_ELSEWHERE_S
         for sysid in self.elsewhere:
             last = self.remote.get(sysid)
             if (
@@ -208,4 +215,5 @@ def coast_points_enu_m(pos_enu_m, vel_enu_mps, elapsed_s: float) -> list[np.ndar
     pos, vel = np.asarray(pos_enu_m, dtype=float), np.asarray(vel_enu_mps, dtype=float)
     start, stop = min(max(elapsed_s, 0.0), GONE_COAST_S), GONE_COAST_S
     length = float(np.linalg.norm(vel)) * (stop - start)
-    return [pos + vel * tau for tau in np.linspace(start, stop, max(2, int(length) + 2))]
+    count = max(2, int(length / COAST_SPACING_M) + 2)
+    return [pos + vel * tau for tau in np.linspace(start, stop, count)]

@@ -15,6 +15,7 @@ import logging
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from flightlog import foxglove as fx
 from gcs.frame import MissionFrame
@@ -32,6 +33,11 @@ if TYPE_CHECKING:
 log = logging.getLogger("gcs.mission")
 
 S, P = MissionState, Phase
+SILENT_OWN_S = 2.0
+"""One of our vehicles not heard this long in the air is avoided where it may coast (the
+fleet calls it lost at 3 s); agents elsewhere likewise (see gcs.mission.control)."""
+MAX_HELD_POINTS = 200
+"""Obstacle points of silent vehicles kept at most (the nearest to our own)."""
 CENTRAL_HEARD_S = 3.0
 """A follower hears its central part while its record (sent at 1 Hz) is this fresh, s."""
 CENTRAL_WAIT_S = 10.0
@@ -47,6 +53,7 @@ class Supervisor:
     def __init__(self, mission: SwarmMission) -> None:
         self.m = mission
         self._last_recorded_t = -np.inf
+        self._overloaded = False
 
     def tick(self) -> None:
         """One supervision tick at the mission's clock."""
@@ -163,21 +170,50 @@ class Supervisor:
             safety = m.params.safety
             radius = max(HELD_RADIUS_M, safety.min_separation_m - safety.obstacle_margin_m)
             # Agents elsewhere whose process died or went silent: where they may be.
-            for pos_enu_m in m.control.gone_obstacles_enu_m(m.clock_s):
-                held.append(Sphere(pos_enu_m, radius))
+            points = m.control.gone_obstacles_enu_m(m.clock_s)
             # Ours gone silent in the air (its link cut: lost, or about to be): the same.
-            silent_after_s = m.heard.model.stale_s
+            # Silent means nothing came, not nothing read: a busy loop that has not read its
+            # socket yet is not a cut link (has_pending), or every vehicle of an overloaded
+            # station would become an obstacle and the law's cost grow with them.
             now_s, rate = m.gs.now_s(), getattr(m.gs, "vehicle_clock_rate", 1.0)
+            pending = getattr(m.gs, "has_pending", lambda v: False)
             for member in m.members.values():
                 v = member.vehicle
                 silent_s = now_s - v.last_heard_s
-                if member.phase not in (P.FLYING, P.LOST) or silent_s <= silent_after_s:
+                if member.phase not in (P.FLYING, P.LOST) or silent_s <= SILENT_OWN_S:
                     continue
                 pos, vel = m.frame.position_enu_m(v), MissionFrame.velocity_enu_mps(v)
                 if v.armed and pos is not None and vel is not None and pos[2] > 1.0:
-                    for p in coast_points_enu_m(pos, vel, silent_s * rate):
-                        held.append(Sphere(p, radius))
+                    if not pending(v):
+                        points += coast_points_enu_m(pos, vel, silent_s * rate)
+            held += [Sphere(p, radius) for p in self._nearest(points)]
         m.agents.obstacles = ObstacleSet(m.obstacles.shapes + tuple(held))
+
+    def _nearest(self, points: list[np.ndarray]) -> list[np.ndarray]:
+        """At most ``MAX_HELD_POINTS`` of them, the nearest to our flying vehicles: every
+        one costs each agent's law and filter a column. More than that at once is an
+        overloaded loop or mesh rather than cut links, and is said once per episode."""
+        if len(points) <= MAX_HELD_POINTS:
+            self._overloaded = False
+            return points
+        m = self.m
+        own = [m.frame.position_enu_m(x.vehicle) for x in m.flying()]
+        own_enu_m = np.array([p for p in own if p is not None]).reshape(-1, 3)
+        cloud = np.array(points)
+        if len(own_enu_m):
+            gap = cKDTree(own_enu_m).query(cloud)[0]
+            cloud = cloud[np.argsort(gap, kind="stable")[:MAX_HELD_POINTS]]
+        else:
+            cloud = cloud[:MAX_HELD_POINTS]
+        if not self._overloaded:
+            self._overloaded = True
+            m.say(
+                m.clock_s,
+                fx.LOG_WARNING,
+                f"{len(points)} points of silent vehicles to avoid at once: the loop or the "
+                f"mesh is overloaded; avoiding the {MAX_HELD_POINTS} nearest",
+            )
+        return list(cloud)
 
     def judge(self, t: float) -> None:
         """Record the tick and decide arrival from the vehicles present."""
