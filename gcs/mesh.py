@@ -40,7 +40,7 @@ import struct
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import cast
+from typing import Any, cast
 
 import zenoh
 
@@ -147,6 +147,9 @@ class MeshCounters:
         return sum(self.dropped.values())
 
 
+PULL_QUEUE = 100_000
+"""Samples a pulled subscription holds before Zenoh drops the oldest: ten seconds of a
+thousand agents' batches, far more than a loop falls behind before it is judged."""
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
 """Where a ground station's Zenoh peer listens when given no endpoint at all."""
 
@@ -187,6 +190,7 @@ class Mesh:
         self._agents: set[int] = set()
         """The agents declared here: a batch may carry their states only."""
         self._batches: zenoh.Publisher | None = None
+        self._pulled: list[tuple[Any, Callable]] = []
 
     @property
     def _open_session(self) -> zenoh.Session:
@@ -241,9 +245,16 @@ class Mesh:
             self._declared.append(self._batches)
         self._batches.put(b"".join(map(encode_state, states)))
 
-    def on_states(self, callback: Callable[[AgentState], None]):
+    def on_states(self, callback: Callable[[AgentState], None], *, pulled: bool = False):
         """Call ``callback`` with every trusted state of every agent of the swarm, one by
-        one or from a batch (returns what :meth:`release` takes)."""
+        one or from a batch (returns what :meth:`release` takes).
+
+        ``pulled``: the samples wait in Zenoh's queue, and ``callback`` runs on the
+        caller's thread when it calls :meth:`pull_states` (the control loop, before it
+        folds them). A callback on Zenoh's threads takes the GIL from the loop for every
+        sample: with two processes of 200 agents each, half the machine's time went to
+        the kernel and neither loop kept up.
+        """
 
         def receive(sample) -> None:
             sysid = _sysid_from_key(str(sample.key_expr))
@@ -276,10 +287,28 @@ class Mesh:
                 callback(state)
 
         session = self._open_session
-        one = session.declare_subscriber(self._key("agents", "*", "state"), receive)
-        many = session.declare_subscriber(self._key("states", "*"), receive_batch)
+        one: Any
+        many: Any
+        if not pulled:
+            one = session.declare_subscriber(self._key("agents", "*", "state"), receive)
+            many = session.declare_subscriber(self._key("states", "*"), receive_batch)
+        else:
+            queue = zenoh.handlers.FifoChannel
+            one = session.declare_subscriber(self._key("agents", "*", "state"), queue(PULL_QUEUE))
+            many = session.declare_subscriber(self._key("states", "*"), queue(PULL_QUEUE))
+            self._pulled += [(one, receive), (many, receive_batch)]
         self._declared += [one, many]
         return _Both(one, many)
+
+    def pull_states(self) -> int:
+        """Run the callbacks of the ``pulled`` subscriptions on every sample waiting; how
+        many samples there were."""
+        n = 0
+        for sub, receive in list(self._pulled):
+            while (sample := sub.try_recv()) is not None:
+                receive(sample)
+                n += 1
+        return n
 
     def on_liveliness(self, callback: Callable[[int, bool], None]):
         """Call ``callback(sysid, alive)`` as agents appear and go (history included)."""
@@ -362,6 +391,7 @@ class Mesh:
             for part in declared:
                 self.release(part)
             return
+        self._pulled = [(sub, fn) for sub, fn in self._pulled if sub is not declared]
         if declared in self._declared:
             self._declared.remove(declared)
             with contextlib.suppress(zenoh.ZError):

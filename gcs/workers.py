@@ -37,6 +37,8 @@ from gcs.rawlog import RawLog
 
 STATUS_PERIOD_S = 1.0
 """A worker's status goes out at least this often (and at every change of its phases)."""
+LOOK_PERIOD_S = 0.1
+"""How often a worker looks at its members' phases for a change to report."""
 WHERE_PERIOD_S = 10.0
 """Where its vehicles are reached (a long list) goes with its status this often."""
 
@@ -171,6 +173,7 @@ class StatusBeat:
         self._last: dict | None = None
         self._sent_s = -float("inf")
         self._where_s = -float("inf")
+        self._looked_s = -float("inf")
 
     def waiting(self, now_s: float) -> None:
         """Before the mission is heard: say so once a second."""
@@ -183,8 +186,11 @@ class StatusBeat:
         mission.state_hooks.append(lambda state: self.send(mission))
 
     def send(self, mission, *, changed_only: bool = False) -> None:
-        status = worker_status(self.index, self.ids, mission)
         now_s = time.monotonic()
+        if changed_only and now_s - self._looked_s < LOOK_PERIOD_S:
+            return  # called every pass of the loop: look ten times a second
+        self._looked_s = now_s
+        status = worker_status(self.index, self.ids, mission)
         if changed_only and status == self._last and now_s - self._sent_s < STATUS_PERIOD_S:
             return
         self._last = status

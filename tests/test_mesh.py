@@ -175,3 +175,19 @@ def test_a_batch_drops_its_bad_states_and_keeps_the_good_ones(meshes):
     )
     assert b.counters.dropped["bad_size"] >= 1
     assert {s.sysid for s in states.items} == {5}
+
+
+def test_pulled_states_wait_for_the_loop_and_run_on_its_thread(meshes):
+    a, b = meshes
+    seen = []
+    b.on_states(lambda s: seen.append((s.sysid, threading.get_ident())), pulled=True)
+    a.agent(3)
+    state = AgentState(3, 1.0, (1.0, 2.0, 3.0), (0.0, 0.0, 0.0))
+    wait_until(
+        lambda: b.pull_states() and seen,
+        WAIT_S,
+        "a pulled state",
+        step_s=0.02,
+        poke=lambda: a.publish_states([state]),
+    )
+    assert seen[0] == (3, threading.get_ident())  # the callback ran here, not on Zenoh's

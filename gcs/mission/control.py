@@ -150,6 +150,9 @@ class ControlLoop:
         m = self.m
         self._drained_at = time.perf_counter()
         now = m.clock_s
+        pull = getattr(m.mesh, "pull_states", None)
+        if pull is not None:
+            pull()  # the states waiting in Zenoh's queue, into the inbox, on this thread
         while True:
             try:
                 sysid, alive = self.gone.get_nowait()

@@ -308,7 +308,7 @@ class SwarmMission:
         """
         self.result = MissionResult(state=S.PENDING)
         self._subscriptions = [
-            self.mesh.on_states(self.control.inbox.put),
+            self._on_states(),
             self.mesh.on_liveliness(lambda sysid, alive: self.control.gone.put((sysid, alive))),
         ]
         if not self.central:
@@ -320,6 +320,13 @@ class SwarmMission:
         self._timeout_s = timeout_s
         self._next_tick = self.clock_s
         self._next_wall_tick = self.gs.now_s() + 1.0
+
+    def _on_states(self):
+        """The mesh's states into the control loop's inbox, pulled by its drain where the
+        mesh can (:meth:`gcs.mesh.Mesh.pull_states`), else as they come."""
+        if hasattr(self.mesh, "pull_states"):
+            return self.mesh.on_states(self.control.inbox.put, pulled=True)
+        return self.mesh.on_states(self.control.inbox.put)
 
     def poll(self) -> bool:
         """One pass of the mission after a pump; False once it has ended."""
