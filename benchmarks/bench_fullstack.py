@@ -116,7 +116,7 @@ def measure(n: int, seconds: float, rate_hz: float, base: int, out_dir: Path, wo
                     *("--count", str(count)),
                     *("--base-port", str(port), "--settle-s", "1", "--spacing-m", "10"),
                     f"--home={float(lat):.9f},{float(lon):.9f},{float(alt):.3f}",
-                    *("--duration", str(seconds + 300)),
+                    *("--duration", str(seconds + 900)),  # 1000 vehicles take minutes to get up
                 )
             )
             urls.append(f"udpout:127.0.0.1:{port}-{port + count - 1}#net={k}")
@@ -203,7 +203,7 @@ def measure(n: int, seconds: float, rate_hz: float, base: int, out_dir: Path, wo
 
             mission.tick_hooks.append(window_hook)
             with contextlib.suppress(Enough):
-                mission.start(timeout_s=seconds + 240)
+                mission.start(timeout_s=seconds + 800)
                 try:
                     while mission.poll():
                         gs.pump(0.01)
