@@ -352,9 +352,13 @@ class FakeMesh:
         endpoint.join()
         return endpoint
 
-    def on_states(self, callback):
+    def on_states(self, callback, *, pulled: bool = False):
+        """Every state at once, pulled or not (there is no queue to wait in)."""
         self._on_states.append(callback)
         return ("states", callback)
+
+    def pull_states(self) -> int:
+        return 0  # delivered as published
 
     def on_liveliness(self, callback):
         self._on_live.append(callback)

@@ -90,7 +90,6 @@ def _gcs(args: argparse.Namespace) -> int:
     import contextlib
     import sys
     import time
-    from pathlib import Path
     from typing import Any
 
     from flightlog.live import Tee
@@ -243,7 +242,6 @@ def _gcs(args: argparse.Namespace) -> int:
 def _start_workers(stack, args, shares, mesh, zenoh_listen):
     """The workers of ``--workers``: started now (they wait for the mission on the mesh),
     ended with ``stack``; the pool and the board the central mission watches them by."""
-    from pathlib import Path
 
     from gcs.workers import WorkerBoard
     from swarm_cli.workers import WorkerPool

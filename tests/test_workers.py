@@ -159,7 +159,7 @@ class _Heard:
 
 
 def _loop(t_s: float = 0.0):
-    mission = SimpleNamespace(clock_s=t_s, heard=_Heard(), ids=lambda: {1}, mesh=None)
+    mission = SimpleNamespace(clock_s=t_s, heard=_Heard(), ids=lambda: {1}, mesh=FakeMesh())
     return mission, ControlLoop(mission)  # type: ignore[arg-type]
 
 

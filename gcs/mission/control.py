@@ -150,9 +150,7 @@ class ControlLoop:
         m = self.m
         self._drained_at = time.perf_counter()
         now = m.clock_s
-        pull = getattr(m.mesh, "pull_states", None)
-        if pull is not None:
-            pull()  # the states waiting in Zenoh's queue, into the inbox, on this thread
+        m.mesh.pull_states()  # the states waiting in Zenoh's queue, into the inbox, here
         while True:
             try:
                 sysid, alive = self.gone.get_nowait()
@@ -185,25 +183,27 @@ class ControlLoop:
             self.gone_held.pop(state.sysid, None)  # heard again
         m.heard.receive_many(states, now)
         m.heard.advance(now)
-        # An agent elsewhere still there (its token) but silent, last heard in the air: its
-        # vehicle went quiet (a cut link, a stalled process). The others stop hearing it
-        # after stale_s; from then on it is avoided where it may be, as a vanished one.
-        stale = SILENT_ELSEWHERE_S
+
+    def gone_obstacles_enu_m(self, t_s: float) -> list[np.ndarray]:
+        """Where each vanished agent's vehicle may be from now on: on its last velocity
+        until its autopilot brakes it (``GONE_COAST_S`` after its last state), then still.
+        The stretch from here to there, a point every metre or so (ENU m).
+
+        An agent elsewhere still there (its token) but silent ``SILENT_ELSEWHERE_S``, last
+        heard in the air, is counted vanished from here on: its vehicle went quiet (a cut
+        link, a stalled process), and the others stopped hearing it after stale_s. Looked
+        for here, once a supervision tick, rather than at every drain of the mesh.
+        """
         for sysid in self.elsewhere:
             last = self.remote.get(sysid)
             if (
                 last is not None
                 and sysid not in self.gone_held
-                and now - last[1] > stale
+                and t_s - last[1] > SILENT_ELSEWHERE_S
                 and last[0][2] > GONE_AIRBORNE_M
             ):
-                vel = self.remote_vel.get(sysid, (0.0, 0.0, 0.0))
-                self.gone_held[sysid] = (np.array(last[0]), np.array(vel), last[1])
-
-    def gone_obstacles_enu_m(self, t_s: float) -> list[np.ndarray]:
-        """Where each vanished agent's vehicle may be from now on: on its last velocity
-        until its autopilot brakes it (``GONE_COAST_S`` after its last state), then still.
-        The stretch from here to there, a point every metre or so (ENU m)."""
+                last_vel = self.remote_vel.get(sysid, (0.0, 0.0, 0.0))
+                self.gone_held[sysid] = (np.array(last[0]), np.array(last_vel), last[1])
         out = []
         for pos, vel, since in self.gone_held.values():
             out += coast_points_enu_m(pos, vel, t_s - since)

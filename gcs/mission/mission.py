@@ -157,7 +157,7 @@ class SwarmMission:
         )
         if fence is not None:
             self.agents.walls_of = fence.walls  # the safety filter keeps them inside
-        self.agents.publish_many = getattr(mesh, "publish_states", None)  # one sample a step
+        self.agents.publish_many = mesh.publish_states  # one sample a step
         self.members: dict[tuple[str, int], Member] = {}
         self.clock = MissionClock()
         self.recording = MissionRecording(telemetry, mission_id)
@@ -308,7 +308,8 @@ class SwarmMission:
         """
         self.result = MissionResult(state=S.PENDING)
         self._subscriptions = [
-            self._on_states(),
+            # Pulled by the control loop's drain (gcs.mesh.Mesh.pull_states), on its thread.
+            self.mesh.on_states(self.control.inbox.put, pulled=True),
             self.mesh.on_liveliness(lambda sysid, alive: self.control.gone.put((sysid, alive))),
         ]
         if not self.central:
@@ -320,13 +321,6 @@ class SwarmMission:
         self._timeout_s = timeout_s
         self._next_tick = self.clock_s
         self._next_wall_tick = self.gs.now_s() + 1.0
-
-    def _on_states(self):
-        """The mesh's states into the control loop's inbox, pulled by its drain where the
-        mesh can (:meth:`gcs.mesh.Mesh.pull_states`), else as they come."""
-        if hasattr(self.mesh, "pull_states"):
-            return self.mesh.on_states(self.control.inbox.put, pulled=True)
-        return self.mesh.on_states(self.control.inbox.put)
 
     def poll(self) -> bool:
         """One pass of the mission after a pump; False once it has ended."""

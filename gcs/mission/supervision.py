@@ -157,18 +157,16 @@ class Supervisor:
         """
         m = self.m
         held = []
+        # Kept at the separation limit by the safety filter's obstacle margin.
+        safety = m.params.safety
+        radius = max(HELD_RADIUS_M, safety.min_separation_m - safety.obstacle_margin_m)
         for member in m.members.values():
             v = member.vehicle
             if member.phase == P.DONE and v.armed and not v.lost and m.state == S.FLYING:
                 pos = m.frame.position_enu_m(v)
                 if pos is not None:
-                    # Kept at the separation limit by the safety filter's obstacle margin.
-                    safety = m.params.safety
-                    radius = max(HELD_RADIUS_M, safety.min_separation_m - safety.obstacle_margin_m)
                     held.append(Sphere(pos, radius))
         if m.state == S.FLYING:
-            safety = m.params.safety
-            radius = max(HELD_RADIUS_M, safety.min_separation_m - safety.obstacle_margin_m)
             # Agents elsewhere whose process died or went silent: where they may be.
             points = m.control.gone_obstacles_enu_m(m.clock_s)
             # Ours gone silent in the air (its link cut: lost, or about to be): the same.
