@@ -6,7 +6,7 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     MAVLINK20=1
 
 WORKDIR /app
-COPY pyproject.toml README.md ./
+COPY pyproject.toml README.md constraints.txt ./
 COPY swarm_core ./swarm_core
 COPY swarm_mavlink ./swarm_mavlink
 COPY sitl_quad ./sitl_quad
@@ -16,7 +16,7 @@ COPY scenarios ./scenarios
 COPY drills ./drills
 COPY swarm_cli ./swarm_cli
 COPY api ./api
-RUN pip install --no-cache-dir . \
+RUN pip install --no-cache-dir -c constraints.txt . \
     && python -c "import sitl_quad._kernels"
 
 # The API (gcs service) and the vehicles' UDP ports (sitl service).

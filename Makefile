@@ -1,22 +1,36 @@
 # Every target works on a fresh machine with Python >= 3.11 and make: the first
 # run creates .venv and installs the project (editable) with its test and lint
-# extras; later runs reuse it until pyproject.toml changes.
+# extras, every package at the version constraints.txt locks; later runs reuse it
+# until pyproject.toml or constraints.txt changes.
 
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: all demo test test-fast lint docs format bench soak fuzz clean browser
+.PHONY: all demo test test-fast lint docs format bench soak fuzz clean browser lock
 
 all: test
 
-$(STAMP): pyproject.toml
+PIP_VERSION := 26.3.1
+
+$(STAMP): pyproject.toml constraints.txt
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "swarm-gcs needs Python >= 3.11, found " + sys.version.split()[0])'
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test,dev]'
+	$(BIN)/python -m pip install --quiet 'pip==$(PIP_VERSION)'
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[test,dev]'
 	@touch $(STAMP)
+
+# Move the lock on purpose: resolve pyproject's ranges afresh in a scratch venv and write
+# what it got to constraints.txt (its comment header kept). Then `make test` is the gate.
+LOCK_VENV := .venv-lock
+lock:
+	rm -rf $(LOCK_VENV) && $(PYTHON) -m venv $(LOCK_VENV)
+	$(LOCK_VENV)/bin/python -m pip install --quiet 'pip==$(PIP_VERSION)'
+	$(LOCK_VENV)/bin/python -m pip install --quiet -e '.[test,dev]'
+	{ grep '^#' constraints.txt; $(LOCK_VENV)/bin/python -m pip freeze --exclude-editable; } > constraints.txt.new
+	mv constraints.txt.new constraints.txt && rm -rf $(LOCK_VENV)
+	@echo "lock: constraints.txt moved; git diff constraints.txt shows what changed, make test is the gate"
 
 demo: $(STAMP)
 	$(BIN)/swarm demo
@@ -86,4 +100,4 @@ soak: $(STAMP)
 	$(BIN)/python benchmarks/bench_soak.py
 
 clean:
-	rm -rf $(VENV) build site *.egg-info .pytest_cache .ruff_cache .hypothesis .mypy_cache .import_linter_cache
+	rm -rf $(VENV) $(LOCK_VENV) build site *.egg-info .pytest_cache .ruff_cache .hypothesis .mypy_cache .import_linter_cache

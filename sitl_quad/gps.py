@@ -114,7 +114,8 @@ class GpsNoise:
         white = self._rng.standard_normal((self.n, 3))
         self._bias = a * self._bias + math.sqrt(1.0 - a * a) * self._walk_sigma * walk
         self._offsets = self._bias + self._white_sigma * white
-        return self._offsets.copy()
+        offsets: np.ndarray = self._offsets.copy()
+        return offsets
 
     @property
     def offsets_enu_m(self) -> np.ndarray:

@@ -236,7 +236,10 @@ def decay(gap_m: np.ndarray, rate: float, dt_s: float) -> np.ndarray:
     """alpha(h), m/s: at most h / T, one period's worth (the lead row's exactness)."""
     g = np.asarray(gap_m, dtype=float)
     pos = np.maximum(g, 0.0)
-    return np.where(g > 0.0, np.minimum(rate * g * (1.0 + pos / FAR_M), g / dt_s), rate * g)
+    alpha: np.ndarray = np.where(
+        g > 0.0, np.minimum(rate * g * (1.0 + pos / FAR_M), g / dt_s), rate * g
+    )
+    return alpha
 
 
 def braking(

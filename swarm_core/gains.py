@@ -26,7 +26,8 @@ def swarm_gain(delta_m: float, delta_av_m: np.ndarray, gains: GainParams) -> np.
         return np.full(delta_av_m.shape, gains.k_pot_fixed)
     gap = np.abs(delta_m - delta_av_m) / gains.delta_scale_m
     # exp overflows past gap ~709, where tanh is 1 anyway; clip keeps it quiet.
-    return gains.k_max * np.tanh(np.exp(np.minimum(gap, 700.0)) / gains.k_max)
+    k_pot: np.ndarray = gains.k_max * np.tanh(np.exp(np.minimum(gap, 700.0)) / gains.k_max)
+    return k_pot
 
 
 def position_gains(k_pot: np.ndarray, gains: GainParams) -> tuple[np.ndarray, np.ndarray]:

@@ -59,7 +59,8 @@ def bump(dist_m: ArrayLike, potential: PotentialParams) -> np.ndarray:
     x = np.asarray(dist_m, dtype=float) / delta
     h, r = _taper_start(potential), potential.lattice_range
     s = np.clip((x - h) / (r - h), 0.0, 1.0)
-    return 0.5 * (1.0 + np.cos(np.pi * s))
+    rho: np.ndarray = 0.5 * (1.0 + np.cos(np.pi * s))
+    return rho
 
 
 def pair_force(dist_m: ArrayLike, potential: PotentialParams) -> np.ndarray:

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -116,11 +117,14 @@ class ObstacleSet:
                 raise ParameterError(f"ObstacleSet.shapes[{i}] is not a Sphere, Cylinder or Box")
         object.__setattr__(self, "shapes", shapes)
         packed = []
-        for kind, pack, fn in (
+        # Each kind's packer takes only its own shapes; the isinstance filter guarantees it,
+        # which a checker cannot follow through the loop, hence the loose callable type.
+        kinds: tuple[tuple[type, Callable[[list[Any]], tuple[np.ndarray, ...]], object], ...] = (
             (Sphere, _pack_spheres, _sphere_geometry),
             (Cylinder, _pack_cylinders, _cylinder_geometry),
             (Box, _pack_boxes, _box_geometry),
-        ):
+        )
+        for kind, pack, fn in kinds:
             cols = np.array([j for j, s in enumerate(shapes) if isinstance(s, kind)], dtype=int)
             if cols.size:
                 packed.append((cols, fn, pack([shapes[j] for j in cols])))

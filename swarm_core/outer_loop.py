@@ -28,13 +28,15 @@ def saturate(vel_mps: np.ndarray, mode: SaturationMode, limit_mps: float) -> np.
     """Smoothly limit velocities (..., 3): each axis (``per_axis``) or the norm (``norm``)."""
     vel = np.asarray(vel_mps, dtype=float)
     if mode == "per_axis":
-        return limit_mps * np.tanh(vel / limit_mps)
+        limited: np.ndarray = limit_mps * np.tanh(vel / limit_mps)
+        return limited
     if mode == "norm":
         speed = np.linalg.norm(vel, axis=-1, keepdims=True)
         moving = speed > 0.0
         safe = np.where(moving, speed, 1.0)
         scale = np.where(moving, limit_mps * np.tanh(safe / limit_mps) / safe, 1.0)
-        return vel * scale
+        scaled: np.ndarray = vel * scale
+        return scaled
     raise ParameterError(f"saturate: unknown saturation mode {mode!r}")
 
 

@@ -54,7 +54,8 @@ def pair_weight(dist2_m2: ArrayLike, potential: PotentialParams) -> np.ndarray:
     np.exp(x, out=x)
     x *= -potential.b
     x += potential.a
-    return x
+    out: np.ndarray = x
+    return out
 
 
 def dense_command(
