@@ -10,7 +10,14 @@ returns and joiners handled, then loop health, divergence, the tick's
 record, separation and arrival; abort and landing are :mod:`.landing`. This
 module wires them, holds the mission's state and makes its transitions.
 
-Why it is some 470 lines: every state transition of a mission is here and
+Fail safe: whatever raises inside a pass or a control step (the law, the
+filter, a fence's walls, the log) ends the mission ``failed`` with the
+error named, after every vehicle of it in the air is braked and told to
+hold (:meth:`SwarmMission.fail_safe`); the ground station's loop goes on for
+the other missions. A loop that stops passing altogether is the watchdog's
+(:mod:`gcs.watchdog`).
+
+Why it is some 540 lines: every state transition of a mission is here and
 nowhere else, so that the state machine reads in one file; the work each
 state does is in the modules beside it (a path's reference: :mod:`.pathing`).
 """
@@ -179,6 +186,11 @@ class SwarmMission:
         """Mission time the mission record is next republished on the mesh, s."""
         self._initial = [v.key for v in vehicles]
         self._subscriptions: list = []
+        self.fault: str | None = None
+        """What raised inside a control step run from the ground station's callbacks, until
+        the next pass acts on it (:meth:`fail_safe`)."""
+        self._on_message = self._guarded(self.control.on_message)
+        self._step_if_waiting = self._guarded(self.control.step_if_waiting)
         for v in vehicles:
             self.add_member(v)
 
@@ -314,8 +326,10 @@ class SwarmMission:
         ]
         if not self.central:
             self._subscriptions.append(self.mesh.on_mission(self._on_central))
-        self.gs.on_message.append(self.control.on_message)
-        self.gs.after_link.append(self.control.step_if_waiting)
+        # Guarded: an error in a step run from the pump must not unwind the ground station's
+        # loop (and every other mission with it); it is kept, and the next pass fails safe.
+        self.gs.on_message.append(self._on_message)
+        self.gs.after_link.append(self._step_if_waiting)
         self.set_state(S.PREPARING)
         self._deadline = self.gs.now_s() + timeout_s
         self._timeout_s = timeout_s
@@ -323,11 +337,69 @@ class SwarmMission:
         self._next_wall_tick = self.gs.now_s() + 1.0
 
     def poll(self) -> bool:
-        """One pass of the mission after a pump; False once it has ended."""
+        """One pass of the mission after a pump; False once it has ended.
+
+        Never raises for the mission's own faults: see :meth:`fail_safe`.
+        """
         if self.state in TERMINAL:
             return False
+        if self.fault is not None:
+            self.fail_safe(self.fault)
+            return False
+        try:
+            return self._poll()
+        except Exception as e:
+            log.exception("mission %s: a pass raised", self.mission_id)
+            self.fail_safe(_describe(e))
+            return False
+
+    def _guarded(self, callback: Callable) -> Callable:
+        """``callback`` as the ground station calls it, its errors kept in :attr:`fault`."""
+
+        def guarded(*args) -> None:
+            if self.fault is not None or self.state in TERMINAL:
+                return
+            try:
+                callback(*args)
+            except Exception as e:
+                log.exception("mission %s: a control step raised", self.mission_id)
+                self.fault = _describe(e)
+
+        return guarded
+
+    def fail_safe(self, error: str) -> None:
+        """A fault of the mission's own code: brake every vehicle of it that is armed and
+        in its control mode, tell it to hold, and end ``failed`` naming the error.
+
+        Each step is on its own, so that the part that raised (the recorder, the mesh)
+        cannot keep the vehicles from being braked.
+        """
+        reason = f"fail-safe: the control loop raised {error}; every vehicle braked and held"
+        for m in self.members.values():
+            v = m.vehicle
+            try:
+                if v.lost or not v.armed or not v.flavour.in_control(v):
+                    continue
+                self.gs.send_velocity(v, np.zeros(3))  # brake where it is
+                self.gs.hold(v, wait=False)  # and stay (PX4: Hold)
+                m.phase = P.DONE
+            except Exception:
+                log.exception("mission %s: braking vehicle %s failed", self.mission_id, v.key)
+        self.reason = reason
+        log.error("mission %s failed: %s", self.mission_id, reason)
+        try:
+            self.recording.event(self.clock_s, fx.LOG_ERROR, reason)
+        except Exception:
+            log.exception("mission %s: the fail-safe event was not recorded", self.mission_id)
+        try:
+            self.set_state(S.FAILED)
+        except Exception:
+            log.exception("mission %s: announcing the failure raised", self.mission_id)
+            self.state = S.FAILED
+
+    def _poll(self) -> bool:
         if self.gs.now_s() > self._deadline:
-            self._fail(f"not finished after {self._timeout_s:g} s")
+            self.fail(f"not finished after {self._timeout_s:g} s")
             return False
         if self.control.due:
             self.control.step_due()
@@ -357,10 +429,10 @@ class SwarmMission:
 
     def finish(self) -> MissionResult:
         """Unhook from the ground station and the mesh; the result of the mission."""
-        if self.control.on_message in self.gs.on_message:
-            self.gs.on_message.remove(self.control.on_message)
-        if self.control.step_if_waiting in self.gs.after_link:
-            self.gs.after_link.remove(self.control.step_if_waiting)
+        if self._on_message in self.gs.on_message:
+            self.gs.on_message.remove(self._on_message)
+        if self._step_if_waiting in self.gs.after_link:
+            self.gs.after_link.remove(self._step_if_waiting)
         for sub in self._subscriptions:
             self.mesh.release(sub)
         self._subscriptions = []
@@ -400,7 +472,7 @@ class SwarmMission:
 
     def _member_failed(self, m: Member, reason: str) -> None:
         if self.state == S.PREPARING and m.vehicle.key in self._initial:
-            self._fail(f"preparing vehicle {m.vehicle.key}: {reason}")
+            self.fail(f"preparing vehicle {m.vehicle.key}: {reason}")
         else:  # a joiner that could not join: the swarm flies on without it
             log.warning("vehicle %s left out: %s", m.vehicle.key, reason)
             m.phase = P.DONE
@@ -468,7 +540,8 @@ class SwarmMission:
             self.abort_follows_central = True
             self.abort(f"the central part's mission is {self.central_state}")
 
-    def _fail(self, reason: str) -> None:
+    def fail(self, reason: str) -> None:
+        """End ``failed``: the flying vehicles are braked to a hold, not landed."""
         self.reason = reason
         log.error("mission %s failed: %s", self.mission_id, reason)
         for m in self.members.values():
@@ -498,3 +571,9 @@ class SwarmMission:
         """Tell every armed vehicle to land, and enter ``state``."""
         self.landing.land_all()
         self.set_state(state)
+
+
+def _describe(e: BaseException) -> str:
+    """An error as one line of a mission's reason: its type, and its text cut at 200."""
+    text = " ".join(str(e).split())
+    return f"{type(e).__name__}: {text[:200]}{'...' if len(text) > 200 else ''}"

@@ -45,6 +45,10 @@ CENTRAL_WAIT_S = 10.0
 central part lands or holds, then lands (as an abort does by default)."""
 HELD_RADIUS_M = 1.0
 """A vehicle held out of the swarm is avoided as a sphere this size, m."""
+LOST_GIVE_UP_S = 30.0
+"""A swarm whose every vehicle has left it, the last of them lost, waits this long (the
+station's clock) for one to come back before the mission fails: a cut link that heals
+rejoins (the multi-host test's), a vehicle landed by its own failsafe never does."""
 
 
 class Supervisor:
@@ -68,6 +72,9 @@ class Supervisor:
             if event is not None:
                 m.say(t, *event)
             self.judge(t)
+            if m.state == S.FLYING and (why := self.nobody_left()) is not None:
+                m.say(t, fx.LOG_ERROR, why)
+                m.fail(why)
         elif m.state == S.ABORTING and t >= m.landing.brake_until_s:
             land = m.landing.land_after_abort
             if m.abort_follows_central:
@@ -119,6 +126,40 @@ class Supervisor:
                 ):
                     log.info("vehicle %s joins the mission", v.key)
                     m.add_member(v)
+
+    def nobody_left(self) -> str | None:
+        """Why the swarm is empty, when every vehicle has left it (diverged, landed by a
+        failsafe, lost past :data:`LOST_GIVE_UP_S`) and no agent elsewhere is heard; None
+        while one flies, prepares or may still come back. A mission with nobody in it
+        would otherwise say ``flying`` for ever."""
+        m = self.m
+        if not m.central or not m.members:
+            return None
+        live = (P.PREPARING, P.READY, P.FLYING)
+        if any(x.phase in live for x in m.members.values()):
+            return None
+        stale = m.heard.model.stale_s
+        if any(m.clock_s - when <= stale for _, when in m.control.remote.values()):
+            return None  # agents of other processes still fly the mission
+        now_s = m.gs.now_s()
+        lost = [x.vehicle for x in m.members.values() if x.phase == P.LOST]
+        if any(now_s - v.last_heard_s < LOST_GIVE_UP_S for v in lost):
+            return None
+        parts = []
+        if m.diverged:
+            parts.append(
+                f"{len(m.diverged)} left it ("
+                + "; ".join(f"{sysid}: {why}" for sysid, why in m.diverged[:5])
+                + ("; ..." if len(m.diverged) > 5 else "")
+                + ")"
+            )
+        if lost:
+            ids = ", ".join(str(v.agent_id) for v in lost[:10])
+            parts.append(f"{len(lost)} lost for over {LOST_GIVE_UP_S:g} s ({ids})")
+        others = len(m.members) - len(m.diverged) - len(lost)
+        if others > 0:
+            parts.append(f"{others} out of the swarm")
+        return "no vehicle is left in the swarm: " + ", ".join(parts)
 
     def check_divergence(self, t: float) -> None:
         """A vehicle that does not follow its commands is held out of the swarm."""
