@@ -1,6 +1,7 @@
 """The ground station's MAVLink side against our SITL over loopback, and its pure parts."""
 
 import os
+import time
 
 import numpy as np
 import pytest
@@ -200,56 +201,31 @@ def test_a_killed_host_is_lost_within_three_seconds():
         stop(proc)
 
 
-def test_the_heartbeat_follows_the_vehicles_clock():
+def test_the_loop_estimates_the_vehicles_clock_rate():
     """At --speedup 4 a heartbeat a wall second is one per 4 vehicle seconds: the
-    vehicle's GCS failsafe (counted in its own time) would fire 4 times sooner."""
-    import socket
-
+    vehicle's GCS failsafe (counted in its own time) would fire 4 times sooner. The loop
+    measures the vehicles' clock against its own; the heartbeat's thread keeps pace with
+    it (tests/test_heartbeat.py)."""
     from gcs.mavlink.fleet import VehicleRecord
 
     port = free_ports(1)
-    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sink.bind(("127.0.0.1", port))
-    sink.setblocking(False)
     now = [0.0]
-
-    def received() -> list:
-        """The messages the vehicle's port got since the last call."""
-        out = []
-        while True:
-            try:
-                out += mav.MAVLink(None).parse_buffer(sink.recv(280)) or []
-            except BlockingIOError:
-                return out
-
-    try:
-        with GroundStation([f"udpout:127.0.0.1:{port}"], clock=lambda: now[0]) as gs:
-            rec = VehicleRecord(link=gs.urls[0], sysid=1)
-            gs.fleet.vehicles[rec.key] = rec
-            received()  # the heartbeat of opening
-            sent = []
-            for step in range(200):  # 20 s of ground-station time in 0.1 s steps
-                now[0] = step * 0.1
-                rec.time_boot_ms = int(now[0] * 4000)  # the vehicle's clock runs 4x
-                rec.last_heard_s = now[0]
-                gs.pump(0.0)
-                got = received()
-                # What was sent are real heartbeats of a ground station.
-                assert all(m.get_type() == "HEARTBEAT" and m.type == mav.MAV_TYPE_GCS for m in got)
-                if got:
-                    sent.append(now[0])
-            assert gs.vehicle_clock_rate == pytest.approx(4.0, rel=0.05)
-            late = np.diff([t for t in sent if t > 5.0])
-            assert late.max() <= 0.25 + 0.1 + 1e-9  # one a vehicle second (+ one 0.1 s step)
-            # A real vehicle (clock at our rate) gets the ordinary 1 Hz.
-            for step in range(200, 500):
-                now[0] = step * 0.1
-                rec.time_boot_ms = int(20 * 4000 + (now[0] - 20) * 1000)
-                rec.last_heard_s = now[0]
-                gs.pump(0.0)
-            assert gs.vehicle_clock_rate == pytest.approx(1.0, rel=0.05)
-    finally:
-        sink.close()
+    with GroundStation([f"udpout:127.0.0.1:{port}"], clock=lambda: now[0]) as gs:
+        rec = VehicleRecord(link=gs.urls[0], sysid=1)
+        gs.fleet.vehicles[rec.key] = rec
+        for step in range(200):  # 20 s of ground-station time in 0.1 s steps
+            now[0] = step * 0.1
+            rec.time_boot_ms = int(now[0] * 4000)  # the vehicle's clock runs 4x
+            rec.last_heard_s = now[0]
+            gs.pump(0.0)
+        assert gs.vehicle_clock_rate == pytest.approx(4.0, rel=0.05)
+        # A real vehicle (clock at our rate) gets the ordinary 1 Hz.
+        for step in range(200, 500):
+            now[0] = step * 0.1
+            rec.time_boot_ms = int(20 * 4000 + (now[0] - 20) * 1000)
+            rec.last_heard_s = now[0]
+            gs.pump(0.0)
+        assert gs.vehicle_clock_rate == pytest.approx(1.0, rel=0.05)
 
 
 def test_swarm_ping_waits_for_every_link_and_says_which_did_not_answer():
@@ -301,8 +277,16 @@ def test_lowering_streams_spares_positions_and_home():
             assert changed[mav.MAVLINK_MSG_ID_ATTITUDE] == before[mav.MAVLINK_MSG_ID_ATTITUDE] / 2
             assert changed[mav.MAVLINK_MSG_ID_SYS_STATUS] == 0.5
             asked = {}
-            for _ in changed:
-                m = mav.MAVLink(None).parse_buffer(sink.recv(280))[0]
+            got = []
+            deadline = time.monotonic() + 5.0
+            while len(got) < len(changed):  # the heartbeat's thread may beat in between
+                assert time.monotonic() < deadline, got
+                got += [
+                    m
+                    for m in mav.MAVLink(None).parse_buffer(sink.recv(280)) or []
+                    if m.get_type() != "HEARTBEAT"
+                ]
+            for m in got:
                 assert (m.get_type(), m.command, m.target_system) == ("COMMAND_LONG", 511, 4)
                 asked[int(m.param1)] = 1e6 / m.param2
             assert asked == pytest.approx(changed)

@@ -9,6 +9,8 @@ Connection strings follow pymavlink's spelling:
   from.
 
 Links are non-blocking and expose ``fileno()`` so one selector serves them all.
+Sending is thread-safe (the heartbeat has a thread of its own, see
+:mod:`gcs.mavlink.heartbeat`); receiving belongs to the one loop that pumps.
 Every datagram is parsed on its own (per source address), so a cut frame
 never joins the next datagram; by :func:`swarm_mavlink.fastwire.parse_datagram_fast`,
 pymavlink's result 2.6 times faster on the telemetry streamed at rate (and pymavlink
@@ -18,6 +20,7 @@ itself on anything else).
 from __future__ import annotations
 
 import socket
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, cast
@@ -97,7 +100,11 @@ class Link:
     verifier: Verifier | None = None
     """With signing on, the :class:`~swarm_mavlink.signing.Verifier` every datagram passes first."""
     on_send: Callable[[Link, bytes, Any, int | None], None] | None = None
-    """Called as on_send(link, packet_bytes, msg, sysid) for every message sent (the tlog)."""
+    """Called as on_send(link, packet_bytes, msg, sysid) for every message sent (the tlog),
+    in the sending thread, after the packet went out; ``send(tap=False)`` skips it."""
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
+    """Held across pack, sequence number and sendto: the packer's sequence and signing
+    timestamp are shared by every thread that sends on this link."""
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -123,31 +130,40 @@ class Link:
             if bad:
                 self.bad_datagrams += 1
             for m in good:
-                self.addresses[m.get_srcSystem()] = addr
+                sysid = m.get_srcSystem()
+                if self.addresses.get(sysid) != addr:  # rare: under the lock senders read it in
+                    with self._lock:
+                        self.addresses[sysid] = addr
                 out.append((addr, m))
         return out
 
-    def send(self, msg, sysid: int | None = None) -> None:
+    def send(self, msg, sysid: int | None = None, *, tap: bool = True) -> bytes:
         """Pack once and send: to the vehicle (udpout) or to where ``sysid`` spoke from (udpin).
 
-        With ``sysid`` None on a listening link, to every address heard (the 1 Hz HEARTBEAT).
+        With ``sysid`` None on a listening link, to every address heard (the HEARTBEAT).
+        Safe from several threads: each packet gets its own sequence number and signature.
+        ``on_send`` is called after, outside the lock (a tap writing to disk must not hold
+        up the other thread's send), unless ``tap`` is False. Returns the packet.
         """
-        buf = msg.pack(self.packer)
-        self.packer.seq = (self.packer.seq + 1) % 256
-        if self.on_send is not None:
-            self.on_send(self, buf, msg, sysid)
-        if self.remote is not None:
-            dests = [self.remote]
-        elif sysid is not None:
-            dests = [self.addresses[sysid]] if sysid in self.addresses else []
-        else:
-            dests = list(set(self.addresses.values()))
-        for dest in dests:
-            try:
-                self.sock.sendto(buf, dest)
-                self.sent += 1
-            except OSError:
-                pass  # a full buffer or a vehicle gone: the fleet registry notices the silence
+        with self._lock:
+            buf = msg.pack(self.packer)
+            self.packer.seq = (self.packer.seq + 1) % 256
+            if self.remote is not None:
+                dests = [self.remote]
+            elif sysid is not None:
+                dests = [self.addresses[sysid]] if sysid in self.addresses else []
+            else:
+                dests = list(set(self.addresses.values()))
+            for dest in dests:
+                try:
+                    self.sock.sendto(buf, dest)
+                    self.sent += 1
+                except OSError:
+                    pass  # a full buffer or a vehicle gone: the fleet registry notices the silence
+        on_send = self.on_send
+        if tap and on_send is not None:
+            on_send(self, buf, msg, sysid)
+        return buf
 
     def close(self) -> None:
         self.sock.close()

@@ -1,12 +1,16 @@
-"""The ground station's event loop: links, heartbeat, stream requests, fleet, commands.
+"""The ground station's event loop: links, stream requests, fleet, commands.
 
 One selector (epoll) serves every link; :meth:`GroundStation.pump` waits for
-traffic or the next heartbeat, folds what arrived into the fleet registry,
-requests streams from vehicles heard for the first time, and notices lost
-ones. Commands are request-reply: :meth:`GroundStation.command` sends a
-COMMAND_LONG and pumps until its COMMAND_ACK (retrying with ``confirmation``
-incremented), and every result other than ACCEPTED becomes a
-:class:`~gcs.errors.CommandError` in one place (:mod:`gcs.mavlink.commands`).
+traffic, folds what arrived into the fleet registry, requests streams from
+vehicles heard for the first time, and notices lost ones. The HEARTBEAT is not
+the loop's: a thread of its own sends it (:mod:`gcs.mavlink.heartbeat`), so a
+busy or stalled loop never sets off the vehicles' GCS failsafe; the loop only
+estimates how fast the vehicles' clocks run, which sets the heartbeat's pace.
+
+Commands are request-reply: :meth:`GroundStation.command` sends a COMMAND_LONG
+and pumps until its COMMAND_ACK (retrying with ``confirmation`` incremented),
+and every result other than ACCEPTED becomes a :class:`~gcs.errors.CommandError`
+in one place (:mod:`gcs.mavlink.commands`).
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ import math
 import select
 import selectors
 import time
+from collections import deque
 from collections.abc import Callable
 from typing import cast
 
@@ -26,6 +31,7 @@ from gcs.errors import LinkError
 from gcs.mavlink import packets
 from gcs.mavlink.commands import PendingCommand
 from gcs.mavlink.fleet import LOST_AFTER_S, FleetRegistry, VehicleRecord
+from gcs.mavlink.heartbeat import Heartbeat
 from gcs.mavlink.links import Link, expand, open_link
 
 log = logging.getLogger("gcs")
@@ -40,6 +46,12 @@ STREAMS_HZ = {
     mav.MAVLINK_MSG_ID_HOME_POSITION: 0.2,
 }
 """What a swarm needs, requested on first contact (ArduPilot accepts SET_MESSAGE_INTERVAL)."""
+
+RATE_CHECK_S = 0.5
+"""How often the loop looks at the vehicles' clocks for :attr:`GroundStation.vehicle_clock_rate`,
+s of the ground station's clock (each estimate spans at least 2 s)."""
+MAX_QUEUED_TAPS = 100_000
+"""Heartbeat packets kept for the taps while the loop does not pump (then the oldest go)."""
 
 
 class GroundStation:
@@ -68,11 +80,15 @@ class GroundStation:
         self.fleet = FleetRegistry(lost_after_s)
         self.links: dict[str, Link] = {}
         self._clock = clock
+        if not (math.isfinite(heartbeat_hz) and heartbeat_hz > 0):
+            raise LinkError(f"heartbeat_hz must be > 0, got {heartbeat_hz}")
         self._heartbeat_period_s = 1.0 / heartbeat_hz
-        self._next_heartbeat = 0.0
+        self._heartbeat: Heartbeat | None = None
+        self._heartbeat_taps: deque[tuple[Link, bytes, object]] = deque(maxlen=MAX_QUEUED_TAPS)
+        """Heartbeats sent by its thread, for the taps, which run in the loop's thread."""
+        self._next_rate_check = -math.inf
         self._clock_seen: dict[tuple[str, int], tuple[int, float]] = {}
-        self.vehicle_clock_rate = 1.0
-        """Vehicle seconds per ground-station second (1 for real vehicles; K on a K-fold SITL)."""
+        self._vehicle_clock_rate = 1.0
         self._selector: selectors.BaseSelector | None = None
         self._acks: dict[tuple[str, int, int], int] = {}
         self.rx_perf_s = 0.0
@@ -95,9 +111,16 @@ class GroundStation:
         except LinkError:
             self.close()
             raise
-        self._send_heartbeats(force=True)
+        self._heartbeat = Heartbeat(
+            self._send_heartbeats,
+            period_s=self._heartbeat_period_s,
+            clock_rate=lambda: self._vehicle_clock_rate,
+        )
+        self._heartbeat.start()
 
     def close(self) -> None:
+        if self._heartbeat is not None:
+            self._heartbeat.stop()  # before the links: no send on a closed socket
         for link in self.links.values():
             link.close()
         if self._selector is not None:
@@ -109,6 +132,37 @@ class GroundStation:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+    def stop_heartbeat(self, reason: str) -> None:
+        """Send no more HEARTBEATs, on purpose, while the links stay open.
+
+        For an owner whose control loop has died for good: the vehicles' own GCS
+        failsafe then takes over, as it would for a dead ground station, instead of
+        a live heartbeat vouching for a loop that no longer flies them.
+        """
+        if self._heartbeat is None or not self._heartbeat.running:
+            return
+        log.error("heartbeat stopped: %s (the vehicles' GCS failsafe will take over)", reason)
+        self._heartbeat.stop()
+
+    def heartbeat_age_s(self) -> float:
+        """Wall seconds since our last HEARTBEAT went out on every link (inf before open()).
+
+        For /metrics: it stays under a period (at most 1 / heartbeat_hz) while all is well,
+        however busy the loop, and grows once the heartbeat is stopped or failing.
+        """
+        return math.inf if self._heartbeat is None else self._heartbeat.age_s()
+
+    @property
+    def vehicle_clock_rate(self) -> float:
+        """Vehicle seconds per ground-station second (1 for real vehicles; K on a K-fold SITL)."""
+        return self._vehicle_clock_rate
+
+    @vehicle_clock_rate.setter
+    def vehicle_clock_rate(self, rate: float) -> None:
+        self._vehicle_clock_rate = rate
+        if self._heartbeat is not None:
+            self._heartbeat.rate_changed()
 
     def now_s(self) -> float:
         """The ground station's clock, s (monotonic unless another was given): what command
@@ -147,14 +201,34 @@ class GroundStation:
 
     # ----------------------------------------------------------- the loop
 
-    def _send_heartbeats(self, force: bool = False) -> None:
-        now = self._clock()
-        if force or now >= self._next_heartbeat:
-            hb = packets.heartbeat()
-            for link in self.links.values():
-                link.send(hb)
-            self._update_vehicle_clock_rate(now)
-            self._next_heartbeat = now + self._heartbeat_period_s / self.vehicle_clock_rate
+    def _send_heartbeats(self) -> None:
+        """One HEARTBEAT on every link (the heartbeat's thread): every link is tried, the
+        first failure raised after.
+
+        The taps are not called here: they run in the loop's thread, where what they
+        write to (the raw log's recorder, a mission's state) is owned. The packets wait
+        in a queue that :meth:`pump` hands them, so /mavlink/raw still holds every one.
+        """
+        hb = packets.heartbeat()
+        error: Exception | None = None
+        for link in list(self.links.values()):
+            try:
+                packet = link.send(hb, tap=False)
+            except Exception as e:
+                error = error or e
+                continue
+            if link.on_send is not None:
+                self._heartbeat_taps.append((link, packet, hb))
+        if error is not None:
+            raise error
+
+    def _deliver_heartbeat_taps(self) -> None:
+        """The heartbeats sent since the last pump, to each link's ``on_send`` (loop thread)."""
+        while self._heartbeat_taps:
+            link, packet, msg = self._heartbeat_taps.popleft()
+            on_send = link.on_send
+            if on_send is not None:
+                on_send(link, packet, msg, None)
 
     def _update_vehicle_clock_rate(self, now: float) -> None:
         """Estimate how fast the vehicles' clocks run against ours (a sped-up SITL).
@@ -174,12 +248,18 @@ class GroundStation:
             if seen is not None and not rec.lost and rec.time_boot_ms > seen[0]:
                 rates.append((rec.time_boot_ms - seen[0]) / 1000.0 / (now - seen[1]))
         if rates:
-            self.vehicle_clock_rate = min(max(1.0, max(rates)), 50.0)
+            rate = min(max(1.0, max(rates)), 50.0)
+            if rate != self._vehicle_clock_rate:
+                self.vehicle_clock_rate = rate
 
     def pump(self, timeout_s: float = 0.1) -> None:
         """Serve the links for up to ``timeout_s`` (returns after the first batch of traffic)."""
-        self._send_heartbeats()
-        wait = max(0.0, min(timeout_s, self._next_heartbeat - self._clock()))
+        self._deliver_heartbeat_taps()
+        now = self._clock()
+        if now >= self._next_rate_check:
+            self._next_rate_check = now + RATE_CHECK_S
+            self._update_vehicle_clock_rate(now)
+        wait = max(0.0, timeout_s)
         for key, _ in cast(selectors.BaseSelector, self._selector).select(wait):  # open() made it
             link: Link = key.data
             self.rx_perf_s = time.perf_counter()  # the datagrams are ready: received now
