@@ -9,11 +9,20 @@ from the fleet registry. The agents due at the same moment are computed in
 one call of :func:`swarm_core.agents_command`, each row from its own received
 set, which gives exactly what one call per agent would, at a fraction of the
 cost.
+
+A late loop. Each agent measures how long its commands are really held: the
+mission time between its steps (the last ``HOLD_SAMPLES``) and the age of the
+report each answers (``report_age_s``, given by the loop). The safety filter
+plans over that hold, and the speed governor (:mod:`swarm_core.governor`) caps
+the law's speed to what one command may fly inside the margin; below its floor
+every vehicle is braked until the loop keeps up again (:attr:`Agents.governor`).
 """
 
 from __future__ import annotations
 
+import collections
 import dataclasses
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -22,8 +31,33 @@ from gcs.mesh import AgentState
 from gcs.sensing import Heard
 from swarm_core import Goal, ObstacleSet, SwarmCommand, SwarmParams, agents_command
 from swarm_core.barriers import Walls
+from swarm_core.governor import BRAKE_BELOW, cap_speed, govern, hold_bound_s, still_braking
 from swarm_core.path import PathReference
 from swarm_core.safety import SafetyResult, filter_agents
+
+HOLD_SAMPLES = 5
+"""Intervals between an agent's steps (and report ages) its hold bound is taken over."""
+HOLD_SLACK_S = 0.002
+"""An interval at most this much over the period is punctual (stamps are whole ms)."""
+HOLD_RESET_S = 3.0
+"""An interval longer than this is no hold: the autopilot brakes on its own by then
+(ArduCopter's GUID_TIMEOUT), or the agent was not flying; its samples start afresh."""
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class GovernorState:
+    """The speed governor over the agents stepped last (see :mod:`swarm_core.governor`)."""
+
+    braking: bool = False
+    """Every vehicle is braked and held: the loop's commands come too seldom to steer."""
+    reason: str = ""
+    """Why, when braking (for the event and the operator)."""
+    rate_ratio: float = 1.0
+    """Achieved command rate over the nominal, median over the agents stepped."""
+    hold_max_s: float = 0.0
+    """Longest hold planned over at the last step, s."""
+    speed_scale: float = 1.0
+    """Smallest speed cap over the full limit at the last step (1: not slowed)."""
 
 
 class Agent:
@@ -40,6 +74,29 @@ class Agent:
         """Its position when it made that estimate (NaN: none yet, start afresh)."""
         self.neighbours: frozenset[int] = frozenset()
         """The sysids the last command was computed from (before range and k-nearest)."""
+        self.last_step_s = math.nan
+        """Mission time of its last step, s (NaN: none yet)."""
+        self.intervals_s: collections.deque[float] = collections.deque(maxlen=HOLD_SAMPLES)
+        """Mission time between its last steps, s (its commands' holds)."""
+        self.ages_s: collections.deque[float] = collections.deque(maxlen=HOLD_SAMPLES)
+        """Ages of the reports its last steps answered, s."""
+        self.hold_s = math.nan
+        """The hold its last command was planned over, s."""
+
+    def measure(self, t_s: float, age_s: float, dt_s: float) -> float:
+        """Fold in a step at mission time ``t_s`` answering a report ``age_s`` old; returns
+        the hold its command is to be planned over, s (:func:`hold_bound_s`)."""
+        since = t_s - self.last_step_s
+        if not (0.0 <= since <= HOLD_RESET_S):  # the first step, a reboot, a long pause
+            self.intervals_s.clear()
+            self.ages_s.clear()
+        elif since > 0.0:
+            self.intervals_s.append(since)
+        self.last_step_s = t_s
+        self.ages_s.append(age_s)
+        late = [x for x in self.intervals_s if x > dt_s + HOLD_SLACK_S]
+        self.hold_s = hold_bound_s(late, dt_s, max(self.ages_s))
+        return self.hold_s
 
     @property
     def law_command(self) -> np.ndarray | None:
@@ -85,6 +142,9 @@ class Agents:
         None: each agent's own publisher, one sample each."""
         self.last_safety: SafetyResult | None = None
         """What the safety filter did at the last step (None with the filter off)."""
+        self.governor = GovernorState()
+        """The speed governor at the last step: ``braking`` says every vehicle is braked
+        (their commands zero, then filtered) until the loop keeps up again."""
 
     def add(self, sysid: int, publish: Callable[[AgentState], None]) -> Agent:
         self.heard.add_receiver(sysid)
@@ -92,7 +152,13 @@ class Agents:
         return agent
 
     def step(
-        self, sysids: list[int], t_s: float, pos_enu_m, vel_enu_mps=None, sigma_m=None
+        self,
+        sysids: list[int],
+        t_s: float,
+        pos_enu_m,
+        vel_enu_mps=None,
+        sigma_m=None,
+        report_age_s=None,
     ) -> np.ndarray:
         """Commands (R, 3), ENU m/s, of agents ``sysids`` at mission time ``t_s``.
 
@@ -125,9 +191,21 @@ class Agents:
         command = agents_command(
             pos, heard.pos_enu_m, received, goal, self.params, self.obstacles, **consensus
         )
-        law = command.vel_cmd_enu_mps
+        age = np.zeros(len(pos)) if report_age_s is None else np.asarray(report_age_s, float)
+        age = np.broadcast_to(np.maximum(np.nan_to_num(age), 0.0), (len(pos),))
+        hold = np.array([a.measure(t_s, x, self.dt_s) for a, x in zip(agents, age, strict=True)])
+        late = bool(np.any(hold > self.dt_s) or np.any(age > 0.0))
+        law = self._govern(command.vel_cmd_enu_mps, hold)
+        command = dataclasses.replace(command, vel_cmd_enu_mps=law)
         self.last_safety = None
         if self.params.safety.enabled:
+            held = {}
+            if late:  # a punctual loop passes none of these: the filter as it always was
+                held = {
+                    "hold_s": hold,
+                    "others_hold_s": self._others_hold(senders, received, hold),
+                    "own_age_s": age,
+                }
             self.last_safety = filter_agents(
                 pos,
                 vel,
@@ -142,6 +220,7 @@ class Agents:
                 own_sigma_m=sigma,
                 others_sigma_m=np.broadcast_to(sigma[:, None], received.shape),
                 walls=None if self.walls_of is None else self.walls_of(pos),
+                **held,
             )
             command = dataclasses.replace(command, vel_cmd_enu_mps=self.last_safety.vel_cmd_enu_mps)
         lattice = self.params.potential.law == "lattice"
@@ -153,6 +232,45 @@ class Agents:
                 agent.centre_enu_m = command.centre_enu_m[r].copy()
                 agent.pos_prev_enu_m = pos[r].copy()
         return command.vel_cmd_enu_mps
+
+    def _govern(self, law: np.ndarray, hold: np.ndarray) -> np.ndarray:
+        """The law's commands under the speed governor (unchanged while nothing is late)."""
+        sat = self.params.saturation.total_max_mps
+        vmax = self.params.safety.max_speed_mps if sat is None else sat
+        gov = govern(hold, dt_s=self.dt_s, speed_max_mps=vmax)
+        ratio = float(np.median(gov.rate_ratio))
+        braking = still_braking(self.governor.braking, ratio)
+        reason = ""
+        if braking:
+            reason = (
+                f"commands at {100 * ratio:.0f}% of {1 / self.dt_s:g} Hz, held up to "
+                f"{1e3 * float(hold.max()):.0f} ms (floor {100 * BRAKE_BELOW:.0f}%): every "
+                "vehicle braked until the loop keeps up again"
+            )
+        self.governor = GovernorState(
+            braking=braking,
+            reason=reason,
+            rate_ratio=ratio,
+            hold_max_s=float(hold.max()),
+            speed_scale=float(gov.speed_cap_mps.min()) / vmax,
+        )
+        if braking or gov.brake.any():
+            stop = np.full(len(law), braking) | gov.brake
+            law = np.where(stop[:, None], 0.0, law)
+        slow = hold > self.dt_s
+        if slow.any():
+            law = np.where(slow[:, None], cap_speed(law, gov.speed_cap_mps), law)
+        return law
+
+    def _others_hold(self, senders: np.ndarray, received: np.ndarray, hold: np.ndarray):
+        """Each neighbour's hold (R, K): this process's agents' own, measured; an agent
+        elsewhere is taken to be held as long as the one hearing it (a fleet flies alike)."""
+        known = {sysid: a.hold_s for sysid, a in self.agents.items() if math.isfinite(a.hold_s)}
+        out = np.broadcast_to(hold[:, None], received.shape).copy()
+        for (r, k), sysid in np.ndenumerate(senders):
+            if received[r, k] and int(sysid) in known:
+                out[r, k] = max(known[int(sysid)], self.dt_s)
+        return out
 
     def goal_at(self, t_s: float) -> Goal:
         """What the outer loop steers to at mission time ``t_s``: the path's reference, or

@@ -37,6 +37,28 @@ a age^2 / 2 and its velocity within a age, so the limit D grows by
 a age^2 / 2 + tau a age, plus the position uncertainty each vehicle reports
 (one sigma, its GPS eph).
 
+Commands held longer than a period (a late ground station). The rows plan
+over the horizon a command is really held for, ``hold_s`` (per agent, >= the
+nominal period ``dt_s``; equal to it everywhere, the rows are bit for bit those
+of a punctual loop). A robust barrier for a sampled-data system bounds the
+state's evolution over the sampling interval under the held command; here the
+lead point makes that bound exact: with u held for H, sigma(H) - D =
+(sigma - D) + n . (u_i - u_j) H, so the decay is capped at gap / H (not gap /
+T) and the rate at 1 / H. The braking rows (closing pairs) ask the continuous
+inequality dh/dt >= -alpha(h) at the sample; for gap >= 0 and alpha <= gap / H
+they imply the lead point's one-hold bound n . (u_i - u_j) >= -(lead gap) / H
+only while 2 H <= tau + c / decel (their bound is at least -alpha - c^2 /
+(decel B'(c))), so for longer holds that bound is asked as well (never at a
+punctual loop with tau >= 2 T). The position row (tau = 0) is exact for a point
+mass held H with the same cap. A pair's row is shared, so both agents must use
+the same horizon or their halves no longer add up to the pair's row (the split
+is computed from beta): each uses the larger of the two holds, a symmetric
+function of the pair (both compute it alike) and the smallest one sound for
+whichever command stays in force longer. The agent's own report is ``age``
+old (the loop's latency, the link's delay) like a neighbour's: the vehicle
+may have moved |v| age + a age^2 / 2 since, and its lead point tau a age more,
+which widens its own uncertainty (:func:`swarm_core.safety.filter_agents`).
+
 Where the halves meet. The certificates split each pair's row at zero
 velocity, so that u = 0 meets every row of every agent (the filter's problem
 is then never empty), but that brakes every pair cruising in line closer than
@@ -79,7 +101,8 @@ class Rows:
 
 
 def decay_rate(params: SafetyParams, dt_s: float) -> float:
-    """lam / T: the barrier's allowed decay per second, capped at one period's worth.
+    """lam / T: the barrier's allowed decay per second, capped at one period's worth
+    (``dt_s`` may be the hold a command really has; :func:`decay_rates` per agent).
 
     A vehicle that tracks faster than tau (a point mass at the extreme) can leave the
     lead-point row's safe set when rate (T + tau) > 1; the position row, exact for it,
@@ -89,12 +112,40 @@ def decay_rate(params: SafetyParams, dt_s: float) -> float:
     return min(params.rate_per_s, 1.0 / dt_s)
 
 
+def decay_rates(params: SafetyParams, hold_s: np.ndarray) -> np.ndarray:
+    """:func:`decay_rate` for each hold (any shape), 1/s: one hold's worth at most."""
+    rates: np.ndarray = np.minimum(params.rate_per_s, 1.0 / np.asarray(hold_s, dtype=float))
+    return rates
+
+
+def held_bound(
+    beta: np.ndarray, lead_gap_m: np.ndarray, slope: np.ndarray, hold_s: np.ndarray, tau: float
+) -> np.ndarray:
+    """A braking row's bound, made sound over a hold of ``hold_s`` (see the module docstring).
+
+    Where 2 H > B'(c) (``slope``) the braking row alone may let the lead point cross its
+    limit before the next command: ask n . du >= -(lead gap) / H as well. Elsewhere (every
+    row of a punctual loop with the defaults) ``beta`` is returned bit for bit.
+    """
+    if tau == 0.0:
+        return beta  # the position row: exact over the hold by its cap (decay)
+    long = (2.0 * hold_s > slope) & (slope > tau)  # closing (c > 0) and held too long
+    if not np.any(long):
+        return beta
+    out: np.ndarray = np.where(long, np.maximum(beta, -lead_gap_m / hold_s), beta)
+    return out
+
+
 def pair_rows(
     own_pos: np.ndarray, own_vel: np.ndarray, own_sigma: np.ndarray, others_pos: np.ndarray,
     others_vel: np.ndarray, others_age: np.ndarray, others_sigma: np.ndarray, mask: np.ndarray,
     reciprocal: np.ndarray, params: SafetyParams, dt_s: float, tau: float,
+    hold_s: np.ndarray | None = None,
 ) -> Rows:  # fmt: skip
+    """The pair rows; ``hold_s`` (R, K) is each pair's horizon (default ``dt_s``), the
+    larger of its two agents' holds (see the module docstring)."""
     acc = params.accel_max_mps2
+    hold = np.full(mask.shape, float(dt_s)) if hold_s is None else np.asarray(hold_s, float)
     age = np.where(mask, np.maximum(others_age, 0.0), 0.0)
     pos_j = np.where(mask[..., None], others_pos + others_vel * age[..., None], 0.0)
     vel_j = np.where(mask[..., None], others_vel, 0.0)
@@ -105,7 +156,7 @@ def pair_rows(
         (dist > 0.0)[..., None], diff / np.where(dist > 0.0, dist, 1.0)[..., None], [0, 0, 1.0]
     )
     rel_vel = own_vel[:, None, :] - vel_j
-    rate = decay_rate(params, dt_s)
+    rate = decay_rates(params, hold)
     # Where the neighbour truly is: within err_m of the estimate (an old state, GPS).
     err_m = 0.5 * acc * age * age + own_sigma[:, None] + others_sigma
     # The two agents of a pair see the line between them at angles up to theta apart
@@ -123,9 +174,10 @@ def pair_rows(
     limit = params.min_separation_m + err_m + tau * acc * age + skew_m
     closing = -np.einsum("rkj,rkj->rk", n, rel_vel)
     # Two agents braking: twice the deceleration each is counted on for.
-    reserve, beta_of = braking(closing, tau, 2.0 * params.brake_mps2)
+    reserve, beta_of, slope = braking(closing, tau, 2.0 * params.brake_mps2)
     gap = dist - limit - reserve
-    beta = beta_of(decay(gap, rate, dt_s))  # the pair's row: n . (u_i - u_j) >= beta
+    beta = beta_of(decay(gap, rate, hold))  # the pair's row: n . (u_i - u_j) >= beta
+    beta = held_bound(beta, dist - limit - tau * closing, slope, hold, tau)
     own_share = np.where(reciprocal, 0.5, 1.0)
     # Where the pair's commands split (see the module docstring): at the pair's mean
     # velocity along n, clipped so that zero velocity meets the row whenever the gap is
@@ -151,15 +203,17 @@ def obstacle_rows(
     params: SafetyParams,
     dt_s: float,
     tau: float,
+    hold_s: np.ndarray | None = None,
 ) -> Rows:
+    """The agent alone keeps off each obstacle; ``hold_s`` (R,) its hold (default dt_s)."""
     r = own_pos.shape[0]
     if len(obstacles) == 0:
         return Rows.none(r)
     dist, away = surface_geometry(own_pos, obstacles)
     closing = -np.einsum("rmj,rj->rm", away, own_vel)
-    reserve, beta_of = braking(closing, tau, params.brake_mps2)  # the agent alone brakes
+    reserve, beta_of, slope = braking(closing, tau, params.brake_mps2)  # the agent alone brakes
     gap = dist - params.obstacle_margin_m - own_sigma[:, None] - reserve
-    b = beta_of(decay(gap, decay_rate(params, dt_s), dt_s))
+    b = _held(beta_of, gap, gap + reserve - tau * closing, slope, params, dt_s, hold_s, tau)
     return Rows(a=away, b=b, gap=gap, mask=np.ones(dist.shape, dtype=bool))
 
 
@@ -170,15 +224,16 @@ def floor_rows(
     params: SafetyParams,
     dt_s: float,
     tau: float,
+    hold_s: np.ndarray | None = None,
 ) -> Rows:
     """The ground as one more obstacle: no vehicle below ``floor_m`` (a plane, so exact)."""
     r = own_pos.shape[0]
     if params.floor_m is None:
         return Rows.none(r)
     closing = -own_vel[:, 2:3]
-    reserve, beta_of = braking(closing, tau, params.brake_mps2)
+    reserve, beta_of, slope = braking(closing, tau, params.brake_mps2)
     gap = own_pos[:, 2:3] - params.floor_m - 1.5 * own_sigma[:, None] - reserve
-    b = beta_of(decay(gap, decay_rate(params, dt_s), dt_s))
+    b = _held(beta_of, gap, gap + reserve - tau * closing, slope, params, dt_s, hold_s, tau)
     up = np.broadcast_to([0.0, 0.0, 1.0], (r, 1, 3))
     return Rows(a=up, b=b, gap=gap, mask=np.ones((r, 1), dtype=bool))
 
@@ -205,6 +260,7 @@ def wall_rows(
     params: SafetyParams,
     dt_s: float,
     tau: float,
+    hold_s: np.ndarray | None = None,
 ) -> Rows:
     """A fence's walls as rows: the agent alone keeps its lead point on the allowed side
     (no margin beyond the fence's own, which its planes already include; its position
@@ -215,9 +271,9 @@ def wall_rows(
     n = walls.normals
     dist = np.einsum("rmj,rj->rm", n, own_pos) - walls.offsets_m
     closing = -np.einsum("rmj,rj->rm", n, own_vel)
-    reserve, beta_of = braking(closing, tau, params.brake_mps2)
+    reserve, beta_of, slope = braking(closing, tau, params.brake_mps2)
     gap = dist - own_sigma[:, None] - reserve
-    b = beta_of(decay(gap, decay_rate(params, dt_s), dt_s))
+    b = _held(beta_of, gap, gap + reserve - tau * closing, slope, params, dt_s, hold_s, tau)
     mask = walls.mask
     return Rows(a=n, b=np.where(mask, b, -np.inf), gap=np.where(mask, gap, np.inf), mask=mask)
 
@@ -232,8 +288,10 @@ them early, and would change the paper's Case V-b, where the law turns agents sh
 10 m from one another)."""
 
 
-def decay(gap_m: np.ndarray, rate: float, dt_s: float) -> np.ndarray:
-    """alpha(h), m/s: at most h / T, one period's worth (the lead row's exactness)."""
+def decay(gap_m: np.ndarray, rate: float | np.ndarray, dt_s: float | np.ndarray) -> np.ndarray:
+    """alpha(h), m/s: at most h / T, one period's worth (the lead row's exactness); T is
+    the hold the command really has (``rate`` and ``dt_s`` may be arrays broadcast with
+    the gaps)."""
     g = np.asarray(gap_m, dtype=float)
     pos = np.maximum(g, 0.0)
     alpha: np.ndarray = np.where(
@@ -242,10 +300,29 @@ def decay(gap_m: np.ndarray, rate: float, dt_s: float) -> np.ndarray:
     return alpha
 
 
+def _held(
+    beta_of: Callable[[np.ndarray], np.ndarray],
+    gap: np.ndarray,
+    lead_gap: np.ndarray,
+    slope: np.ndarray,
+    params: SafetyParams,
+    dt_s: float,
+    hold_s: np.ndarray | None,
+    tau: float,
+) -> np.ndarray:
+    """A one-agent row's bound over its hold (R,) (default ``dt_s``: as before, bit for bit)."""
+    if hold_s is None:
+        return beta_of(decay(gap, decay_rate(params, dt_s), dt_s))
+    hold = np.asarray(hold_s, dtype=float)[:, None]
+    beta = beta_of(decay(gap, decay_rates(params, hold), hold))
+    return held_bound(beta, lead_gap, slope, hold, tau)
+
+
 def braking(
     closing_mps: np.ndarray, tau: float, decel_mps2: float
-) -> tuple[np.ndarray, Callable[[np.ndarray], np.ndarray]]:
-    """The braking reserve B(c) of a closing speed, and the row's bound beta(gap, rate).
+) -> tuple[np.ndarray, Callable[[np.ndarray], np.ndarray], np.ndarray]:
+    """The braking reserve B(c) of a closing speed, the row's bound beta(gap, rate), and
+    B'(c) (which says how long a hold the row stays sound over: :func:`held_bound`).
 
     B(c) = tau c for c <= 0 (the lead point: a separating pair's lag carries it further
     apart) and tau c + c^2 / (2 decel) for c > 0: the lag's coast plus braking at
@@ -261,7 +338,7 @@ def braking(
     """
     c = np.asarray(closing_mps, dtype=float)
     if tau == 0.0:
-        return np.zeros_like(c), lambda decay: -decay
+        return np.zeros_like(c), lambda decay: -decay, np.zeros_like(c)
     pos = np.maximum(c, 0.0)
     reserve = tau * c + pos * pos / (2.0 * decel_mps2)
     slope = tau + pos / decel_mps2
@@ -270,4 +347,4 @@ def braking(
         bound: np.ndarray = tau * (c - decay) / slope - c
         return bound
 
-    return reserve, beta
+    return reserve, beta, slope

@@ -180,6 +180,9 @@ def filter_agents(
     own_sigma_m: ArrayLike | None = None,
     others_sigma_m: ArrayLike | None = None,
     walls: Walls | None = None,
+    hold_s: ArrayLike | None = None,
+    others_hold_s: ArrayLike | None = None,
+    own_age_s: ArrayLike | None = None,
 ) -> SafetyResult:
     """The decentralised filter, batched: R agents, each from what it heard only.
 
@@ -193,6 +196,15 @@ def filter_agents(
     uncertainties (one sigma, m; default 0). ``dt_s`` is the control period the
     command will be held for. ``walls`` (R agents' planes) keep each agent inside a
     fence: a vehicle about to leave it is pushed back.
+
+    A late loop. ``hold_s`` (R,, s, >= ``dt_s``; default ``dt_s``) bounds how long
+    each agent's command will really be held (from the report it answers until the
+    next command is in force); each agent's rows plan over it, and each pair row over
+    the larger of the pair's holds, ``others_hold_s`` (R, K) giving the neighbours'
+    (default: the agent's own, a fleet flies alike). ``own_age_s`` (R,, s, default 0)
+    is how old the agent's own report is when its command goes out: its uncertainty
+    grows by what it may have flown meanwhile (see :mod:`swarm_core.barriers`). With
+    the defaults the result is what it was before these arguments, bit for bit.
     """
     _check_common(params, dt_s, obstacles)
     own = _points("own_pos_enu_m", own_pos_enu_m)
@@ -224,17 +236,20 @@ def filter_agents(
         return SafetyResult(nominal.copy(), z.astype(bool), z, z.astype(int), z.astype(bool), z)
     if walls is not None and walls.normals.shape[:1] != (r,):
         raise ParameterError(f"safety: walls must be for R = {r} agents")
+    hold, pair_hold = _holds(hold_s, others_hold_s, dt_s, r, k)
+    age = _own_age(own_age_s, r)
     parts, taus = [], []
     for tau in (params.tracking_tau_s, 0.0):
         taus += [tau, tau, tau, tau]
+        sig = own_sig if age is None else own_sig + own_drift_m(vel, age, params, tau)
         pair = pair_rows(
-            own, vel, own_sig, o_pos, o_vel, o_age, o_sig, mask, recip, params, dt_s, tau
+            own, vel, sig, o_pos, o_vel, o_age, o_sig, mask, recip, params, dt_s, tau, pair_hold
         )
         parts += [
             pair,
-            obstacle_rows(own, vel, own_sig, obstacles, params, dt_s, tau),
-            floor_rows(own, vel, own_sig, params, dt_s, tau),
-            wall_rows(own, vel, own_sig, walls, params, dt_s, tau),
+            obstacle_rows(own, vel, sig, obstacles, params, dt_s, tau, hold),
+            floor_rows(own, vel, sig, params, dt_s, tau, hold),
+            wall_rows(own, vel, sig, walls, params, dt_s, tau, hold),
         ]
     # Every part's rows side by side; the position rows (tau 0) are the hard ones.
     stacked: dict[str, Any] = {
@@ -246,6 +261,48 @@ def filter_agents(
     hard = np.concatenate([np.full(p.b.shape, tau == 0.0) for p, tau in pairs], axis=1)
     filtered, binding, infeasible = _solve(nominal, rows, params.max_speed_mps, hard)
     return _result(nominal, filtered, binding, infeasible, rows.gap)
+
+
+def own_drift_m(
+    vel_enu_mps: np.ndarray, age_s: np.ndarray, params: SafetyParams, tau: float
+) -> np.ndarray:
+    """How far an agent may be from its own report ``age_s`` (R,) old, for rows of lag tau, m.
+
+    Its position moved |v| age + a age^2 / 2 at most (speed |v| reported, acceleration at
+    most a = ``accel_max_mps2``) and its velocity a age, so its lead point p + tau v moved
+    that plus tau a age: the same bound an old neighbour state gets, without moving the
+    report forward (the agent's own uncertainty grows by it, in every row it has).
+    """
+    speed = np.sqrt(np.einsum("rj,rj->r", vel_enu_mps, vel_enu_mps))
+    acc = params.accel_max_mps2
+    drift: np.ndarray = speed * age_s + 0.5 * acc * age_s * age_s + tau * acc * age_s
+    return drift
+
+
+def _holds(
+    hold_s: ArrayLike | None, others_hold_s: ArrayLike | None, dt_s: float, r: int, k: int
+) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Each agent's hold (R,) and each pair's, the larger of the two (R, K); None: dt_s."""
+    if hold_s is None and others_hold_s is None:
+        return None, None
+    own = np.full(r, float(dt_s)) if hold_s is None else np.asarray(hold_s, dtype=float)
+    if own.shape != (r,):
+        raise ParameterError(f"safety: hold_s must be ({r},), got {own.shape}")
+    others = own[:, None] if others_hold_s is None else np.asarray(others_hold_s, float)
+    others = np.broadcast_to(others, (r, k)) if others.size else np.zeros((r, k))
+    for name, arr in (("hold_s", own), ("others_hold_s", others)):
+        if not (np.isfinite(arr).all() and (arr >= dt_s).all()):
+            raise ParameterError(f"safety: {name} must be finite and >= dt_s ({dt_s} s)")
+    return own, np.maximum(own[:, None], others)
+
+
+def _own_age(own_age_s: ArrayLike | None, r: int) -> np.ndarray | None:
+    if own_age_s is None:
+        return None
+    age = np.broadcast_to(np.asarray(own_age_s, dtype=float), (r,))
+    if not (np.isfinite(age).all() and (age >= 0).all()):
+        raise ParameterError("safety: own_age_s must be finite and >= 0")
+    return age
 
 
 def consideration_radius_m(params: SafetyParams, dt_s: float, speed_max_mps: float) -> float:
@@ -275,6 +332,7 @@ def filter_swarm(
     valid: ArrayLike | None = None,
     reciprocal: ArrayLike | None = None,
     sigma_m: ArrayLike | None = None,
+    hold_s: ArrayLike | None = None,
 ) -> SafetyResult:
     """The filter for a whole swarm whose states are all known now (age 0).
 
@@ -283,6 +341,8 @@ def filter_swarm(
     does not depend on who the law listens to. Equal, row for row, to
     :func:`filter_agents` given those neighbours. ``reciprocal`` (N,) marks the
     agents that run the filter (default all); invalid rows are returned as given.
+    ``hold_s`` (N,) is how long each agent's command is held (default ``dt_s``; see
+    :func:`filter_agents`).
     """
     _check_common(params, dt_s, obstacles)
     pos = _points("pos_enu_m", pos_enu_m)
@@ -292,8 +352,11 @@ def filter_swarm(
     ok = np.ones(n, dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
     coop = np.ones(n, dtype=bool) if reciprocal is None else np.asarray(reciprocal, dtype=bool)
     sig = np.zeros(n) if sigma_m is None else np.asarray(sigma_m, dtype=float)
+    hold = None if hold_s is None else np.asarray(hold_s, dtype=float)
     if ok.shape != (n,) or coop.shape != (n,) or sig.shape != (n,):
         raise ParameterError("safety: valid, reciprocal and sigma_m must be (N,)")
+    if hold is not None and hold.shape != (n,):
+        raise ParameterError(f"safety: hold_s must be ({n},), got {hold.shape}")
     idx = np.flatnonzero(ok & coop)
     everyone = np.flatnonzero(ok)
     out = _result(nominal, nominal.copy(), np.zeros(n, int), np.zeros(n, bool), np.zeros((n, 0)))
@@ -303,7 +366,8 @@ def filter_swarm(
         float(np.linalg.norm(nominal[idx], axis=1).max()),
         float(np.linalg.norm(vel[everyone], axis=1).max()),
     )
-    radius = consideration_radius_m(params, dt_s, speed) + 2.0 * sig.max(initial=0.0)
+    horizon = dt_s if hold is None else max(dt_s, float(hold[everyone].max()))
+    radius = consideration_radius_m(params, horizon, speed) + 2.0 * sig.max(initial=0.0)
     tree = cKDTree(pos[everyone])
     near = tree.query_ball_point(pos[idx], radius)
     k = max((len(x) for x in near), default=1)
@@ -327,6 +391,8 @@ def filter_swarm(
         reciprocal=coop[safe],
         own_sigma_m=sig[idx],
         others_sigma_m=np.where(mask, sig[safe], 0.0),
+        hold_s=None if hold is None else hold[idx],
+        others_hold_s=None if hold is None else np.where(mask, hold[safe], hold[idx][:, None]),
     )
     fields: dict[str, np.ndarray] = {}
     for name in SafetyResult.__slots__:
