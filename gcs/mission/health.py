@@ -10,6 +10,13 @@ or over 5% overruns) raises a WARNING event and halves the non-essential
 telemetry streams (:meth:`GroundStation.lower_streams`); commands are never
 dropped to catch up.
 
+The speed governor (:mod:`swarm_core.governor`, run by the agents: a late
+loop slows the swarm, one under its floor brakes every vehicle) is judged here
+too: a WARNING event when it engages the brake, an INFO when it lets go, and
+``braking``, ``hold_max_ms`` and ``speed_scale`` in the window's figures. It is
+read from ``governor_of`` (the mission's ``lambda: agents.governor``); without
+it, the brake is judged from the window's command rate ratio alone.
+
 Every latency is also counted into the fixed buckets of
 :data:`LATENCY_BUCKETS_S` as it comes (a bisection, no sample kept for it):
 the histogram ``GET /metrics`` exports, which must only grow and cost nothing
@@ -26,6 +33,7 @@ from collections.abc import Callable
 import numpy as np
 
 from flightlog import foxglove as fx
+from swarm_core.governor import BRAKE_BELOW, still_braking
 
 HEALTH_WINDOW_S = 1.0
 """Mission time over which the control loop's health is judged, s."""
@@ -76,6 +84,13 @@ class LoopHealth:
         (``LATENCY_BUCKETS_S[i-1]``, ``LATENCY_BUCKETS_S[i]``], the last one those above 1 s."""
         self.latency_sum_s = 0.0
         """Sum of every command's latency, s (with the counts: the histogram's mean)."""
+        self.governor_of: Callable[[], object] | None = None
+        """The agents' speed governor state (``gcs.agent.GovernorState``: ``braking``,
+        ``reason``, ``hold_max_s``, ``speed_scale``), read once a window; None: the brake
+        is judged from the window's command rate ratio."""
+        self.braking = False
+        """Every vehicle is braked and held: the loop's commands come too seldom to steer
+        (the mission holds its vehicles until this is False again)."""
         self._sent = 0
         self._window: tuple[float, float, int] | None = None
         self._window_latency: list[float] = []
@@ -121,6 +136,7 @@ class LoopHealth:
         }
         self._window, self._window_latency = (t, now, self._sent), []
         behind = ratio < 0.9 or overruns > 0.05 * max(lat.size, 1)
+        brake = self._brake(float(ratio))
         event = None
         if behind and not self.degraded:
             lowered = self.lower_streams(0.5)
@@ -133,4 +149,37 @@ class LoopHealth:
         elif not behind and self.degraded:
             event = (fx.LOG_INFO, "the ground station keeps up again")
         self.degraded = behind
+        return _joined(event, brake)
+
+    def _brake(self, ratio: float) -> tuple[int, str] | None:
+        """The governor's brake over this window, into ``loop`` and ``braking``; its event
+        when it engages or lets go."""
+        governor = None if self.governor_of is None else self.governor_of()
+        if governor is None:
+            braking, reason = still_braking(self.braking, ratio), ""
+            if braking:
+                reason = (
+                    f"commands at {100 * ratio:.0f}% of {1 / self.period_s:g} Hz (floor "
+                    f"{100 * BRAKE_BELOW:.0f}%): every vehicle braked until the loop keeps up"
+                )
+        else:
+            braking = bool(getattr(governor, "braking", False))
+            reason = str(getattr(governor, "reason", ""))
+            assert self.loop is not None
+            self.loop["braking"] = braking
+            self.loop["hold_max_ms"] = round(1e3 * float(getattr(governor, "hold_max_s", 0.0)), 1)
+            self.loop["speed_scale"] = round(float(getattr(governor, "speed_scale", 1.0)), 4)
+        event = None
+        if braking and not self.braking:
+            event = (fx.LOG_WARNING, f"the speed governor brakes the swarm: {reason}")
+        elif not braking and self.braking:
+            event = (fx.LOG_INFO, "the speed governor lets the swarm go: the loop keeps up again")
+        self.braking = braking
         return event
+
+
+def _joined(a: tuple[int, str] | None, b: tuple[int, str] | None) -> tuple[int, str] | None:
+    """Two events of one window as one (the mission says one per check), at the higher level."""
+    if a is None or b is None:
+        return a or b
+    return (max(a[0], b[0]), f"{a[1]}; {b[1]}")
