@@ -116,14 +116,24 @@ def create_app(service: SwarmService, settings: Settings, *, manage_service: boo
             detail = [{"loc": ["body"], "msg": str(e), "type": "value_error"}]
             return JSONResponse({"detail": detail}, status_code=422)
 
-    @app.get("/healthz", response_model=Health)
+    @app.get(
+        "/healthz",
+        response_model=Health,
+        responses={503: {"model": Health, "description": "The flight loop is dead or stalled"}},
+    )
     def healthz():
+        """200 while the flight loop is alive and passing; 503 with the reason when it is
+        not, so that a supervisor (compose's healthcheck) restarts the service."""
         home = service.home
-        return {
-            "status": "ok",
+        health = service.health()
+        body = {
+            "status": "ok" if health["ok"] else "failing",
+            "reason": health["reason"],
+            "loop_age_s": health["loop_age_s"],
             "vehicles": len(service.vehicles()),
             "home": None if home is None else dataclasses.asdict(home),
         }
+        return body if health["ok"] else JSONResponse(body, status_code=503)
 
     @app.get("/vehicles", response_model=list[VehicleOut], dependencies=auth, responses=denied)
     def vehicles():

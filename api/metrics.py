@@ -193,6 +193,29 @@ class SwarmCollector(Collector):
             "Control rate the missions fly at: commands per vehicle per second asked for.",
             float(self.service.rate_hz),
         )
+        health = self.service.health()
+        yield GaugeMetricFamily(
+            "swarm_loop_up",
+            "1 while the flight loop is alive and passing (what /healthz answers 200 for).",
+            float(health["ok"]),
+        )
+        if health["loop_age_s"] is not None:
+            yield GaugeMetricFamily(
+                "swarm_loop_last_pass_age_seconds",
+                "Seconds since the flight loop's last pass (it passes every 10 ms when idle).",
+                float(health["loop_age_s"]),
+            )
+        dog = self.service.watchdog
+        yield self._counter(
+            "swarm_loop_watchdog_stalls",
+            "Stalls of the flight loop in which the watchdog braked the flying vehicles.",
+            0 if dog is None else dog.stalls,
+        )
+        yield self._counter(
+            "swarm_loop_faults",
+            "Errors caught in the flight loop (each failed its missions safe).",
+            self.service.loop_faults,
+        )
         families = {
             "command_rate_ratio": GaugeMetricFamily(
                 "swarm_control_command_rate_ratio",

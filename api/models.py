@@ -275,7 +275,13 @@ class VehicleOut(BaseModel):
 
 
 class Health(BaseModel):
-    status: Literal["ok"]
+    """The service's health: ``failing`` (with 503) when its flight loop is dead or stalled."""
+
+    status: Literal["ok", "failing"]
+    reason: str = ""
+    """Why it is failing ("" when ok)."""
+    loop_age_s: float | None = None
+    """Seconds since the flight loop's last pass (None before it started)."""
     vehicles: int
     home: dict | None
 

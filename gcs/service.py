@@ -12,7 +12,14 @@ topics go to :attr:`SwarmService.live` (a :class:`~flightlog.live.LiveBus`)
 as they are written, with the fleet's poses: what the web console
 and a Foxglove live server read.
 
-Safety: a vehicle of a flying mission found outside the geofence aborts
+Safety: the loop fails safe. Whatever raises in a mission's pass or control
+step fails that mission with its vehicles braked and held
+(:meth:`gcs.mission.SwarmMission.fail_safe`); whatever raises elsewhere in a
+pass fails every live mission the same way, and the loop goes on serving
+the next; a loop that stops passing is braked behind its back by a
+dead-man's switch on its own thread (:class:`gcs.watchdog.LoopWatchdog`),
+and its missions fail once it is back. :meth:`SwarmService.health` says the
+truth of it for ``/healthz``. A vehicle of a flying mission found outside the geofence aborts
 that mission to a hold; when the service stops, flying vehicles are braked
 to a hold and their missions marked interrupted; vehicles of missions that
 were interrupted by a dead service are told to hold when they are heard again.
@@ -37,6 +44,7 @@ from pathlib import Path
 from typing import cast
 
 import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mav
 from shapely.geometry import Polygon
 
 from flightlog import foxglove as fx
@@ -48,10 +56,12 @@ from gcs.fence import Fence, FenceError, FenceFrame
 from gcs.frame import MissionFrame
 from gcs.geofence import Geofence
 from gcs.history import LIVE, MissionHistory, MissionRow
+from gcs.mavlink import packets
 from gcs.mavlink.fleet import VehicleRecord
 from gcs.mavlink.station import GroundStation
 from gcs.mesh import Mesh, default_listen
 from gcs.mission import SwarmMission
+from gcs.mission.states import TERMINAL
 from gcs.requests import (  # the request and its refusals are the service's API too
     AbortWork,
     ConflictError,
@@ -64,6 +74,7 @@ from gcs.requests import (  # the request and its refusals are the service's API
 from gcs.runlog import RunLog, mission_telemetry
 from gcs.snapshot import publish_fleet, vehicle_row
 from gcs.stats import ServiceTotals
+from gcs.watchdog import STALL_S, LoopWatchdog
 from swarm_core import Goal
 from swarm_core.codec import path_to_record
 from swarm_core.path import max_path_speed_mps
@@ -76,6 +87,13 @@ log = logging.getLogger("gcs.service")
 SNAPSHOT_PERIOD_S = 0.1
 PROGRESS_PERIOD_S = 1.0
 """How often a flying mission's progress is written to the history."""
+LOOP_FAULTS_DEAD = 20
+"""Faults of the loop's own pass (not a mission's) within ``LOOP_FAULT_WINDOW_S`` after
+which it is given up as dead: it stops, its vehicles braked, and /healthz says so."""
+LOOP_FAULT_WINDOW_S = 10.0
+LOOP_DEAD_S = 10.0
+"""A loop stuck this long is dead: the HEARTBEAT stops too, so that each vehicle's own
+GCS failsafe takes over as it would for a ground station that died."""
 LOOKAHEAD_S = 1.0
 """A vehicle that will be outside the fence this soon at its velocity is held before it
 leaves: a second at 6 m/s is 6 m, what a braking quadrotor needs."""
@@ -144,6 +162,17 @@ class SwarmService:
         and the Foxglove live server's source."""
         self.totals = ServiceTotals()
         """Counts of the missions that ended (a live one's: :func:`gcs.stats.mission_counts`)."""
+        self.watchdog: LoopWatchdog | None = None
+        """The loop's dead-man's switch, once the loop runs."""
+        self._dead: str | None = None
+        """Why the loop stopped for good (None while it runs or has not started)."""
+        self._targets: tuple[VehicleRecord, ...] = ()
+        """The vehicles of live missions, for the watchdog's brake (swapped whole by the loop,
+        read by the watchdog's thread)."""
+        self._faults: list[float] = []
+        """When the loop's own pass last raised (within the window)."""
+        self.loop_faults = 0
+        """Faults caught in the loop since the start (a mission's, or the pass's)."""
 
     # ------------------------------------------------------------ lifecycle
 
@@ -180,6 +209,21 @@ class SwarmService:
     def home(self) -> Home | None:
         """Origin of the mission frame: the configured home, else the first vehicle's home."""
         return None if self._frame is None else self._frame.home
+
+    def health(self) -> dict:
+        """Whether the flight loop is alive and passing: ``ok``, the ``reason`` when not, and
+        the loop's last-pass age (s). /healthz answers 503 when ``ok`` is False, so that a
+        supervisor (a compose healthcheck) restarts a service whose loop is dead."""
+        dog, thread = self.watchdog, self._thread
+        age = None if dog is None else dog.age_s()
+        reason = ""
+        if self._dead is not None:
+            reason = f"the flight loop is dead: {self._dead}"
+        elif thread is None or not thread.is_alive() or dog is None:
+            reason = "the flight loop is not running"
+        elif dog.stalled:
+            reason = f"the flight loop has not passed for {age:.2f} s"
+        return {"ok": not reason, "reason": reason, "loop_age_s": age}
 
     def vehicles(self) -> list[dict]:
         """The last fleet snapshot (at most 0.1 s old), one plain dict per vehicle."""
@@ -348,26 +392,122 @@ class SwarmService:
             return
         self.gs, self.mesh = gs, mesh
         gs.tap(self._raw)
+        self.watchdog = dog = LoopWatchdog(
+            brake=self._watchdog_brake,
+            armed=lambda: bool(self._targets),
+            stall_s=lambda: STALL_S / max(1.0, gs.vehicle_clock_rate),
+        )
+        dog.start()
         self._ready.set()
         next_snapshot = 0.0
+        why_stopped = "the service stopped"
         try:
             while not self._stop.is_set():
-                gs.pump(0.01)
-                self._do_commands()
+                dog.beat()
+                stall = dog.take_stall()
+                if stall is not None:
+                    self._after_stall(stall)
+                self._guard("the links' pump", gs.pump, 0.01)
+                self._guard("a queued request", self._do_commands)
                 for live in list(self._live.values()):
-                    self._poll(live)
+                    try:
+                        self._poll(live)
+                    except Exception as e:  # the service's part of it (the history, the log)
+                        self._fault_live(live, e)
                 now = time.monotonic()
                 if now >= next_snapshot:
                     next_snapshot = now + SNAPSHOT_PERIOD_S
-                    self._publish_snapshot()
-        except Exception:
-            log.exception("the ground-station loop failed")
+                    self._guard("the fleet snapshot", self._publish_snapshot)
+                    self._targets = self._live_vehicles()
+        except BaseException as e:
+            self._dead = f"{type(e).__name__}: {e}"
+            why_stopped = f"the flight loop died ({self._dead})"
+            log.critical("the ground-station loop failed: %s", self._dead, exc_info=True)
             raise
         finally:
+            dog.stop()
             for live in list(self._live.values()):
-                self._interrupt(live, "the service stopped")
+                try:
+                    self._interrupt(live, why_stopped)
+                except Exception:
+                    log.exception("mission %s: interrupting it raised", live.row_id)
+            if self._dead is None and not self._stop.is_set():
+                self._dead = "the loop ended"
             mesh.close()
             gs.close()
+
+    def _guard(self, what: str, step: Callable, *args) -> None:
+        """Run one piece of a pass; an error fails every live mission safe, and the loop goes
+        on. Past ``LOOP_FAULTS_DEAD`` of them in ``LOOP_FAULT_WINDOW_S`` it is given up
+        (GcsError out of the loop: dead, braked, /healthz 503)."""
+        try:
+            step(*args)
+        except Exception as e:
+            self.loop_faults += 1
+            log.exception("the flight loop: %s raised", what)
+            now = time.monotonic()
+            self._faults = [t for t in self._faults if now - t < LOOP_FAULT_WINDOW_S] + [now]
+            for live in list(self._live.values()):
+                self._fault_live(live, e, where=what)
+            if len(self._faults) >= LOOP_FAULTS_DEAD:
+                raise GcsError(
+                    f"{len(self._faults)} faults in {LOOP_FAULT_WINDOW_S:g} s, the last in "
+                    f"{what}: {type(e).__name__}: {e}"
+                ) from e
+
+    def _fault_live(self, live: _Live, e: BaseException, *, where: str = "") -> None:
+        """A live mission hit by a fault outside its own guards: failed safe, and closed."""
+        if not where:
+            self.loop_faults += 1
+            log.exception("mission %s: the service's part of its pass raised", live.row_id)
+        error = f"{type(e).__name__}: {e}" + (f" (in {where})" if where else "")
+        m = live.mission
+        if m.state not in TERMINAL:
+            m.fail_safe(error[:300])
+        try:
+            self._close(live)
+        except Exception:
+            log.exception("mission %s: closing it after a fault raised", live.row_id)
+            self._live.pop(live.row_id, None)
+            self._end(live.row_id, "failed", m.reason or error[:300])
+
+    def _live_vehicles(self) -> tuple[VehicleRecord, ...]:
+        """The vehicles of live missions, as the watchdog brakes them."""
+        fleet = self.gs.fleet.vehicles
+        return tuple(fleet[k] for live in self._live.values() for k in live.keys if k in fleet)
+
+    def _watchdog_brake(self, age_s: float) -> None:
+        """The watchdog's brake, on its own thread: each vehicle of a live mission that is
+        armed and in the swarm's control mode is sent a zero velocity (ArduCopter brakes,
+        then GUID_TIMEOUT holds it) and, if it needs a setpoint stream (PX4), Hold. Only
+        link sends (thread-safe); nothing the loop owns is changed."""
+        for v in self._targets:
+            link = self.gs.links.get(v.link)
+            if link is None or v.lost or not v.armed or not v.flavour.in_control(v):
+                continue
+            # Untapped: the raw log's writer belongs to the loop's thread.
+            brake = packets.velocity_target(v.sysid, v.time_boot_ms, np.zeros(3))
+            link.send(brake, v.sysid, tap=False)
+            if v.flavour.needs_setpoint_stream:
+                params = v.flavour.set_mode_params(v.flavour.hold_mode)
+                hold = packets.command_long(v.sysid, mav.MAV_CMD_DO_SET_MODE, *params)
+                link.send(hold, v.sysid, tap=False)
+        if age_s > LOOP_DEAD_S and hasattr(self.gs, "stop_heartbeat"):
+            self.gs.stop_heartbeat(f"the flight loop has been stuck for {age_s:.0f} s")
+
+    def _after_stall(self, stall_s: float) -> None:
+        """The loop is back from a stall in which the watchdog braked its vehicles: the
+        missions it flew cannot pick up where they were (their vehicles were stopped
+        behind their back), so they fail, braked and held."""
+        why = (
+            f"the flight loop stalled for {stall_s:.2f} s (the bound is "
+            f"{STALL_S:g} s): the watchdog braked every vehicle"
+        )
+        for live in list(self._live.values()):
+            m = live.mission
+            if m.state not in TERMINAL:
+                m.say(m.clock_s, fx.LOG_ERROR, why)
+                m.fail(why)
 
     def _do_commands(self) -> None:
         while True:

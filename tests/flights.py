@@ -101,6 +101,7 @@ def api_stack(
             geofence=Geofence(radius_m=400.0, max_alt_m=100.0),
         )
         app = create_app(service, Settings(token=token, data_dir=data_dir))
+        app.state.service = service  # for tests that reach behind the API (fault injection)
         with TestClient(app) as client:
             yield client, s
     finally:

@@ -63,14 +63,16 @@ def test_a_step_that_raises_mid_flight_brakes_every_vehicle_and_fails(where):
             break
     result = mission.finish()
     assert result.state == "failed"
-    assert "ValueError" in result.reason and "braked" in result.reason
+    assert "ValueError" in result.reason
+    assert "braked" in result.reason
     assert len(gs.sent) > sent_before
     for v in gs.vehicles:
         np.testing.assert_array_equal(_last_velocity(gs, v.agent_id), np.zeros(3))
         assert v.armed  # held in the air, not landed or disarmed
     assert not any(c[1] == "land" for c in gs.commands)
     # Unhooked: the station's callbacks no longer reach the failed mission.
-    assert not gs.on_message and not gs.after_link
+    assert not gs.on_message
+    assert not gs.after_link
 
 
 def test_a_px4_vehicle_is_put_in_hold_by_the_fail_safe():
@@ -179,15 +181,18 @@ def test_the_watchdog_brakes_a_stuck_loop_and_the_loop_learns_of_it():
         while time.monotonic() < beating:  # a live loop: never braked
             dog.beat()
             time.sleep(0.01)
-        assert brakes == [] and dog.take_stall() is None
+        assert brakes == []
+        assert dog.take_stall() is None
         stuck = time.monotonic()
         assert _wait(lambda: len(brakes) >= 2)  # braked, then braked again while stuck
         assert 0.2 <= brakes[0] < 0.5
         assert time.monotonic() - stuck < 2.0
-        assert dog.stalled and dog.stalls == 1
+        assert dog.stalled
+        assert dog.stalls == 1
         dog.beat()  # the loop is back
         stall = dog.take_stall()
-        assert stall is not None and stall >= 0.2
+        assert stall is not None
+        assert stall >= 0.2
         assert dog.take_stall() is None  # once
     finally:
         dog.stop()

@@ -1,0 +1,164 @@
+"""The flight loop fails safe through the REST service, on three SITL vehicles over UDP.
+
+A fault injected into a flying mission's control step, and a step that gets
+stuck: every vehicle is braked within 0.5 s (the commands on the wire, seen by
+a tap on the ground station, or the watchdog's brake), the mission ends
+``failed`` naming why, /healthz says 503 while the loop is stuck and 200 once
+it is back, and the next mission flies.
+"""
+
+import threading
+import time
+
+import numpy as np
+import pytest
+from helpers import wait_until
+
+from api.client import mission_body
+
+TOKEN = "t0ken-for-the-tests-0123456789"
+AUTH = {"Authorization": f"Bearer {TOKEN}"}
+BRAKE_WITHIN_S = 0.5
+
+
+@pytest.fixture(scope="module")
+def stack(tmp_path_factory):
+    from flights import api_stack
+
+    data = tmp_path_factory.mktemp("failsafe")
+    with api_stack(data, TOKEN) as (client, s):
+        wait_until(
+            lambda: sum(v["ready"] for v in client.get("/vehicles", headers=AUTH).json()) == 3,
+            60,
+            "three ready vehicles",
+            step_s=0.2,
+        )
+        yield client, s, client.app.state.service
+
+
+def _fly(client, s):
+    """A mission started and flying, with the mission object the loop flies."""
+    r = client.post("/missions", headers=AUTH, json=mission_body(s, on_arrival="hold"))
+    assert r.status_code == 202, r.text
+    mission_id = r.json()["id"]
+    service = client.app.state.service
+
+    def flying():
+        state = client.get(f"/missions/{mission_id}", headers=AUTH).json()["state"]
+        assert state not in ("done", "failed", "aborted"), state
+        live = {mid: m for mid, m, _ in service.live_missions()}
+        m = live.get(mission_id)
+        return m if m is not None and state == "flying" and m.clock_s > 0 else None
+
+    mission = wait_until(flying, 90, "the mission flying", step_s=0.1)
+    # Well under way: a few seconds of commands.
+    start = mission.clock_s
+    wait_until(lambda: mission.clock_s > start + 3.0, 30, "three mission seconds", step_s=0.1)
+    return mission_id, mission
+
+
+def _ended(client, mission_id, timeout_s=30.0):
+    def end():
+        m = client.get(f"/missions/{mission_id}", headers=AUTH).json()
+        return m if m["state"] in ("done", "aborted", "failed", "interrupted") else None
+
+    return wait_until(end, timeout_s, "the mission's end", step_s=0.05)
+
+
+class _ZeroVelocityTap:
+    """When each vehicle was first sent a zero velocity after :meth:`arm` (the brake)."""
+
+    def __init__(self) -> None:
+        self.armed_at: float | None = None
+        self.braked: dict[int, float] = {}
+        self.lock = threading.Lock()
+
+    def arm(self) -> None:
+        self.armed_at = time.monotonic()
+
+    def __call__(self, direction, link, sysid, msg, packet) -> None:
+        if direction != "out" or self.armed_at is None or sysid is None:
+            return
+        if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
+            if (msg.vx, msg.vy, msg.vz) == (0.0, 0.0, 0.0):
+                with self.lock:
+                    self.braked.setdefault(sysid, time.monotonic())
+
+
+def _next_mission_flies(client, s):
+    mission_id, _ = _fly(client, s)
+    assert client.post(f"/missions/{mission_id}/abort", headers=AUTH).status_code in (200, 202)
+    assert _ended(client, mission_id, 60)["state"] in ("aborted", "done")
+
+
+@pytest.mark.e2e
+def test_a_control_step_that_raises_brakes_every_vehicle_fails_and_the_next_flies(stack):
+    client, s, service = stack
+    tap = _ZeroVelocityTap()
+    service.gs.tap(tap)
+    mission_id, mission = _fly(client, s)
+
+    def boom(*_a, **_k):
+        raise ValueError("all the input arrays must have the same shape")
+
+    tap.arm()
+    mission.agents.step = boom  # what a fence of absurd numbers did in gcs/fence.py
+    final = _ended(client, mission_id)
+    assert final["state"] == "failed"
+    assert "ValueError" in final["reason"]
+    assert "braked" in final["reason"]
+    wait_until(lambda: len(tap.braked) == 3, 5, "a brake for every vehicle")
+    assert max(tap.braked.values()) - tap.armed_at < BRAKE_WITHIN_S
+    assert client.get("/healthz").status_code == 200  # the loop lives on
+    _next_mission_flies(client, s)
+
+
+@pytest.mark.e2e
+def test_a_stuck_step_is_braked_by_the_watchdog_healthz_says_503_and_the_next_flies(stack):
+    client, s, service = stack
+    mission_id, mission = _fly(client, s)
+    dog = service.watchdog
+    brakes: list[float] = []
+    real_brake = dog._brake
+
+    def counted(age_s):
+        brakes.append(time.monotonic())
+        real_brake(age_s)
+
+    dog._brake = counted
+    release = threading.Event()
+    real_step = mission.agents.step
+
+    def stuck(*a, **k):
+        release.wait(10.0)  # a deadlock, bounded so that the test ends whatever happens
+        return real_step(*a, **k)
+
+    stuck_at = time.monotonic()
+    mission.agents.step = stuck
+    try:
+        r = wait_until(
+            lambda: (h := client.get("/healthz")).status_code == 503 and h, 5, "a 503 /healthz"
+        )
+        assert r.json()["status"] == "failing"
+        assert "has not passed" in r.json()["reason"]
+        wait_until(lambda: brakes, 5, "the watchdog's brake")
+        assert brakes[0] - stuck_at < BRAKE_WITHIN_S + 0.1  # the step began at most 0.1 s in
+        metrics = client.get("/metrics", headers=AUTH).text
+        age = [ln for ln in metrics.splitlines() if ln.startswith("swarm_loop_last_pass_age")]
+        assert age
+        assert float(age[0].split()[-1]) > 0.3
+    finally:
+        release.set()
+    final = _ended(client, mission_id)
+    assert final["state"] == "failed"
+    assert "stalled" in final["reason"]
+    assert "watchdog braked" in final["reason"]
+    wait_until(lambda: client.get("/healthz").status_code == 200, 5, "a healthy loop again")
+
+    # The vehicles held where they were braked: none is moving off.
+    def still():
+        rows = client.get("/vehicles", headers=AUTH).json()
+        return all(np.hypot(*r["velocity_enu_mps"][:2]) < 0.5 for r in rows)
+
+    wait_until(still, 10, "every vehicle braked to a hover")
+    _next_mission_flies(client, s)
