@@ -5,12 +5,13 @@ settings have a token. Errors are JSON ``{"detail": ...}`` whose message
 names what was wrong: 422 for a request that cannot be flown (pydantic's
 field errors, or the laws' own parameter checks, or the geofence), 409 when
 it collides with the fleet (vehicles held by another mission, none free),
-404 for an unknown mission or vehicle, 401 without the token.
+404 for an unknown mission or vehicle, 401 without the token. The token, the
+body's size (413) and the caps on open streams (429, 503) are checked by
+:class:`api.limits.Guard` before the app reads the request's body.
 """
 
 import asyncio
 import dataclasses
-import secrets
 import time
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -24,8 +25,9 @@ from fastapi.responses import FileResponse, JSONResponse
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from fastapi.sse import EventSourceResponse
 
-from api.console import install_console
+from api.console import CONSOLE_LIVE_PATH, install_console
 from api.docs import install_docs
+from api.limits import DENIED, Guard, StreamSlots, protected_routes, token_matches
 from api.metrics import install_metrics
 from api.models import ErrorOut, GoalGeo, Health, MissionIn, MissionOut, VehicleOut, WaypointGeo
 from api.plans import install_plans, plan_mission
@@ -45,6 +47,7 @@ Responses = dict[int | str, dict[str, Any]]
 """Extra OpenAPI responses of a route, as FastAPI types them."""
 
 _bearer = HTTPBearer(auto_error=False)
+TELEMETRY_PATH = "/telemetry"
 
 
 def create_app(service: SwarmService, settings: Settings, *, manage_service: bool = True):
@@ -72,15 +75,13 @@ def create_app(service: SwarmService, settings: Settings, *, manage_service: boo
     def authorized(
         creds: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
     ) -> None:
+        # Guard (api.limits) has refused a wrong token before the body was read; this
+        # dependency declares the security scheme in the OpenAPI document, and checks again.
         if settings.token is None:
             return
-        if creds is None or not secrets.compare_digest(
-            creds.credentials.encode(), settings.token.encode()
-        ):
+        if not token_matches(None if creds is None else creds.credentials, settings.token):
             raise HTTPException(
-                status.HTTP_401_UNAUTHORIZED,
-                "a valid bearer token is required",
-                headers={"WWW-Authenticate": "Bearer"},
+                status.HTTP_401_UNAUTHORIZED, DENIED, headers={"WWW-Authenticate": "Bearer"}
             )
 
     auth = [Depends(authorized)]
@@ -88,6 +89,13 @@ def create_app(service: SwarmService, settings: Settings, *, manage_service: boo
     missing: Responses = {404: {"model": ErrorOut, "description": "no such mission or vehicle"}}
     conflict: Responses = {
         409: {"model": ErrorOut, "description": "collides with the fleet's state"}
+    }
+    too_large: Responses = {
+        413: {"model": ErrorOut, "description": "a body over the API's max_body_bytes"}
+    }
+    busy: Responses = {
+        429: {"model": ErrorOut, "description": "this client has max_streams_per_client open"},
+        503: {"model": ErrorOut, "description": "max_streams are open (see Retry-After)"},
     }
 
     @app.exception_handler(RequestValidationError)
@@ -154,7 +162,7 @@ def create_app(service: SwarmService, settings: Settings, *, manage_service: boo
         status_code=202,
         response_model=MissionOut,
         dependencies=auth,
-        responses={**denied, **conflict},
+        responses={**denied, **conflict, **too_large},
     )
     def start_mission(body: MissionIn, response: Response):
         row = service.submit(_request(service, body))
@@ -169,7 +177,7 @@ def create_app(service: SwarmService, settings: Settings, *, manage_service: boo
         (circles and polygons, lat/lon or the mission frame). PUT takes the same record."""
         return service.fence.to_record()
 
-    @app.put("/fence", dependencies=auth, responses={**denied, **conflict})
+    @app.put("/fence", dependencies=auth, responses={**denied, **conflict, **too_large})
     def put_fence(
         record: Annotated[dict[str, Any], Body(examples=[EXAMPLE_FENCE])],
     ) -> dict[str, Any]:
@@ -222,7 +230,12 @@ def create_app(service: SwarmService, settings: Settings, *, manage_service: boo
             raise NotFoundError(f"mission {mission_id} has no log file")
         return FileResponse(path, media_type="application/octet-stream", filename="run.mcap")
 
-    @app.get("/telemetry", response_class=EventSourceResponse, dependencies=auth, responses=denied)
+    @app.get(
+        TELEMETRY_PATH,
+        response_class=EventSourceResponse,
+        dependencies=auth,
+        responses={**denied, **busy},
+    )
     async def telemetry(
         rate_hz: Annotated[float, Query(gt=0, le=settings.max_sse_hz)] = 2.0,
         count: Annotated[int | None, Query(ge=1, le=1_000_000)] = None,
@@ -241,6 +254,17 @@ def create_app(service: SwarmService, settings: Settings, *, manage_service: boo
     install_console(app, service, settings, auth)
     install_metrics(app, service, auth)
     install_plans(app, service, auth, {**denied, **missing})
+    # Outside every route, so a refusal (401, 413, a stream cap) comes before the body is read.
+    slots = StreamSlots(per_client=settings.max_streams_per_client, total=settings.max_streams)
+    app.state.stream_slots = slots  # the streams open now, for whoever asks (the tests)
+    app.add_middleware(
+        Guard,
+        token=settings.token,
+        max_body_bytes=settings.max_body_bytes,
+        protected=protected_routes(lambda: app.router.routes, authorized),
+        stream_paths=frozenset({TELEMETRY_PATH, CONSOLE_LIVE_PATH}),
+        slots=slots,
+    )
     return app
 
 

@@ -20,6 +20,8 @@ schema: they are the console's, not the API a script should build on.
 """
 
 import asyncio
+import bisect
+import contextlib
 import dataclasses
 import math
 import time
@@ -52,6 +54,8 @@ MISSIONS_EVERY_S = 0.5
 """The missions list (a history query) is refreshed at most this often."""
 KEEPALIVE_S = 2.0
 """A comment line this often when nothing new is sent, so a dead connection is noticed."""
+CONSOLE_LIVE_PATH = "/console/live"
+"""The live stream's path (the API caps the streams open on it, see api.limits)."""
 _JSON = orjson.OPT_SERIALIZE_NUMPY
 
 
@@ -74,7 +78,7 @@ def install_console(app: FastAPI, service: SwarmService, settings: Settings, aut
             presets.extend(scenario_presets())
         return presets
 
-    @app.get("/console/live", dependencies=auth, include_in_schema=False)
+    @app.get(CONSOLE_LIVE_PATH, dependencies=auth, include_in_schema=False)
     async def console_live(
         rate_hz: Annotated[float, Query(gt=0, le=max_hz)] = min(DEFAULT_RATE_HZ, max_hz),
         after: Annotated[int | None, Query(ge=0)] = None,
@@ -93,8 +97,9 @@ class ConsoleFeed:
     """The frames every console reads: one build per fleet snapshot, shared.
 
     A service that calls ``on_snapshot`` callbacks (SwarmService does, after
-    each 10 Hz snapshot) marks the frame stale; one without them gets a frame
-    rebuilt at most every ``min_period_s``.
+    each 10 Hz snapshot) marks the frame stale and wakes the waiting streams:
+    an idle console costs nothing between snapshots. One without them gets a
+    frame rebuilt at most every ``min_period_s``, and its streams look that often.
     """
 
     def __init__(self, service: SwarmService, *, min_period_s: float = 0.05) -> None:
@@ -109,14 +114,19 @@ class ConsoleFeed:
         self._body = b"{}"
         self._missions: list[dict] = []
         self._missions_at = -math.inf
+        self._events: list[dict[str, Any]] = []
+        self._event_seqs: list[int] = []
+        self._events_at = -math.inf
+        self._wakeups = Wakeups()
         callbacks = getattr(service, "on_snapshot", None)
         self._driven = isinstance(callbacks, list)
         if isinstance(callbacks, list):
             callbacks.append(self._snapshot)
 
     def _snapshot(self) -> None:
-        # On the ground station's loop thread: an int bump, nothing more.
+        # On the ground station's loop thread: an int bump and a wake-up per event loop.
         self.generation += 1
+        self._wakeups.notify()
 
     def shared(self, now_s: float) -> tuple[int, bytes]:
         """(generation, JSON of the frame without its events), rebuilt if a snapshot came."""
@@ -135,18 +145,28 @@ class ConsoleFeed:
             self._built_at = now_s
             self._body = orjson.dumps(build_frame(self.service, self._missions), option=_JSON)
             self.builds += 1
+            self._events_at = -math.inf  # the events are read again with the frame
         return self._built_generation, self._body
+
+    def events_after(self, seq: int, now_s: float) -> list[dict[str, Any]]:
+        """The bus's events after ``seq``: read from the bus once per frame (or per
+        ``min_period_s``) for every console, each console's part found by bisection."""
+        if now_s - self._events_at >= self.min_period_s:
+            self._events = self.service.live.events()
+            self._event_seqs = [e["seq"] for e in self._events]
+            self._events_at = now_s
+        return self._events[bisect.bisect_right(self._event_seqs, seq) :]
 
     async def stream(
         self, period_s: float, after: int | None, *, stopping: Callable[[], bool] | None = None
     ) -> AsyncIterator[bytes]:
-        """One console's SSE: a frame when the snapshot moved, with its new events.
+        """One console's SSE: a frame when the snapshot moved, with its new events, at most
+        one per ``period_s``; between snapshots it waits for the next one.
 
         Ends when ``stopping()`` turns true (the server was told to stop: an open
         stream would otherwise hold its graceful shutdown up)."""
-        bus = self.service.live
         if after is None:
-            backlog = bus.events()
+            backlog = self.service.live.events()
             seq = backlog[-EVENTS_FIRST - 1]["seq"] if len(backlog) > EVENTS_FIRST else 0
         else:
             seq = after
@@ -155,9 +175,10 @@ class ConsoleFeed:
         next_t = time.monotonic()
         yield b"retry: 2000\n\n"
         while stopping is None or not stopping():
+            snapshot = self._wakeups.armed()  # before reading, so no snapshot is missed
             now = time.monotonic()
             generation, body = self.shared(now)
-            events = bus.events(seq)
+            events = self.events_after(seq, now)
             if generation != sent_generation or events:
                 if events:
                     seq = events[-1]["seq"]
@@ -168,7 +189,45 @@ class ConsoleFeed:
                 yield b": keepalive\n\n"
                 last_sent = now
             next_t = max(next_t + period_s, now)
-            await asyncio.sleep(max(0.0, next_t - time.monotonic()))
+            await asyncio.sleep(max(0.0, next_t - time.monotonic()))  # at most one per period
+            if self._driven and self.generation == sent_generation:
+                remaining_s = last_sent + KEEPALIVE_S - time.monotonic()
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(snapshot.wait(), timeout=max(0.0, remaining_s))
+
+
+class Wakeups:
+    """Wakes the streams of each asyncio event loop from another thread.
+
+    ``notify`` is called on the ground station's loop thread at each snapshot:
+    one ``call_soon_threadsafe`` per event loop with a stream waiting (the
+    server has one), nothing when none waits. A stream takes the event with
+    ``armed`` before it reads the state, and waits on it after.
+    """
+
+    def __init__(self) -> None:
+        self._events: dict[asyncio.AbstractEventLoop, asyncio.Event] = {}
+
+    def armed(self) -> asyncio.Event:
+        """The event the next ``notify`` sets, for the running loop (call it in the loop)."""
+        loop = asyncio.get_running_loop()
+        event = self._events.get(loop)
+        if event is None:
+            event = self._events[loop] = asyncio.Event()
+        return event
+
+    def notify(self) -> None:
+        """Set every armed event, each in its own loop (from any thread)."""
+        for loop in list(self._events):
+            try:
+                loop.call_soon_threadsafe(self._fire, loop)
+            except RuntimeError:  # the loop is closed: nobody waits in it any more
+                self._events.pop(loop, None)
+
+    def _fire(self, loop: asyncio.AbstractEventLoop) -> None:
+        event = self._events.pop(loop, None)
+        if event is not None:
+            event.set()
 
 
 # ------------------------------------------------------------------ the frame (pure reads)

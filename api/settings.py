@@ -3,7 +3,9 @@
 Built by :func:`load_settings` from arguments and the environment (never at
 import time). The token comes from ``SWARM_API_TOKEN`` or a token file; a
 non-loopback address without a token is refused, since anyone who can reach
-the port could otherwise fly the swarm.
+the port could otherwise fly the swarm. The limits on what a client may cost
+(:mod:`api.limits`) come from ``SWARM_API_MAX_BODY_BYTES``,
+``SWARM_API_MAX_STREAMS`` and ``SWARM_API_MAX_STREAMS_PER_CLIENT``.
 """
 
 from __future__ import annotations
@@ -17,6 +19,10 @@ from pathlib import Path
 from gcs.errors import GcsError
 
 TOKEN_ENV = "SWARM_API_TOKEN"
+MAX_BODY_ENV = "SWARM_API_MAX_BODY_BYTES"
+MAX_STREAMS_ENV = "SWARM_API_MAX_STREAMS"
+MAX_STREAMS_PER_CLIENT_ENV = "SWARM_API_MAX_STREAMS_PER_CLIENT"
+MIB = 2**20
 
 
 class SettingsError(GcsError, ValueError):
@@ -35,6 +41,19 @@ class Settings:
     """The SQLite history (default ``data_dir/missions.sqlite3``)."""
     max_sse_hz: float = 20.0
     """The fastest /telemetry rate a client may ask for, Hz."""
+    max_body_bytes: int = 4 * MIB
+    """The largest request body the API reads, bytes (413 past it, before it is read).
+
+    The largest legitimate body is a mission with a QGroundControl plan of 1000 items
+    (swarm_core.path.MAX_WAYPOINTS), a fence of 10 polygons of 100 vertices and 20
+    circles, and 1000 obstacles (MissionIn's cap): 0.44 MiB as compact JSON, 1.1 MiB
+    indented as QGroundControl writes its files. 4 MiB leaves room for that and more,
+    while a body at the limit takes the parser tens of milliseconds, not seconds."""
+    max_streams: int = 64
+    """Long-lived streams (/telemetry, /console/live) open at once, all clients (503 past it)."""
+    max_streams_per_client: int = 8
+    """Long-lived streams one client address may hold open (429 past it): a few consoles and
+    scripts; a console reconnecting holds one."""
 
     @property
     def history_path(self) -> Path:
@@ -92,10 +111,30 @@ def load_settings(
             f"refusing to serve the API on {host} without a token: set {TOKEN_ENV} or "
             "--token-file, or bind to 127.0.0.1"
         )
+    defaults = Settings()
     return Settings(
         host=host,
         port=port,
         token=token,
         data_dir=Path(data_dir),
         db_path=None if db_path is None else Path(db_path),
+        max_body_bytes=_count(environ, MAX_BODY_ENV, defaults.max_body_bytes),
+        max_streams=_count(environ, MAX_STREAMS_ENV, defaults.max_streams),
+        max_streams_per_client=_count(
+            environ, MAX_STREAMS_PER_CLIENT_ENV, defaults.max_streams_per_client
+        ),
     )
+
+
+def _count(environ: Mapping[str, str], name: str, default: int) -> int:
+    """A positive integer from ``environ[name]``; SettingsError names the variable."""
+    text = environ.get(name)
+    if text is None or not text.strip():
+        return default
+    try:
+        value = int(text)
+    except ValueError:
+        raise SettingsError(f"{name} must be a whole number, got {text!r}") from None
+    if value < 1:
+        raise SettingsError(f"{name} must be at least 1, got {value}")
+    return value
