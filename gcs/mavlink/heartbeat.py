@@ -47,6 +47,7 @@ class Heartbeat:
         self._clock_rate = clock_rate
         self._name = name
         self._stopping = False
+        self._stop_lock = threading.Lock()
         self._wake = threading.Event()
         self._thread: threading.Thread | None = None
         self._last_beat_s = -math.inf
@@ -68,13 +69,17 @@ class Heartbeat:
         self._thread = threading.Thread(target=self._run, name=self._name, daemon=True)
         self._thread.start()
 
-    def stop(self) -> None:
-        """Send no more (returns once a beat under way has finished); idempotent."""
-        self._stopping = True
+    def stop(self) -> bool:
+        """Send no more (returns once a beat under way has finished); idempotent and
+        callable from any thread. True for the call that stopped a running heartbeat."""
+        with self._stop_lock:
+            was_running = self.running
+            self._stopping = True
         self._wake.set()
         thread = self._thread
         if thread is not None and thread is not threading.current_thread():
             thread.join(JOIN_TIMEOUT_S)
+        return was_running
 
     @property
     def running(self) -> bool:

@@ -116,7 +116,11 @@ class GroundStation:
             period_s=self._heartbeat_period_s,
             clock_rate=lambda: self._vehicle_clock_rate,
         )
-        self._heartbeat.start()
+        try:
+            self._heartbeat.start()
+        except Exception:
+            self.close()
+            raise
 
     def close(self) -> None:
         if self._heartbeat is not None:
@@ -138,12 +142,12 @@ class GroundStation:
 
         For an owner whose control loop has died for good: the vehicles' own GCS
         failsafe then takes over, as it would for a dead ground station, instead of
-        a live heartbeat vouching for a loop that no longer flies them.
+        a live heartbeat vouching for a loop that no longer flies them. Callable from
+        any thread (a watchdog's); logged once, by the call that stopped it. There is
+        no resuming: a new GroundStation beats again.
         """
-        if self._heartbeat is None or not self._heartbeat.running:
-            return
-        log.error("heartbeat stopped: %s (the vehicles' GCS failsafe will take over)", reason)
-        self._heartbeat.stop()
+        if self._heartbeat is not None and self._heartbeat.stop():
+            log.error("heartbeat stopped: %s (the vehicles' GCS failsafe will take over)", reason)
 
     def heartbeat_age_s(self) -> float:
         """Wall seconds since our last HEARTBEAT went out on every link (inf before open()).
