@@ -41,6 +41,13 @@ class StandIn:
         """(mission id, mission, run log) of the missions flying."""
         self.held: dict[int, str] = {}
         self._frame = MissionFrame(gs.home)
+        self.watchdog = None
+        self.loop_faults = 0
+        self.loop = {"ok": True, "reason": "", "loop_age_s": 0.004}
+        """What health() answers (tests change it)."""
+
+    def health(self) -> dict:
+        return dict(self.loop)
 
     def vehicles(self) -> list[dict]:
         now = self.gs.now_s()
@@ -202,6 +209,23 @@ def test_vehicles_by_state_and_link_loss(stand_in):
     m = scrape(collector)
     assert m[("swarm_mavlink_packets_missed_total", ())] == 40  # a counter never steps back
     assert m[("swarm_mavlink_packets_received_total", ())] == 221
+
+
+def test_the_loop_says_whether_it_is_up_and_how_old_its_last_pass_is(stand_in):
+    collector = SwarmCollector(stand_in)
+    m = scrape(collector)
+    assert m[("swarm_loop_up", ())] == 1
+    assert m[("swarm_loop_last_pass_age_seconds", ())] == 0.004
+    assert m[("swarm_loop_faults_total", ())] == 0
+    assert m[("swarm_loop_watchdog_stalls_total", ())] == 0
+    stand_in.loop = {"ok": False, "reason": "stalled", "loop_age_s": 2.5}
+    stand_in.loop_faults = 3
+    stand_in.watchdog = SimpleNamespace(stalls=1)
+    m = scrape(collector)
+    assert m[("swarm_loop_up", ())] == 0
+    assert m[("swarm_loop_last_pass_age_seconds", ())] == 2.5
+    assert m[("swarm_loop_faults_total", ())] == 3
+    assert m[("swarm_loop_watchdog_stalls_total", ())] == 1
 
 
 def test_link_totals_and_what_signing_refused(stand_in):
