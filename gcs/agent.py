@@ -212,7 +212,8 @@ class Agents:
                 law,
                 heard.pos_enu_m,
                 np.where(received[..., None], heard.vel_enu_mps, 0.0),
-                np.where(received, np.maximum(heard.age_s, 0.0), 0.0),  # clocks may differ
+                # Clocks may differ; a late loop's mission clock lags by the report's age.
+                np.where(received, np.maximum(heard.age_s, 0.0) + age[:, None], 0.0),
                 received,
                 dt_s=self.dt_s,
                 params=self.params.safety,

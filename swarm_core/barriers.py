@@ -44,12 +44,12 @@ of a punctual loop). A robust barrier for a sampled-data system bounds the
 state's evolution over the sampling interval under the held command; here the
 lead point makes that bound exact: with u held for H, sigma(H) - D =
 (sigma - D) + n . (u_i - u_j) H, so the decay is capped at gap / H (not gap /
-T) and the rate at 1 / H. The braking rows (closing pairs) ask the continuous
-inequality dh/dt >= -alpha(h) at the sample; for gap >= 0 and alpha <= gap / H
-they imply the lead point's one-hold bound n . (u_i - u_j) >= -(lead gap) / H
-only while 2 H <= tau + c / decel (their bound is at least -alpha - c^2 /
-(decel B'(c))), so for longer holds that bound is asked as well (never at a
-punctual loop with tau >= 2 T). The position row (tau = 0) is exact for a point
+T) and the rate at 1 / H. The braking rows (closing pairs) ask
+the continuous inequality dh/dt >= -alpha(h) at the sample only, which a long
+hold outruns (the pair builds up speed the reserve then lacks); for a hold
+longer than the period each lagged row also asks that the reserve be whole at
+the hold's end, computed exactly for the lag (:func:`held_bound`).
+The position row (tau = 0) is exact for a point
 mass held H with the same cap. A pair's row is shared, so both agents must use
 the same horizon or their halves no longer add up to the pair's row (the split
 is computed from beta): each uses the larger of the two holds, a symmetric
@@ -119,20 +119,40 @@ def decay_rates(params: SafetyParams, hold_s: np.ndarray) -> np.ndarray:
 
 
 def held_bound(
-    beta: np.ndarray, lead_gap_m: np.ndarray, slope: np.ndarray, hold_s: np.ndarray, tau: float
+    beta: np.ndarray,
+    gap_m: np.ndarray,
+    lead_gap_m: np.ndarray,
+    closing_mps: np.ndarray,
+    hold_s: np.ndarray,
+    dt_s: float,
+    tau: float,
+    decel_mps2: float,
 ) -> np.ndarray:
-    """A braking row's bound, made sound over a hold of ``hold_s`` (see the module docstring).
+    """A lagged row's bound, made sound over a hold of ``hold_s`` (module docstring).
 
-    Where 2 H > B'(c) (``slope``) the braking row alone may let the lead point cross its
-    limit before the next command: ask n . du >= -(lead gap) / H as well. Elsewhere (every
-    row of a punctual loop with the defaults) ``beta`` is returned bit for bit.
+    Held for H, a closing command x (the commands' difference along -n) takes the pair
+    to h(H) = (lead gap) - x H - max(c(H), 0)^2 / (2 decel), c(H) = c E + x (1 - E),
+    E = exp(-H / tau): exact for the lag, concave in x. The row asks h(H) >= min(h, 0)
+    (the reserve is whole again at the next command, or no worse), i.e. x <= x_max in
+    closed form; while x <= x_max the lead point, and so the vehicle, stays off the limit
+    for the whole hold. Where the hold is the nominal period ``beta`` is returned bit for
+    bit; the position rows (tau = 0) are exact over the hold by their cap alone.
     """
-    if tau == 0.0:
-        return beta  # the position row: exact over the hold by its cap (decay)
-    long = (2.0 * hold_s > slope) & (slope > tau)  # closing (c > 0) and held too long
-    if not np.any(long):
+    long = hold_s > dt_s
+    if tau == 0.0 or not np.any(long):
         return beta
-    out: np.ndarray = np.where(long, np.maximum(beta, -lead_gap_m / hold_s), beta)
+    h = np.broadcast_to(hold_s, beta.shape)
+    e = np.exp(-h / tau)
+    k = 1.0 - e
+    target = np.minimum(gap_m, 0.0)
+    x1 = (lead_gap_m - target) / h
+    c_end = closing_mps * e + x1 * k
+    ratio = h / k
+    y = decel_mps2 * (
+        -ratio + np.sqrt(ratio * ratio + 2.0 * np.maximum(ratio * c_end, 0.0) / decel_mps2)
+    )
+    x_max = np.where(c_end <= 0.0, x1, (y - closing_mps * e) / k)
+    out: np.ndarray = np.where(long, np.maximum(beta, -x_max), beta)
     return out
 
 
@@ -174,10 +194,12 @@ def pair_rows(
     limit = params.min_separation_m + err_m + tau * acc * age + skew_m
     closing = -np.einsum("rkj,rkj->rk", n, rel_vel)
     # Two agents braking: twice the deceleration each is counted on for.
-    reserve, beta_of, slope = braking(closing, tau, 2.0 * params.brake_mps2)
+    reserve, beta_of = braking(closing, tau, 2.0 * params.brake_mps2)
     gap = dist - limit - reserve
     beta = beta_of(decay(gap, rate, hold))  # the pair's row: n . (u_i - u_j) >= beta
-    beta = held_bound(beta, dist - limit - tau * closing, slope, hold, tau)
+    beta = held_bound(
+        beta, gap, dist - limit - tau * closing, closing, hold, dt_s, tau, 2.0 * params.brake_mps2
+    )
     own_share = np.where(reciprocal, 0.5, 1.0)
     # Where the pair's commands split (see the module docstring): at the pair's mean
     # velocity along n, clipped so that zero velocity meets the row whenever the gap is
@@ -211,9 +233,9 @@ def obstacle_rows(
         return Rows.none(r)
     dist, away = surface_geometry(own_pos, obstacles)
     closing = -np.einsum("rmj,rj->rm", away, own_vel)
-    reserve, beta_of, slope = braking(closing, tau, params.brake_mps2)  # the agent alone brakes
+    reserve, beta_of = braking(closing, tau, params.brake_mps2)  # the agent alone brakes
     gap = dist - params.obstacle_margin_m - own_sigma[:, None] - reserve
-    b = _held(beta_of, gap, gap + reserve - tau * closing, slope, params, dt_s, hold_s, tau)
+    b = _held(beta_of, gap, gap + reserve - tau * closing, closing, params, dt_s, hold_s, tau)
     return Rows(a=away, b=b, gap=gap, mask=np.ones(dist.shape, dtype=bool))
 
 
@@ -231,9 +253,9 @@ def floor_rows(
     if params.floor_m is None:
         return Rows.none(r)
     closing = -own_vel[:, 2:3]
-    reserve, beta_of, slope = braking(closing, tau, params.brake_mps2)
+    reserve, beta_of = braking(closing, tau, params.brake_mps2)
     gap = own_pos[:, 2:3] - params.floor_m - 1.5 * own_sigma[:, None] - reserve
-    b = _held(beta_of, gap, gap + reserve - tau * closing, slope, params, dt_s, hold_s, tau)
+    b = _held(beta_of, gap, gap + reserve - tau * closing, closing, params, dt_s, hold_s, tau)
     up = np.broadcast_to([0.0, 0.0, 1.0], (r, 1, 3))
     return Rows(a=up, b=b, gap=gap, mask=np.ones((r, 1), dtype=bool))
 
@@ -271,9 +293,9 @@ def wall_rows(
     n = walls.normals
     dist = np.einsum("rmj,rj->rm", n, own_pos) - walls.offsets_m
     closing = -np.einsum("rmj,rj->rm", n, own_vel)
-    reserve, beta_of, slope = braking(closing, tau, params.brake_mps2)
+    reserve, beta_of = braking(closing, tau, params.brake_mps2)
     gap = dist - own_sigma[:, None] - reserve
-    b = _held(beta_of, gap, gap + reserve - tau * closing, slope, params, dt_s, hold_s, tau)
+    b = _held(beta_of, gap, gap + reserve - tau * closing, closing, params, dt_s, hold_s, tau)
     mask = walls.mask
     return Rows(a=n, b=np.where(mask, b, -np.inf), gap=np.where(mask, gap, np.inf), mask=mask)
 
@@ -304,7 +326,7 @@ def _held(
     beta_of: Callable[[np.ndarray], np.ndarray],
     gap: np.ndarray,
     lead_gap: np.ndarray,
-    slope: np.ndarray,
+    closing: np.ndarray,
     params: SafetyParams,
     dt_s: float,
     hold_s: np.ndarray | None,
@@ -315,14 +337,13 @@ def _held(
         return beta_of(decay(gap, decay_rate(params, dt_s), dt_s))
     hold = np.asarray(hold_s, dtype=float)[:, None]
     beta = beta_of(decay(gap, decay_rates(params, hold), hold))
-    return held_bound(beta, lead_gap, slope, hold, tau)
+    return held_bound(beta, gap, lead_gap, closing, hold, dt_s, tau, params.brake_mps2)
 
 
 def braking(
     closing_mps: np.ndarray, tau: float, decel_mps2: float
-) -> tuple[np.ndarray, Callable[[np.ndarray], np.ndarray], np.ndarray]:
-    """The braking reserve B(c) of a closing speed, the row's bound beta(gap, rate), and
-    B'(c) (which says how long a hold the row stays sound over: :func:`held_bound`).
+) -> tuple[np.ndarray, Callable[[np.ndarray], np.ndarray]]:
+    """The braking reserve B(c) of a closing speed, and the row's bound beta(gap, rate).
 
     B(c) = tau c for c <= 0 (the lead point: a separating pair's lag carries it further
     apart) and tau c + c^2 / (2 decel) for c > 0: the lag's coast plus braking at
@@ -338,7 +359,7 @@ def braking(
     """
     c = np.asarray(closing_mps, dtype=float)
     if tau == 0.0:
-        return np.zeros_like(c), lambda decay: -decay, np.zeros_like(c)
+        return np.zeros_like(c), lambda decay: -decay
     pos = np.maximum(c, 0.0)
     reserve = tau * c + pos * pos / (2.0 * decel_mps2)
     slope = tau + pos / decel_mps2
@@ -347,4 +368,4 @@ def braking(
         bound: np.ndarray = tau * (c - decay) / slope - c
         return bound
 
-    return reserve, beta, slope
+    return reserve, beta

@@ -75,12 +75,15 @@ def govern(
     if not (np.isfinite(speed_max_mps) and speed_max_mps > 0):
         raise ParameterError(f"governor: speed_max_mps must be positive, got {speed_max_mps}")
     margin = speed_max_mps * dt_s if margin_m is None else float(margin_m)
-    if not (np.isfinite(margin) and margin > 0):
+    if not (np.isfinite(margin) and margin > 0.0):
         raise ParameterError(f"governor: margin_m must be positive, got {margin_m}")
     if not 0.0 <= floor <= 1.0:
         raise ParameterError(f"governor: floor must be in [0, 1], got {floor}")
     ratio = np.minimum(1.0, dt_s / hold)
-    cap = np.minimum(speed_max_mps, margin / hold)
+    # Punctual (hold <= dt_s) and the default margin: the full limit exactly, not to an ulp.
+    cap = np.where(hold <= dt_s, speed_max_mps, np.minimum(speed_max_mps, margin / hold))
+    if margin_m is not None:
+        cap = np.minimum(speed_max_mps, margin / hold)
     return Governed(rate_ratio=ratio, speed_cap_mps=cap, brake=ratio < floor)
 
 
