@@ -225,3 +225,44 @@ def test_concurrent_sends_keep_one_sequence_each():
     finally:
         link.close()
         vehicle.close()
+
+
+def test_a_busy_loop_does_not_set_off_the_gcs_failsafe_and_a_stopped_heartbeat_does():
+    """Our SITL at --speedup 2 with FS_GCS_TIMEOUT at its floor (2 vehicle s, 1 wall s),
+    flying: a loop that does not pump for 4 wall s (8 of the vehicle's seconds) leaves it
+    in GUIDED; stop_heartbeat() hands it to its GCS failsafe, which lands it."""
+    from sitl_client import start_host, stop
+
+    from gcs.mavlink import packets
+
+    port = free_ports(1)
+    host = start_host(
+        *("--count", "1", "--base-port", str(port), "--settle-s", "1", "--speedup", "2"),
+        *("--param", "FS_GCS_TIMEOUT=2"),
+    )
+    texts: list[str] = []
+    try:
+        with GroundStation([f"udpout:127.0.0.1:{port}"]) as gs:
+            gs.on_message.append(
+                lambda link, rec, msg: (
+                    texts.append(msg.text) if msg.get_type() == "STATUSTEXT" else None
+                )
+            )
+            gs.wait_for(lambda: gs.vehicles and gs.vehicles[0].ready, timeout_s=30, what="ready")
+            v = gs.vehicles[0]
+            gs.wait_for(lambda: gs.vehicle_clock_rate > 1.8, timeout_s=10, what="the rate 2")
+            gs.set_mode(v, packets.GUIDED)
+            gs.arm(v)
+            gs.takeoff(v, 5.0)
+            gs.wait_for(lambda: v.pos_ned_m[2] < -4.5, timeout_s=30, what="take-off")
+            deadline = time.monotonic() + 4.0
+            while time.monotonic() < deadline:  # the loop busy, as numba compiling would be
+                sum(range(2000))
+            gs.wait_for(lambda: v.heartbeat_s > gs.now_s() - 0.5, timeout_s=5, what="fresh")
+            assert v.mode == packets.GUIDED, texts
+            assert not any("Failsafe" in t for t in texts), texts
+            gs.stop_heartbeat("the test's loop died")
+            gs.wait_for(lambda: v.mode == 9, timeout_s=10, what="LAND by the GCS failsafe")
+            gs.wait_for(lambda: "GCS Failsafe: Land" in texts, timeout_s=5, what="its text")
+    finally:
+        stop(host)
