@@ -180,7 +180,8 @@ def test_taps_see_the_threads_heartbeats_in_the_loops_thread():
                     (d, link, sysid, msg.get_type(), packet, threading.current_thread())
                 )
             )
-            busy_for(5.0, vehicle, until_beats=4)
+            # Some beats may have gone out (or wait unread) from before the tap: five more.
+            busy_for(5.0, vehicle, until_beats=vehicle.read() + 5)
             assert seen == []  # nothing called from the heartbeat's thread
             gs.pump(0.0)
             assert len(seen) >= 3  # the queued heartbeats, handed over by pump()
