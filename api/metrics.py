@@ -239,6 +239,24 @@ class SwarmCollector(Collector):
             "1 when the mission's control loop fell behind in the last window (streams lowered).",
             labels=["mission"],
         )
+        governed = {
+            "braking": GaugeMetricFamily(
+                "swarm_control_governor_braking",
+                "1 while the speed governor brakes the swarm (commands held too long to fly).",
+                labels=["mission"],
+            ),
+            "speed_scale": GaugeMetricFamily(
+                "swarm_control_governor_speed_scale",
+                "The swarm's speed limit over its nominal one, as the governor scales it for"
+                " the commands' real hold (1: the loop keeps time).",
+                labels=["mission"],
+            ),
+            "hold_max_ms": GaugeMetricFamily(
+                "swarm_control_hold_max_ms",
+                "Longest time a command was held (interval plus report age) in the window, ms.",
+                labels=["mission"],
+            ),
+        }
         for mission_id, mission, _ in live:
             health = mission.health
             loop = health.loop
@@ -247,8 +265,12 @@ class SwarmCollector(Collector):
             for key, family in families.items():
                 family.add_metric([mission_id], float(loop[key]))
             degraded.add_metric([mission_id], float(health.degraded))
+            for key, family in governed.items():
+                if key in loop:
+                    family.add_metric([mission_id], float(loop[key]))
         yield from families.values()
         yield degraded
+        yield from governed.values()
 
     def _latency(self, counts: list[int], sum_s: float) -> Metric:
         buckets = []

@@ -139,7 +139,12 @@ class ControlLoop:
         pos = [p for p in pos if p is not None]
         vel = frames.ned_to_enu(np.array([x.vehicle.vel_ned_mps for x in due]))
         sigma = [x.vehicle.pos_sigma_m for x in due]
-        commands = m.agents.step(sysids, m.clock_s, pos, vel, sigma)
+        # How old each report is by the time its command goes out, in vehicle seconds (a
+        # K-fold SITL moves K times as far per wall second): the filter widens its limits
+        # by what the vehicle may have travelled meanwhile, and the governor slows for it.
+        now, rate = time.perf_counter(), getattr(m.gs, "vehicle_clock_rate", 1.0)
+        ages = [(now - x.rx_perf_s) * rate for x in due]
+        commands = m.agents.step(sysids, m.clock_s, pos, vel, sigma, report_age_s=ages)
         for x, command in zip(due, commands, strict=True):
             m.gs.send_velocity(x.vehicle, command)
             m.health.command_sent(time.perf_counter() - x.rx_perf_s, x.vehicle.agent_id)

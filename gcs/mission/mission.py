@@ -169,6 +169,7 @@ class SwarmMission:
         self.clock = MissionClock()
         self.recording = MissionRecording(telemetry, mission_id)
         self.health = LoopHealth(self.period_s, lambda factor: self.gs.lower_streams(factor))
+        self.health.governor_of = lambda: self.agents.governor  # its brakes said as events
         self.preparation = Preparation(gs, altitude_m)
         self.separation = SeparationAlarm.for_params(params)
         """Two vehicles closer than the safety filter's limit (delta / 2 with it off)."""
