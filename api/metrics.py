@@ -205,6 +205,16 @@ class SwarmCollector(Collector):
                 "Seconds since the flight loop's last pass (it passes every 10 ms when idle).",
                 float(health["loop_age_s"]),
             )
+        gs = getattr(self.service, "gs", None)
+        if gs is not None and hasattr(gs, "heartbeat_age_s"):
+            age = gs.heartbeat_age_s()
+            if math.isfinite(age):
+                yield GaugeMetricFamily(
+                    "swarm_gcs_heartbeat_age_seconds",
+                    "Seconds since the ground station's last HEARTBEAT went out (its own thread:"
+                    " about 1 s of vehicle time at most while it lives).",
+                    age,
+                )
         dog = self.service.watchdog
         yield self._counter(
             "swarm_loop_watchdog_stalls",

@@ -492,7 +492,10 @@ class SwarmService:
                 params = v.flavour.set_mode_params(v.flavour.hold_mode)
                 hold = packets.command_long(v.sysid, mav.MAV_CMD_DO_SET_MODE, *params)
                 link.send(hold, v.sysid, tap=False)
-        if age_s > LOOP_DEAD_S and hasattr(self.gs, "stop_heartbeat"):
+        if age_s > LOOP_DEAD_S and self._dead is None:
+            # For good: a service whose vehicles were handed to their own failsafe must be
+            # restarted (/healthz says 503 from now on), not quietly pick up again.
+            self._dead = f"stuck for {age_s:.0f} s; the HEARTBEAT was stopped"
             self.gs.stop_heartbeat(f"the flight loop has been stuck for {age_s:.0f} s")
 
     def _after_stall(self, stall_s: float) -> None:

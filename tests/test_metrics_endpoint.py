@@ -218,6 +218,9 @@ def test_the_loop_says_whether_it_is_up_and_how_old_its_last_pass_is(stand_in):
     assert m[("swarm_loop_last_pass_age_seconds", ())] == 0.004
     assert m[("swarm_loop_faults_total", ())] == 0
     assert m[("swarm_loop_watchdog_stalls_total", ())] == 0
+    assert ("swarm_gcs_heartbeat_age_seconds", ()) not in m  # a station with no heartbeat
+    stand_in.gs.heartbeat_age_s = lambda: 0.25
+    assert scrape(collector)[("swarm_gcs_heartbeat_age_seconds", ())] == 0.25
     stand_in.loop = {"ok": False, "reason": "stalled", "loop_age_s": 2.5}
     stand_in.loop_faults = 3
     stand_in.watchdog = SimpleNamespace(stalls=1)
