@@ -254,6 +254,9 @@ class SwarmService:
 
     def submit(self, req: MissionRequest) -> MissionRow:
         """Accept a mission (checked now, flown by the loop); RequestError or ConflictError."""
+        health = self.health()
+        if not health["ok"]:  # it would stay pending for ever
+            raise ConflictError(f"the ground station cannot fly it now: {health['reason']}")
         if self._frame is None:
             raise ConflictError("no vehicle has reported its home yet: the swarm has no frame")
         fence = self.fence_frame() if req.fence is None else self._fence_for(req.fence)

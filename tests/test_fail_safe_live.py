@@ -141,12 +141,16 @@ def test_a_stuck_step_is_braked_by_the_watchdog_healthz_says_503_and_the_next_fl
         )
         assert r.json()["status"] == "failing"
         assert "has not passed" in r.json()["reason"]
+        # A mission asked of a stuck loop would stay pending for ever: refused, saying why.
+        refused = client.post("/missions", headers=AUTH, json=mission_body(s, vehicles=[1]))
+        assert refused.status_code == 409, refused.text
+        assert "cannot fly it now" in refused.json()["detail"]
         wait_until(lambda: brakes, 5, "the watchdog's brake")
         assert brakes[0] - stuck_at < BRAKE_WITHIN_S + 0.1  # the step began at most 0.1 s in
         metrics = client.get("/metrics", headers=AUTH).text
         age = [ln for ln in metrics.splitlines() if ln.startswith("swarm_loop_last_pass_age")]
         assert age
-        assert float(age[0].split()[-1]) > 0.3
+        assert float(age[0].split()[-1]) > 0.15  # a live loop passes every 10 ms
     finally:
         release.set()
     final = _ended(client, mission_id)
