@@ -541,6 +541,7 @@ def run_case(
     repo: Path,
     speedup: float,
     on_flood: Callable[[Stack], None] | None = None,
+    renice_web: int = 0,
 ) -> dict[str, Any]:
     """One flight with one flood; ``on_flood(stack)`` runs once the flood is under way
     (a profile of the service)."""
@@ -552,6 +553,10 @@ def run_case(
         stack(count, repo=repo, speedup=speedup, env=stream_env(case)) as s,
         httpx.Client(base_url=s.url, headers=auth(), timeout=30) as c,
     ):
+        if renice_web:
+            # The service's main thread serves the API (uvicorn); on Linux this PID's
+            # priority is that thread's alone: the flight loop's thread keeps nice 0.
+            os.setpriority(os.PRIO_PROCESS, s.service_pid, renice_web)
         mission_id = start_mission(c)
         flood: dict[str, Any] = {}
         streams = StreamFlood(s.port)
@@ -596,6 +601,7 @@ def run_case(
         "flight": summary(windows),
         "healthz_max_s": round(max(healthz, default=0.0), 3),
         "healthz_requests": len(healthz),
+        "renice_web": renice_web,
         "loadavg_1min": [round(load_before, 2), round(os.getloadavg()[0], 2)],
         "state": final["state"],
         "arrived": bool(final["arrived"]),
@@ -644,7 +650,7 @@ def print_row(label: str, r: dict[str, Any]) -> None:
         f"{d['overruns_total']:4} ({d['windows_with_overruns']}/{d['windows']} windows; "
         f"flight {f['overruns_total']})  rate min {d['rate_ratio_min']}  p99 max "
         f"{d['p99_ms_max']} ms  /healthz max {r['healthz_max_s']} s  arrived {r['arrived']} "
-        f"({r['state']})  load {r['loadavg_1min']}  flood {r['flood']}",
+        f"({r['state']}: {r['reason'][:90]})  load {r['loadavg_1min']}  flood {r['flood']}",
         flush=True,
     )
 
@@ -660,6 +666,13 @@ def main() -> int:
     ap.add_argument("--repo", type=Path, default=REPO, help="the checkout whose service flies")
     ap.add_argument("--label", default="main", help="name of the checkout in the results")
     ap.add_argument("--json", help="default: benchmarks/results/bench_flood-LABEL.json")
+    ap.add_argument(
+        "--renice-web",
+        type=int,
+        default=0,
+        metavar="N",
+        help="an experiment: the service's API thread at nice N, its flight loop at 0",
+    )
     ap.add_argument(
         "--profile",
         type=Path,
@@ -684,6 +697,7 @@ def main() -> int:
                 repo=args.repo,
                 speedup=args.speedup,
                 on_flood=on_flood,
+                renice_web=args.renice_web,
             )
         print_row(args.label, r)
         results.append(r)
