@@ -35,12 +35,16 @@ lock:
 demo: $(STAMP)
 	$(BIN)/swarm demo
 
-# The unit and property tests on two pytest-xdist workers, then the end-to-end tests one at a
-# time: two flights side by side starve each other's ground station (the 20%-loss fault flight
-# came to 0.2 m between two vehicles with its commands at 70% of their rate), so they stay serial.
+# The unit and property tests on two pytest-xdist workers, then the end-to-end tests two at a
+# time. They were serial while two flights side by side could starve each other's ground
+# station into unsafe flight (the 20%-loss fault flight came to 0.2 m between two vehicles at
+# 70% of its command rate); with the heartbeat on its own thread, the filter planned over each
+# command's real hold and the governor slowing a late swarm, a shared machine is what every
+# user's is. Each file is one xdist group (its module stack up once); the heaviest share one
+# group (tests/conftest.py HEAVY_FILES), so no two of them run at once.
 test: $(STAMP) lint browser
 	$(BIN)/python -m pytest -m "not e2e" -n 2 -q
-	$(BIN)/python -m pytest -m e2e
+	$(BIN)/python -m pytest -m e2e -n 2 --dist loadgroup
 
 # The browser tests drive Debian's chromium through Playwright (never Playwright's own browser
 # download, which needs the internet). Installed here when missing and we are root with apt-get

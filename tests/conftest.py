@@ -55,14 +55,18 @@ too long for the inner loop (the paper's cases still fly in it, in test_paper_ca
 HEAVY_FILES = (
     "test_api_fuzz.py",
     "test_console.py",
+    "test_flood_live.py",
     "test_large_swarms.py",
+    "test_multihost.py",
     "test_offline_pages.py",
     "test_safety_live.py",
+    "test_starved_live.py",
 )
 """Files whose tests load a core by themselves (thirty-vehicle and 250-vehicle flights,
-headless Chromium, the schema fuzzer). ``make test`` runs the end-to-end tests one at a
-time; in a parallel run of them (``pytest -m e2e -n 2 --dist loadgroup``, not the default:
-see the Makefile) these share one group, so no two of them run at once."""
+floods, a starved ground station, five namespace hosts, headless Chromium, the schema
+fuzzer). ``make test`` runs the end-to-end tests two at a time (``pytest -m e2e -n 2
+--dist loadgroup``): these share one group, so no two of them run at once, and every
+other file is a group of its own, so its module-scoped stack is brought up once."""
 
 
 def pytest_configure(config: pytest.Config) -> None:
@@ -77,5 +81,5 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     for item in items:
         if item.path.name in E2E_FILES:
             item.add_marker(pytest.mark.e2e)
-        if item.path.name in HEAVY_FILES:
-            item.add_marker(pytest.mark.xdist_group("heavy"))
+        group = "heavy" if item.path.name in HEAVY_FILES else item.path.name
+        item.add_marker(pytest.mark.xdist_group(group))
