@@ -28,6 +28,7 @@ from gcs.mission import MissionState
 from gcs.mission.backstop import (
     FLOOR_S,
     LIMITS,
+    PX4_FLOOR_S,
     backstop_s,
     density_s,
     link_need_s,
@@ -49,8 +50,9 @@ def test_the_default_lattice_and_case2_need_the_floor():
         assert params.potential.delta_m == pytest.approx(9.3629, abs=1e-3)
         assert top_speed_mps(params) == 15.0
         assert density_s(params) == pytest.approx((9.3629 - 2.0) / 30.0, abs=1e-3)  # 0.245 s
-        for autopilot in ("ardupilot", "px4"):
-            assert backstop_s(params, autopilot, period_s=0.1) == FLOOR_S == 0.5
+        assert backstop_s(params, "ardupilot", period_s=0.1) == FLOOR_S == 0.5
+        # PX4 leaves OFFBOARD when it trips (not a brake): never below its own default.
+        assert backstop_s(params, "px4", period_s=0.1) == PX4_FLOOR_S == 1.0
 
 
 def test_a_sparse_slow_swarm_gets_the_time_its_margin_allows():
@@ -60,7 +62,8 @@ def test_a_sparse_slow_swarm_gets_the_time_its_margin_allows():
     )
     expected = (slow.potential.delta_m - 2.0) / 12.0  # 1.39 s
     assert density_s(slow) == pytest.approx(expected)
-    assert backstop_s(slow, "ardupilot", period_s=0.1) == pytest.approx(expected, abs=1e-3)
+    for autopilot in ("ardupilot", "px4"):
+        assert backstop_s(slow, autopilot, period_s=0.1) == pytest.approx(expected, abs=1e-3)
 
 
 def test_the_backstop_stays_within_what_each_autopilot_documents():
@@ -221,16 +224,38 @@ def _fly(gs, mission, *, until=None):
     return result, at_flying
 
 
+SPARSE = SwarmParams(
+    potential=PotentialParams(c=100.0),  # delta 18.73 m
+    saturation=SaturationParams(total_max_mps=6.0),
+)
+"""A sparse, slow swarm: (18.73 - 2) / 12 = 1.39 s, above both floors."""
+
+
 def test_the_backstop_is_set_before_flying_and_put_back_at_the_end():
     gs, mission = _mission(autopilots=("ardupilot", "px4", "ardupilot"))
     result, at_flying = _fly(gs, mission)
     assert result.state == "done"
-    assert [p["GUID_TIMEOUT" if "GUID_TIMEOUT" in p else "COM_OF_LOSS_T"] for p in at_flying] == [
-        0.5,
-        0.5,
-        0.5,
+    assert [p.get("GUID_TIMEOUT", p.get("COM_OF_LOSS_T")) for p in at_flying] == [0.5, 1.0, 0.5]
+    assert [m.backstop_s for m in mission.members.values()] == [0.5, 1.0, 0.5]
+    assert [gs.params_of(v) for v in gs.vehicles] == [
+        {"GUID_TIMEOUT": 3.0},
+        {"COM_OF_LOSS_T": 1.0},  # its own default already: left alone
+        {"GUID_TIMEOUT": 3.0},
     ]
-    assert [m.backstop_s for m in mission.members.values()] == [0.5, 0.5, 0.5]
+
+
+def test_a_px4_backstop_is_set_and_put_back_too():
+    gs, mission = _mission(autopilots=("ardupilot", "px4", "ardupilot"), params=SPARSE)
+
+    def abort(m) -> None:  # a swarm this sparse is slow to form: aborted once it flies
+        if m.state == MissionState.FLYING:
+            m.abort("enough")
+
+    result, at_flying = _fly(gs, mission, until=abort)
+    assert result.state == "aborted"
+    want = round(density_s(SPARSE), 3)
+    assert want == pytest.approx(1.394, abs=1e-3)
+    assert [p.get("GUID_TIMEOUT", p.get("COM_OF_LOSS_T")) for p in at_flying] == [want] * 3
     assert [gs.params_of(v) for v in gs.vehicles] == [
         {"GUID_TIMEOUT": 3.0},
         {"COM_OF_LOSS_T": 1.0},

@@ -16,9 +16,9 @@ The rule, all in the vehicle's seconds:
   command the mission sends: ``saturation.total_max_mps`` and, with the safety
   filter on, ``safety.max_speed_mps`` (the outer loop's 6 m/s is not a bound
   on the sum: the pair terms add to it). With no bound at all it is 0;
-- never below :data:`FLOOR_S` of ground-station time: a value a normal loop's
-  jitter would trip would brake (ArduCopter) or throw out of OFFBOARD (PX4) a
-  vehicle whose ground station is alive;
+- never below its autopilot's floor (:attr:`Limits.floor_s`, ground-station
+  time): a value a normal loop's jitter would trip would brake (ArduCopter) or
+  throw out of OFFBOARD (PX4) a vehicle whose ground station is alive;
 - never below what the link needs (:func:`link_need_s`): a setpoint every
   period through the measured loss, several of them lost in a row;
 - within what the autopilot documents (:data:`LIMITS`).
@@ -52,14 +52,22 @@ class Limits:
 
     low_s: float
     high_s: float
+    floor_s: float = FLOOR_S
+    """The lowest we set, s of ground-station time."""
 
+
+PX4_FLOOR_S = 1.0
+"""PX4's floor, its own default: a trip there is no brake but the end of OFFBOARD (the vehicle
+does COM_OBL_RC_ACT, Return without RC, and leaves the swarm), and real PX4 vehicles were
+flown with their positions, hence our setpoints, at 5 Hz: 0.5 s would be two lost in a row."""
 
 LIMITS = {
     "ardupilot": Limits(0.1, 5.0),
-    "px4": Limits(0.0, 60.0),
+    "px4": Limits(0.0, 60.0, PX4_FLOOR_S),
 }
 """By autopilot name: ArduCopter documents GUID_TIMEOUT @Range 0.1 5 s (Parameters.cpp; it
-does not enforce it on a PARAM_SET, so we do); PX4 COM_OF_LOSS_T 0 to 60 s."""
+does not enforce it on a PARAM_SET, so we do); PX4 COM_OF_LOSS_T 0 to 60 s. A trip of
+ArduCopter's only brakes it to a hover in GUIDED until the next setpoint."""
 
 
 def top_speed_mps(params: SwarmParams) -> float | None:
@@ -120,7 +128,7 @@ def backstop_s(
     rate = max(clock_rate, 1.0)
     need = max(
         density_s(params),
-        FLOOR_S * rate,
+        limits.floor_s * rate,
         link_need_s(period_s, loss, jitter_s * rate),
     )
     return round(min(max(need, limits.low_s), limits.high_s), 3)
