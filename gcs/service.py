@@ -74,7 +74,7 @@ from gcs.requests import (  # the request and its refusals are the service's API
 from gcs.runlog import RunLog, mission_telemetry
 from gcs.snapshot import publish_fleet, vehicle_row
 from gcs.stats import ServiceTotals
-from gcs.watchdog import STALL_S, LoopWatchdog
+from gcs.watchdog import STALL_S, STUCK_S, LoopWatchdog
 from swarm_core import Goal
 from swarm_core.codec import path_to_record
 from swarm_core.path import max_path_speed_mps
@@ -173,6 +173,8 @@ class SwarmService:
         """When the loop's own pass last raised (within the window)."""
         self.loop_faults = 0
         """Faults caught in the loop since the start (a mission's, or the pass's)."""
+        self._rate_smooth, self._rate_at = 1.0, time.monotonic()
+        """The vehicles' clock rate, smoothed, and when it was last folded in (the bound)."""
 
     # ------------------------------------------------------------ lifecycle
 
@@ -398,7 +400,7 @@ class SwarmService:
         self.watchdog = dog = LoopWatchdog(
             brake=self._watchdog_brake,
             armed=lambda: bool(self._targets),
-            stall_s=lambda: STALL_S / max(1.0, gs.vehicle_clock_rate),
+            stall_s=self._stall_bound_s,
         )
         dog.start()
         self._ready.set()
@@ -501,19 +503,42 @@ class SwarmService:
             self._dead = f"stuck for {age_s:.0f} s; the HEARTBEAT was stopped"
             self.gs.stop_heartbeat(f"the flight loop has been stuck for {age_s:.0f} s")
 
+    def _stall_bound_s(self) -> float:
+        """The watchdog's bound, wall s: ``STALL_S`` of vehicle time, so shorter on a K-fold
+        SITL, by the vehicles' clock rate smoothed over about ten seconds (a burst of
+        delayed telemetry makes the raw estimate jump above 1 at 1x, which would brake a
+        swarm whose loop merely hiccupped)."""
+        rate = max(1.0, getattr(self.gs, "vehicle_clock_rate", 1.0))
+        now = time.monotonic()
+        dt = min(1.0, max(0.0, now - self._rate_at))
+        self._rate_at = now
+        self._rate_smooth += (rate - self._rate_smooth) * dt / 10.0
+        return STALL_S / max(1.0, self._rate_smooth)
+
     def _after_stall(self, stall_s: float) -> None:
-        """The loop is back from a stall in which the watchdog braked its vehicles: the
-        missions it flew cannot pick up where they were (their vehicles were stopped
-        behind their back), so they fail, braked and held."""
-        why = (
-            f"the flight loop stalled for {stall_s:.2f} s (the bound is "
-            f"{STALL_S:g} s): the watchdog braked every vehicle"
+        """The loop is back from a stall in which the watchdog braked its vehicles.
+
+        A starved loop (back within ``STUCK_S``) flies on from where its vehicles were
+        stopped: the filter plans the next commands over the hold they really had and
+        the governor slows or brakes the swarm while the loop stays late; said as a
+        WARNING. A loop that was stuck past ``STUCK_S`` fails its missions, braked and
+        held: what they were doing is long gone.
+        """
+        braked = (
+            f"the flight loop stalled for {stall_s:.2f} s (bound "
+            f"{self._stall_bound_s():.2f} s): the watchdog braked every vehicle"
         )
+        stuck = stall_s >= STUCK_S
         for live in list(self._live.values()):
             m = live.mission
-            if m.state not in TERMINAL:
+            if m.state in TERMINAL:
+                continue
+            if stuck:
+                why = f"{braked}; stuck past {STUCK_S:g} s"
                 m.say(m.clock_s, fx.LOG_ERROR, why)
                 m.fail(why)
+            else:
+                m.say(m.clock_s, fx.LOG_WARNING, f"{braked}; flying on")
 
     def _do_commands(self) -> None:
         while True:

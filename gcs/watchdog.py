@@ -10,7 +10,10 @@ the time of its last pass, watches that time: once it is older than the
 bound while a mission flies, it calls ``brake`` (the owner's way to send
 every flying vehicle a zero velocity, or Hold) and keeps calling it once a
 ``rebrake_s`` until the loop beats again. The owner then learns of the stall
-(:meth:`LoopWatchdog.take_stall`) and ends its missions as failed.
+(:meth:`LoopWatchdog.take_stall`): a short one (a starved machine) leaves its
+missions braked, flying on from where they stopped at the pace the speed
+governor allows; one past :data:`STUCK_S` (a loop that was stuck, not slow)
+ends them as failed.
 
 Pure threading and a clock: no MAVLink here (the owner's ``brake`` sends), so
 it is tested with a fake clock-free brake and a loop that simply stops
@@ -30,6 +33,10 @@ STALL_S = 0.4
 """A flying swarm whose loop has not passed for this long (wall time at 1x) is braked: four
 control periods at 10 Hz, about 2.4 m at the swarm's top speed of 6 m/s; within the
 0.5 s a safety engineer asks of the brake."""
+STUCK_S = 3.0
+"""A loop silent this long (wall time) was stuck, not starved: its missions fail once it is
+back. ArduCopter's own GUID_TIMEOUT is 3 s by default: by then a vehicle has stopped
+taking velocity commands anyway, and what it last heard is no mission to resume."""
 CHECK_PERIOD_S = 0.05
 """How often the switch looks at the loop's last pass."""
 REBRAKE_S = 0.5
@@ -82,8 +89,14 @@ class LoopWatchdog:
             self._thread.join(timeout=2.0)
 
     def beat(self) -> None:
-        """The loop passed (called once per pass, from the loop's thread)."""
-        self._last_beat_s = self._clock()
+        """The loop passed (called once per pass, from the loop's thread). Closing a stall in
+        which the switch braked, it records the stall's whole length (the brakes, half a
+        second apart, saw only its start)."""
+        now = self._clock()
+        with self._lock:
+            if self._braked_s >= self._last_beat_s:
+                self._stall = max(self._stall or 0.0, now - self._last_beat_s)
+            self._last_beat_s = now
 
     def age_s(self) -> float:
         """Seconds since the loop's last pass."""
@@ -95,9 +108,10 @@ class LoopWatchdog:
         return self.age_s() > self._stall_s()
 
     def take_stall(self) -> float | None:
-        """The age the loop reached in a stall in which the switch braked, once (None if
-        it has not braked since the last call). The loop calls it each pass, to end the
-        missions it was flying as failed: their vehicles were braked behind its back."""
+        """How long the loop was silent in a stall in which the switch braked, once (None if
+        it has not braked since the last call). The loop calls it each pass, after
+        :meth:`beat`, to judge the missions it was flying: their vehicles were braked
+        behind its back."""
         with self._lock:
             stall, self._stall = self._stall, None
         return stall

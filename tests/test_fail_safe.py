@@ -189,10 +189,11 @@ def test_the_watchdog_brakes_a_stuck_loop_and_the_loop_learns_of_it():
         assert time.monotonic() - stuck < 2.0
         assert dog.stalled
         assert dog.stalls == 1
+        silent_s = time.monotonic() - stuck
         dog.beat()  # the loop is back
         stall = dog.take_stall()
         assert stall is not None
-        assert stall >= 0.2
+        assert stall >= silent_s  # the whole silence, not the age at the last brake
         assert dog.take_stall() is None  # once
     finally:
         dog.stop()

@@ -15,6 +15,7 @@ import pytest
 from helpers import wait_until
 
 from api.client import mission_body
+from gcs.watchdog import STUCK_S
 
 TOKEN = "t0ken-for-the-tests-0123456789"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
@@ -151,6 +152,10 @@ def test_a_stuck_step_is_braked_by_the_watchdog_healthz_says_503_and_the_next_fl
         age = [ln for ln in metrics.splitlines() if ln.startswith("swarm_loop_last_pass_age")]
         assert age
         assert float(age[0].split()[-1]) > 0.15  # a live loop passes every 10 ms
+        # Stuck, not merely starved: silent past STUCK_S, after which its missions fail.
+        wait_until(
+            lambda: service.health()["loop_age_s"] > STUCK_S + 0.2, 8, "a loop stuck past STUCK_S"
+        )
     finally:
         release.set()
     final = _ended(client, mission_id)
@@ -166,3 +171,30 @@ def test_a_stuck_step_is_braked_by_the_watchdog_healthz_says_503_and_the_next_fl
 
     wait_until(still, 10, "every vehicle braked to a hover")
     _next_mission_flies(client, s)
+
+
+@pytest.mark.e2e
+def test_a_short_stall_is_braked_and_the_swarm_flies_on_to_arrival(stack):
+    """A starved loop, silent a second (past the watchdog's bound, short of STUCK_S): its
+    vehicles are braked meanwhile, and the mission picks up and arrives."""
+    client, s, service = stack
+    mission_id, mission = _fly(client, s)
+    dog = service.watchdog
+    stalls_before = dog.stalls
+    real_step = mission.agents.step
+    once = threading.Event()
+
+    def slow_once(*a, **k):
+        if not once.is_set():
+            once.set()
+            deadline = time.monotonic() + 1.0
+            while time.monotonic() < deadline:  # a second of work that will not yield
+                pass
+        return real_step(*a, **k)
+
+    mission.agents.step = slow_once
+    final = _ended(client, mission_id, 150)
+    assert final["state"] == "done", final
+    assert final["arrived"]
+    assert dog.stalls == stalls_before + 1
+    assert final["progress"]["min_separation_m"] > 2.0
