@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import os
 import re
 import select
 import socket
+import sys
 import threading
 from collections.abc import Iterator
 from types import SimpleNamespace
@@ -339,3 +341,34 @@ def test_an_idle_console_stream_waits_for_a_snapshot_instead_of_polling(monkeypa
     assert looks_idle <= 3, looks_idle  # the first frame, the keepalive: no polling between
     assert woken.startswith(b"data: ")
     assert feed.builds == 2  # one per snapshot
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="per-thread nice is Linux's")
+def test_the_web_thread_is_reniced_alone_and_the_loop_keeps_its_priority():
+    """api.serve lowers the thread that runs uvicorn (and what it starts), not the process:
+    the flight loop, started before, keeps its nice."""
+    from api.serve import WEB_NICE, lower_web_priority
+
+    def nice_of(tid: int) -> int:
+        return os.getpriority(os.PRIO_PROCESS, tid)
+
+    loop_tid = threading.get_native_id()
+    before = nice_of(loop_tid)
+    seen: dict[str, int | bool] = {}
+
+    def web() -> None:
+        seen["done"] = lower_web_priority()
+        seen["web"] = nice_of(threading.get_native_id())
+        child = threading.Thread(
+            target=lambda: seen.update(child=nice_of(threading.get_native_id()))
+        )
+        child.start()
+        child.join(5)
+
+    t = threading.Thread(target=web)
+    t.start()
+    t.join(5)
+    assert seen["done"] is True
+    assert seen["web"] == max(before, WEB_NICE)
+    assert seen["child"] == max(before, WEB_NICE)  # the AnyIO workers it starts later
+    assert nice_of(loop_tid) == before

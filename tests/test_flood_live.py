@@ -32,6 +32,7 @@ the body first answers only once all 50 MB are in."""
 
 
 @pytest.mark.e2e
+@pytest.mark.timeout(420)  # the stack up, two 10 s floods, then a 150 m flight
 def test_floods_beside_a_thirty_vehicle_flight_cost_no_overrun_and_it_arrives():
     body = bf.flood_body()
     with (
@@ -47,7 +48,7 @@ def test_floods_beside_a_thirty_vehicle_flight_cost_no_overrun_and_it_arrives():
         assert probe["sent"] == 0, probe
 
         t0 = bf.mission_clock(c, mission_id)
-        bodies = bf.BodyFlood(s.port, body, max_requests=100)
+        bodies = bf.BodyFlood(s.port, body, max_requests=2000)  # bounded; the flood ends at FLOOD_S
         bodies.start(time.monotonic() + FLOOD_S)
         bodies.join(FLOOD_S + 60.0)
         t1 = bf.mission_clock(c, mission_id)
