@@ -55,6 +55,7 @@ too long for the inner loop (the paper's cases still fly in it, in test_paper_ca
 HEAVY_FILES = (
     "test_api_fuzz.py",
     "test_console.py",
+    "test_demo.py",
     "test_flood_live.py",
     "test_large_swarms.py",
     "test_multihost.py",
