@@ -7,6 +7,7 @@ a tap on the ground station, or the watchdog's brake), the mission ends
 it is back, and the next mission flies.
 """
 
+import re
 import threading
 import time
 
@@ -198,3 +199,81 @@ def test_a_short_stall_is_braked_and_the_swarm_flies_on_to_arrival(stack):
     assert final["arrived"]
     assert dog.stalls == stalls_before + 1
     assert final["progress"]["min_separation_m"] > 2.0
+
+
+@pytest.mark.e2e
+def test_a_fence_of_absurd_numbers_mid_flight_leaves_no_vehicle_unmanaged(stack):
+    """The issue's first case: PUT /fence with one far exclusion triangle (finite vertices
+    near 1e308 m) while a mission flies. It once killed the loop (the mission
+    ``interrupted``, the vehicles on their last command, /healthz "ok"). Now the fence is
+    refused, naming the field, and the flight goes on, or the loop fails the mission safe:
+    either way the loop lives, /healthz is 200 and the next mission flies."""
+    client, s, service = stack
+    before = client.get("/fence", headers=AUTH).json()
+    mission_id, mission = _fly(client, s)
+    far = {
+        "kind": "polygon",
+        "frame": "enu",
+        "vertices_en_m": [[1e308, 1e308], [1.5e308, 1e308], [1e308, 1.5e308]],
+        "inclusion": False,
+    }
+    fenced = {**before, "type": sorted({*before["type"], "polygon"}), "zones": [far]}
+    tap = _ZeroVelocityTap()
+    service.gs.tap(tap)
+    tap.arm()
+    try:
+        r = client.put("/fence", headers=AUTH, json=fenced)
+        assert r.status_code in (200, 422), r.text
+        if r.status_code == 422:
+            assert "zones[0]" in r.text
+            assert client.get("/fence", headers=AUTH).json() == before  # nothing changed
+            clock = mission.clock_s
+            wait_until(lambda: mission.clock_s > clock + 2.0, 20, "two more mission seconds")
+            state = client.get(f"/missions/{mission_id}", headers=AUTH).json()
+            assert state["state"] == "flying", state
+            abort = client.post(f"/missions/{mission_id}/abort", headers=AUTH)
+            assert abort.status_code in (200, 202)
+        else:  # accepted: the loop must have failed the mission safe, braked
+            final = _ended(client, mission_id)
+            assert final["state"] == "failed", final
+            assert "braked" in final["reason"]
+            wait_until(lambda: len(tap.braked) == 3, 5, "a brake for every vehicle")
+            assert max(tap.braked.values()) - tap.armed_at < BRAKE_WITHIN_S + 0.1
+        _ended(client, mission_id, 60)
+        assert service.health()["ok"], service.health()
+        assert client.get("/healthz").status_code == 200
+    finally:
+        client.put("/fence", headers=AUTH, json=before)
+    _next_mission_flies(client, s)
+
+
+@pytest.mark.e2e
+@pytest.mark.parametrize(
+    "obstacle",
+    [
+        {"shape": "sphere", "centre_enu_m": [1e308, 0, 10], "radius_m": 5.0},
+        {"shape": "sphere", "centre_enu_m": [60, 0, 10], "radius_m": 1.5e308},
+    ],
+    ids=["far-sphere", "huge-sphere"],
+)
+def test_an_obstacle_of_absurd_numbers_is_refused_or_failed_safe(stack, obstacle):
+    """The issue's obstacle cases: a sphere at 1e308 m once reached the loop
+    (``ParameterError`` there, the loop dead), a radius of 1.5e308 a plain-text 500.
+    Now a clear 4xx naming the obstacle, or a mission that fails with its vehicles
+    braked; the loop lives and the next mission flies."""
+    client, s, service = stack
+    body = mission_body(s, on_arrival="hold")
+    body["obstacles"] = [obstacle]
+    r = client.post("/missions", headers=AUTH, json=body)
+    assert r.status_code in (202, 409, 422), r.text
+    if r.status_code == 202:
+        final = _ended(client, r.json()["id"], 120)
+        if final["state"] == "failed":
+            assert "braked" in final["reason"] or "refused" in final["reason"], final
+        else:  # flown to its end: nothing absurd reached the law
+            assert final["state"] == "done", final
+    else:
+        assert re.search(r"obstacles?(\[| )0", r.text), r.text  # names the obstacle
+    assert service.health()["ok"], service.health()
+    assert client.get("/healthz").status_code == 200
+    _next_mission_flies(client, s)
