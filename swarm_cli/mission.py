@@ -101,7 +101,9 @@ def line(m: dict) -> str:
 
 
 def follow(client, mission_id: str, *, timeout_s: float = 3600.0, out=None) -> dict:
-    """Poll a mission once a second (a live status line) until it ends; returns it."""
+    """Poll a mission once a second (a live status line) until it ends or ``timeout_s``
+    passes; returns it. The last line says why it ended (its reason), or that it was still
+    going when the wait gave up: a wait always ends, and says how."""
     import sys
     import time
 
@@ -112,9 +114,19 @@ def follow(client, mission_id: str, *, timeout_s: float = 3600.0, out=None) -> d
         m = client.mission(mission_id)
         text = line(m)
         print(("\r" + text) if tty else text, end="" if tty else "\n", file=out, flush=True)
-        if m["state"] in ENDED or time.monotonic() > deadline:
+        ended = m["state"] in ENDED
+        if ended or time.monotonic() > deadline:
             if tty:
                 print(file=out)
+            if ended and m.get("reason"):
+                print(f"{mission_id}  {m['state']}: {m['reason']}", file=out, flush=True)
+            elif not ended:
+                print(
+                    f"{mission_id}  still {m['state']} after {timeout_s:g} s: no longer followed"
+                    f" (it goes on; `swarm mission abort {mission_id}` ends it)",
+                    file=out,
+                    flush=True,
+                )
             return m
         time.sleep(1.0)
 
