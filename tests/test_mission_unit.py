@@ -402,3 +402,35 @@ def test_a_mission_whose_log_fails_flies_on_and_says_why(caplog):
     assert "No space left" in mission.log_error
     said = [r for r in caplog.records if "recording stopped" in r.getMessage()]
     assert len(said) == 1
+
+
+def test_a_vehicle_judged_lost_while_its_datagrams_wait_unread_stays_an_obstacle():
+    """A starved station reads its links late: a vehicle it judges lost may still hover
+    in the swarm's way, and its socket holds datagrams unread. Out of the mesh, it is in
+    no neighbour's filter: the mission must hold it as an obstacle where it was last
+    seen, not leave it out as an unread socket of a live flight would be."""
+    _, gs, _, mission = _mission()
+    lost = gs.vehicles[2]
+    gs.has_pending = lambda v: v is lost  # its datagrams wait: never "nothing came"
+    ticks: list[float] = []
+    seen: dict[str, object] = {}
+
+    def lose_then_look(t):
+        ticks.append(t)
+        if len(ticks) == 20:
+            gs.silence(lost)
+            seen["last_enu_m"] = mission.frame.position_enu_m(lost)
+        if mission.members[lost.key].phase == Phase.LOST:
+            seen["lost_ticks"] = seen.get("lost_ticks", 0) + 1
+            if seen["lost_ticks"] == 5:  # a few ticks on: the supervision has held it
+                seen["obstacles"] = mission.agents.obstacles
+
+    mission.tick_hooks.append(lose_then_look)
+    mission.run(timeout_s=120)
+    assert "obstacles" in seen, "the vehicle was never judged lost"
+    centres = [
+        np.asarray(o.centre_enu_m) for o in seen["obstacles"].shapes if hasattr(o, "centre_enu_m")
+    ]
+    assert centres, "no obstacle held for the lost vehicle"
+    gap = min(np.linalg.norm(c - seen["last_enu_m"]) for c in centres)
+    assert gap < 5.0, gap  # where it was heard last, or on its way to its backstop's stop

@@ -213,7 +213,11 @@ class Supervisor:
             # Ours gone silent in the air (its link cut: lost, or about to be): the same.
             # Silent means nothing came, not nothing read: a busy loop that has not read its
             # socket yet is not a cut link (has_pending), or every vehicle of an overloaded
-            # station would become an obstacle and the law's cost grow with them.
+            # station would become an obstacle and the law's cost grow with them. Not so for
+            # one judged lost: its agent no longer steps nor publishes, so no neighbour's
+            # filter has it, yet it is in the air (braked by its own backstop where it
+            # was). Held whatever its socket holds: a starved station once judged vehicles
+            # lost that still hovered among the swarm, and flew one 1.03 m past another.
             now_s, rate = m.gs.now_s(), getattr(m.gs, "vehicle_clock_rate", 1.0)
             pending = getattr(m.gs, "has_pending", lambda v: False)
             for member in m.members.values():
@@ -223,7 +227,12 @@ class Supervisor:
                     continue
                 pos, vel = m.frame.position_enu_m(v), MissionFrame.velocity_enu_mps(v)
                 if v.armed and pos is not None and vel is not None and pos[2] > 1.0:
-                    if not pending(v):
+                    if member.phase == P.LOST:
+                        # The whole stretch from where it was heard last: where on it the
+                        # vehicle stopped is not known (its backstop may be shorter than
+                        # GONE_COAST_S, or commands sent meanwhile may have reached it).
+                        points += coast_points_enu_m(pos, vel, 0.0)
+                    elif not pending(v):
                         points += coast_points_enu_m(pos, vel, silent_s * rate)
             held += [Sphere(p, radius) for p in self._nearest(points)]
         m.agents.obstacles = ObstacleSet(m.obstacles.shapes + tuple(held))
