@@ -55,6 +55,8 @@ nav:
       - Large swarms: large-swarms.md
       - Performance: performance.md
       - Safety, reliability and security: reliability.md
+      - The API under floods: flood.md
+      - A starved ground station: safety.md
 
 # Every check a warning, so that strict fails on it (anchors are only "info" by default).
 validation:

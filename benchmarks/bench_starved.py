@@ -49,6 +49,7 @@ def row(label: str, quota: float | None, f: truth.Flight) -> dict:
         "governor_brakes": f.governor_brakes,
         "not_keeping_up": f.not_keeping_up,
         "failsafes": len(f.failsafe),
+        "lost_by_station": len(f.lost),
         "left_guided": len(f.left_guided),
         "state": f.state,
         "final_distance_to_goal_m": f.view.get("final_distance_to_goal_m"),
@@ -63,16 +64,18 @@ def row(label: str, quota: float | None, f: truth.Flight) -> dict:
 def print_table(rows: list[dict]) -> None:
     print(
         "| CPU share | quota, cores | closest pair (truth), m | pair | min command-rate ratio"
-        " | governor brakes | not keeping up | failsafes | mission | centre to goal at the end, m"
+        " | governor brakes | not keeping up | failsafes | vehicles lost by the station | mission"
+        " | centre to goal at the end, m"
         " | load (1 min) |"
     )
-    print("|---:|---:|---:|---|---:|---:|---:|---:|---|---:|---:|")
+    print("|---:|---:|---:|---|---:|---:|---:|---:|---:|---|---:|---:|")
     for r in rows:
         quota = "none" if r["quota_cores"] is None else f"{r['quota_cores']:.3f}"
         pair = "-" if r["pair"] is None else f"{r['pair'][0]}, {r['pair'][1]}"
         print(
             f"| {r['share']} | {quota} | {r['closest_m']} | {pair} | {r['min_rate_ratio']} "
             f"| {r['governor_brakes']} | {r['not_keeping_up']} | {r['failsafes']} "
+            f"| {r['lost_by_station']} "
             f"| {r['state']} | {_m(r['final_distance_to_goal_m'])} | {r['loadavg'][0]} |",
             flush=True,
         )

@@ -444,6 +444,13 @@ class Flight:
         return len(self.warnings("the ground station is not keeping up"))
 
     @property
+    def lost(self) -> set[int]:
+        """The vehicles the ground station marked lost at some point (its events' "vehicle N
+        left the mission (lost)")."""
+        found = (re.match(r"vehicle (\d+) left the mission \(lost\)", t) for _, _, t in self.events)
+        return {int(m.group(1)) for m in found if m}
+
+    @property
     def degraded(self) -> bool:
         """The ground station said it fell behind: a WARNING of the loop's health
         (``gcs.mission.health``: not keeping up, or the governor's brake)."""
