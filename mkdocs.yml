@@ -56,6 +56,7 @@ nav:
       - Performance: performance.md
       - Safety, reliability and security: reliability.md
       - The API under floods: flood.md
+      - A starved ground station: safety.md
 
 # Every check a warning, so that strict fails on it (anchors are only "info" by default).
 validation:
