@@ -44,7 +44,6 @@ from pathlib import Path
 from typing import cast
 
 import numpy as np
-from pymavlink.dialects.v20 import ardupilotmega as mav
 from shapely.geometry import Polygon
 
 from flightlog import foxglove as fx
@@ -56,7 +55,6 @@ from gcs.fence import Fence, FenceError, FenceFrame
 from gcs.frame import MissionFrame
 from gcs.geofence import Geofence
 from gcs.history import LIVE, MissionHistory, MissionRow
-from gcs.mavlink import packets
 from gcs.mavlink.fleet import VehicleRecord
 from gcs.mavlink.station import GroundStation
 from gcs.mesh import Mesh, default_listen
@@ -74,7 +72,7 @@ from gcs.requests import (  # the request and its refusals are the service's API
 from gcs.runlog import RunLog, mission_telemetry
 from gcs.snapshot import publish_fleet, vehicle_row
 from gcs.stats import ServiceTotals
-from gcs.watchdog import STALL_S, STUCK_S, LoopWatchdog
+from gcs.watchdog import ClockScaledBound, LoopWatchdog, stall_verdict
 from swarm_core import Goal
 from swarm_core.codec import path_to_record
 from swarm_core.path import max_path_speed_mps
@@ -173,8 +171,10 @@ class SwarmService:
         """When the loop's own pass last raised (within the window)."""
         self.loop_faults = 0
         """Faults caught in the loop since the start (a mission's, or the pass's)."""
-        self._rate_smooth, self._rate_at = 1.0, time.monotonic()
-        """The vehicles' clock rate, smoothed, and when it was last folded in (the bound)."""
+        self._stall_bound_s = ClockScaledBound(
+            lambda: getattr(getattr(self, "gs", None), "vehicle_clock_rate", 1.0)
+        )
+        """The watchdog's bound (wall s), on the vehicles' smoothed clock rate."""
 
     # ------------------------------------------------------------ lifecycle
 
@@ -482,38 +482,15 @@ class SwarmService:
         return tuple(fleet[k] for live in self._live.values() for k in live.keys if k in fleet)
 
     def _watchdog_brake(self, age_s: float) -> None:
-        """The watchdog's brake, on its own thread: each vehicle of a live mission that is
-        armed and in the swarm's control mode is sent a zero velocity (ArduCopter brakes,
-        then GUID_TIMEOUT holds it) and, if it needs a setpoint stream (PX4), Hold. Only
-        link sends (thread-safe); nothing the loop owns is changed."""
-        for v in self._targets:
-            link = self.gs.links.get(v.link)
-            if link is None or v.lost or not v.armed or not v.flavour.in_control(v):
-                continue
-            # Untapped: the raw log's writer belongs to the loop's thread.
-            brake = packets.velocity_target(v.sysid, v.time_boot_ms, np.zeros(3))
-            link.send(brake, v.sysid, tap=False)
-            if v.flavour.needs_setpoint_stream:
-                params = v.flavour.set_mode_params(v.flavour.hold_mode)
-                hold = packets.command_long(v.sysid, mav.MAV_CMD_DO_SET_MODE, *params)
-                link.send(hold, v.sysid, tap=False)
+        """The watchdog's brake, on its own thread: every vehicle of a live mission
+        (:meth:`GroundStation.brake_now`: link sends only); stuck past ``LOOP_DEAD_S``,
+        the HEARTBEAT stops too."""
+        self.gs.brake_now(self._targets)
         if age_s > LOOP_DEAD_S and self._dead is None:
             # For good: a service whose vehicles were handed to their own failsafe must be
             # restarted (/healthz says 503 from now on), not quietly pick up again.
             self._dead = f"stuck for {age_s:.0f} s; the HEARTBEAT was stopped"
             self.gs.stop_heartbeat(f"the flight loop has been stuck for {age_s:.0f} s")
-
-    def _stall_bound_s(self) -> float:
-        """The watchdog's bound, wall s: ``STALL_S`` of vehicle time, so shorter on a K-fold
-        SITL, by the vehicles' clock rate smoothed over about ten seconds (a burst of
-        delayed telemetry makes the raw estimate jump above 1 at 1x, which would brake a
-        swarm whose loop merely hiccupped)."""
-        rate = max(1.0, getattr(self.gs, "vehicle_clock_rate", 1.0))
-        now = time.monotonic()
-        dt = min(1.0, max(0.0, now - self._rate_at))
-        self._rate_at = now
-        self._rate_smooth += (rate - self._rate_smooth) * dt / 10.0
-        return STALL_S / max(1.0, self._rate_smooth)
 
     def _after_stall(self, stall_s: float) -> None:
         """The loop is back from a stall in which the watchdog braked its vehicles.
@@ -524,21 +501,10 @@ class SwarmService:
         WARNING. A loop that was stuck past ``STUCK_S`` fails its missions, braked and
         held: what they were doing is long gone.
         """
-        braked = (
-            f"the flight loop stalled for {stall_s:.2f} s (bound "
-            f"{self._stall_bound_s():.2f} s): the watchdog braked every vehicle"
-        )
-        stuck = stall_s >= STUCK_S
+        fail, why = stall_verdict(stall_s, self._stall_bound_s())
         for live in list(self._live.values()):
-            m = live.mission
-            if m.state in TERMINAL:
-                continue
-            if stuck:
-                why = f"{braked}; stuck past {STUCK_S:g} s"
-                m.say(m.clock_s, fx.LOG_ERROR, why)
-                m.fail(why)
-            else:
-                m.say(m.clock_s, fx.LOG_WARNING, f"{braked}; flying on")
+            if live.mission.state not in TERMINAL:
+                live.mission.after_watchdog_stall(fail, why)
 
     def _do_commands(self) -> None:
         while True:

@@ -141,3 +141,41 @@ class LoopWatchdog:
                 self._brake(age)
             except Exception:  # the switch itself must survive whatever the owner's brake does
                 log.exception("the watchdog's brake failed")
+
+
+class ClockScaledBound:
+    """The watchdog's bound, wall s: ``stall_s`` of vehicle time, so shorter on a K-fold
+    SITL, by the vehicles' clock rate (``rate_of()``) smoothed over about ``tau_s`` (a
+    burst of delayed telemetry makes the raw estimate jump above 1 at 1x, which would
+    brake a swarm whose loop merely hiccupped). Called from the watchdog's thread."""
+
+    def __init__(
+        self,
+        rate_of: Callable[[], float],
+        stall_s: float = STALL_S,
+        tau_s: float = 10.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self._rate_of, self.stall_s, self.tau_s, self._clock = rate_of, stall_s, tau_s, clock
+        self.rate = 1.0
+        self._at = clock()
+
+    def __call__(self) -> float:
+        rate = max(1.0, float(self._rate_of()))
+        now = self._clock()
+        dt = min(1.0, max(0.0, now - self._at))
+        self._at = now
+        self.rate += (rate - self.rate) * dt / self.tau_s
+        return self.stall_s / max(1.0, self.rate)
+
+
+def stall_verdict(stall_s: float, bound_s: float) -> tuple[bool, str]:
+    """What a mission is told after a stall in which the watchdog braked it: whether it
+    must fail (silent past :data:`STUCK_S`: stuck, not starved) and the words."""
+    braked = (
+        f"the flight loop stalled for {stall_s:.2f} s (bound {bound_s:.2f} s): "
+        "the watchdog braked every vehicle"
+    )
+    if stall_s >= STUCK_S:
+        return True, f"{braked}; stuck past {STUCK_S:g} s"
+    return False, f"{braked}; flying on"

@@ -222,3 +222,35 @@ def test_the_watchdog_does_not_brake_when_nothing_flies_and_survives_its_brake()
     finally:
         dog.stop()
     assert not dog._thread.is_alive()
+
+
+def test_the_bound_follows_the_vehicles_clock_smoothed():
+    """At --speedup 2 the bound halves, but only as the smoothed rate gets there: one
+    reading of a burst of late telemetry does not shrink it at once."""
+    from gcs.watchdog import STALL_S, ClockScaledBound
+
+    now = [0.0]
+    rate = [1.0]
+    bound = ClockScaledBound(lambda: rate[0], clock=lambda: now[0])
+    assert bound() == STALL_S
+    rate[0] = 4.0  # one burst
+    now[0] += 0.05
+    assert bound() > 0.95 * STALL_S
+    rate[0] = 2.0  # a real 2x clock, for a minute
+    for _ in range(600):
+        now[0] += 0.1
+        last = bound()
+    assert last == pytest.approx(STALL_S / 2, rel=0.01)
+
+
+def test_a_stall_past_stuck_fails_and_a_shorter_one_flies_on():
+    from gcs.watchdog import STUCK_S, stall_verdict
+
+    fail, why = stall_verdict(STUCK_S + 0.1, 0.4)
+    assert fail
+    assert "stuck past" in why
+    assert "watchdog braked every vehicle" in why
+    fail, why = stall_verdict(1.0, 0.4)
+    assert not fail
+    assert why.endswith("flying on")
+    assert "1.00 s (bound 0.40 s)" in why

@@ -38,9 +38,21 @@ def stack(tmp_path_factory):
         yield client, s, client.app.state.service
 
 
+def _goal_away(client, s) -> list[float] | None:
+    """The scenario's goal, or 80 m short of it when the swarm already holds there (a
+    test before this one flew it there): a mission that arrives at once is no flight."""
+    rows = client.get("/vehicles", headers=AUTH).json()
+    here = [r["position_enu_m"] for r in rows if r["position_enu_m"] is not None]
+    goal = np.asarray(s.goal.position_enu_m, dtype=float)
+    if here and np.linalg.norm(np.mean(here, axis=0)[:2] - goal[:2]) < 40.0:
+        return [goal[0] - 80.0, goal[1], goal[2]]
+    return None
+
+
 def _fly(client, s):
     """A mission started and flying, with the mission object the loop flies."""
-    r = client.post("/missions", headers=AUTH, json=mission_body(s, on_arrival="hold"))
+    body = mission_body(s, on_arrival="hold", goal_enu_m=_goal_away(client, s))
+    r = client.post("/missions", headers=AUTH, json=body)
     assert r.status_code == 202, r.text
     mission_id = r.json()["id"]
     service = client.app.state.service

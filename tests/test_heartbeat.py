@@ -228,6 +228,7 @@ def test_concurrent_sends_keep_one_sequence_each():
         vehicle.close()
 
 
+@pytest.mark.e2e  # a SITL child: not for the fast target's no-process inner loop
 def test_a_busy_loop_does_not_set_off_the_gcs_failsafe_and_a_stopped_heartbeat_does():
     """Our SITL at --speedup 2 with FS_GCS_TIMEOUT at its floor (2 vehicle s, 1 wall s),
     flying: a loop that does not pump for 4 wall s (8 of the vehicle's seconds) leaves it

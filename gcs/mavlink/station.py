@@ -491,6 +491,26 @@ class GroundStation:
         )
         self.send(vehicle, msg)
 
+    def brake_now(self, vehicles) -> int:
+        """Brake ``vehicles`` from any thread (a watchdog's): each one armed, heard and in
+        the swarm's control mode is sent a zero velocity (ArduCopter brakes, then
+        GUID_TIMEOUT holds it) and, if it needs a setpoint stream (PX4), Hold. Link sends
+        only, untapped (the raw log's writer belongs to the loop's thread): nothing the
+        loop owns is changed. Returns how many vehicles were sent a brake."""
+        sent = 0
+        for v in vehicles:
+            link = self.links.get(v.link)
+            if link is None or v.lost or not v.armed or not v.flavour.in_control(v):
+                continue
+            brake = packets.velocity_target(v.sysid, v.time_boot_ms, np.zeros(3))
+            link.send(brake, v.sysid, tap=False)
+            if v.flavour.needs_setpoint_stream:
+                params = v.flavour.set_mode_params(v.flavour.hold_mode)
+                hold = packets.command_long(v.sysid, mav.MAV_CMD_DO_SET_MODE, *params)
+                link.send(hold, v.sysid, tap=False)
+            sent += 1
+        return sent
+
     def has_pending(self, vehicle: VehicleRecord) -> bool:
         """Datagrams wait unread on the vehicle's link (the loop is behind, the vehicle is
         not silent)."""

@@ -313,6 +313,22 @@ class SwarmMission:
             result = self.finish()
         return result
 
+    def after_watchdog_stall(self, fail: bool, why: str) -> None:
+        """The loop is back from a stall in which a watchdog braked the vehicles
+        (:func:`gcs.watchdog.stall_verdict` gives ``fail`` and ``why``).
+
+        A starved loop (back within ``STUCK_S``) flies on from where its vehicles were
+        stopped: the filter plans the next commands over the hold they really had and
+        the governor slows or brakes the swarm while the loop stays late; said as a
+        WARNING. A loop that was stuck past ``STUCK_S`` fails the mission, braked and
+        held: what it was doing is long gone.
+        """
+        if fail:
+            self.say(self.clock_s, fx.LOG_ERROR, why)
+            self.fail(why)
+        else:
+            self.say(self.clock_s, fx.LOG_WARNING, why)
+
     def start(self, *, timeout_s: float = 300.0) -> None:
         """Subscribe and begin preparing; then call :meth:`poll` after every pump.
 
