@@ -55,6 +55,7 @@ nav:
       - Large swarms: large-swarms.md
       - Performance: performance.md
       - Safety, reliability and security: reliability.md
+      - Floods beside a flight: flood.md
 
 # Every check a warning, so that strict fails on it (anchors are only "info" by default).
 validation:
