@@ -102,7 +102,7 @@ def _clearance(pos: np.ndarray, walls: Walls) -> float:
     return float((np.einsum("rmj,rj->rm", walls.normals, pos) - walls.offsets_m).min())
 
 
-@settings(max_examples=12, deadline=None)
+@settings(max_examples=40, deadline=None)
 @given(
     st.integers(20, 60),
     st.integers(1, 3),
@@ -217,7 +217,7 @@ def _failing_solve(*args, **kwargs):
     return np.full(3, np.nan), np.nan, -1, {}
 
 
-@settings(max_examples=10, deadline=None)
+@settings(max_examples=20, deadline=None)
 @given(
     st.integers(20, 40),
     st.integers(0, 2**32 - 1),
