@@ -10,8 +10,7 @@ quadrotor model (sitl_quad, 400 Hz) or point masses, and reports:
 - the time the swarm centre first came within 1 m of the goal (- if never).
 
 ``--out DIR`` also writes each run's figures for N = 100 (the top view in docs/large-swarms.md).
-Run: ``.venv/bin/python benchmarks/bench_large_swarms.py [--n 3 10 50 100 250 1000]``
-(``--laws paper --filter on``: one row per N, the slow ones alone).
+Run: ``.venv/bin/python benchmarks/bench_large_swarms.py [--n 3 10 50 100 250 1000]``.
 """
 
 from __future__ import annotations
@@ -106,9 +105,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--backend", choices=("quad", "point-mass"), default="quad")
     ap.add_argument("--duration", type=float, default=120.0)
     ap.add_argument("--laws", nargs="+", default=["paper", "lattice"])
-    ap.add_argument(
-        "--filter", nargs="+", choices=("off", "on"), default=["off", "on"], dest="filters"
-    )
     ap.add_argument("--out", type=Path, help="write figures of the N = 100 runs here")
     ap.add_argument("--json", type=Path, help="write the rows here")
     args = ap.parse_args(argv)
@@ -120,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for n in args.n:
         for law in args.laws:
-            for safety in (f == "on" for f in args.filters):
+            for safety in (False, True):
                 row, tr = run(n, law, safety, args.backend, args.duration)
                 rows.append(row)
                 goal = "-" if row["time_to_goal_s"] is None else f"{row['time_to_goal_s']:.1f}"

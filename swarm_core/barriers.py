@@ -61,24 +61,15 @@ which widens its own uncertainty (:func:`swarm_core.safety.filter_agents`).
 
 Where the halves meet. The certificates split each pair's row at zero
 velocity, so that u = 0 meets every row of every agent (the filter's problem
-is then never empty). Here the split is at the pair's mean velocity along n,
-clipped to +-beta / 2: both halves are then at most zero whenever the gap is
-non-negative, so braking meets them whatever other rows either agent has,
-and within that a pair closing or parting slowly keeps its velocities. Both
-agents compute the same split (it is antisymmetric in n), so the halves add
-up. The clip costs pairs flying together in line: the one behind may close
-at most alpha(h) (with the default rate, 15 m/s once 3 m above the limit, 5
-m/s at 1.5 m), where an unclipped mean left them alone; but that mean lets the
-one behind count on the one in front flying on, and in a jam the one in
-front is stopped by its own neighbours, a wall or the floor, so their rows
-conflicted and the closest pair of the paper's law at 250 agents came to
-1.07 m. A row whose gap is already negative (a vehicle that did not track
-as modelled) asks for recovery that zero velocity need not meet; where such
-rows conflict the filter gives them up, lead rows first, down to braking
-(``braking``). Only what zero velocity need not meet when the gap is
-non-negative (the age terms of an old state, a neighbour that does not run
-the filter closing in) can leave an agent's problem empty; it then takes the
-command that violates its rows least (DAQP's soft constraints) and says so
+is then never empty), but that brakes every pair cruising in line closer than
+2 speed / rate. Here a pair whose present velocities meet its row splits at
+its mean velocity along n, so that keeping those velocities meets both
+halves and a pair flying together is left alone; any other pair splits at
+that mean clipped to +-beta / 2, so that u = 0 meets both halves. Both agents
+compute the same split (it is antisymmetric in n), so the halves add up.
+Should an agent's rows conflict all the same (pairs of both kinds, a gap
+already negative, a neighbour that does not cooperate), it takes the command
+that violates them least (DAQP's soft constraints) and says so
 (``infeasible``).
 """
 
@@ -211,15 +202,16 @@ def pair_rows(
     )
     own_share = np.where(reciprocal, 0.5, 1.0)
     # Where the pair's commands split (see the module docstring): at the pair's mean
-    # velocity along n, clipped to +-beta / 2 so that zero velocity meets both halves
-    # whenever the gap is non-negative, whatever other rows either agent has. Both agents
-    # compute it alike (antisymmetric in n), to the velocity error of an old state,
-    # a * age, which each covers for its own view. A neighbour that does not run the
-    # filter holds its velocity (to within a * age): the whole row.
+    # velocity along n, clipped so that zero velocity meets the row whenever the gap is
+    # non-negative. Both agents compute it alike (antisymmetric in n), to the velocity
+    # error of an old state, a * age, which each covers for its own view. A neighbour
+    # that does not run the filter holds its velocity (to within a * age): the whole row.
     n_vi = np.einsum("rj,rkj->rk", own_vel, n)
     n_vj = np.einsum("rkj,rkj->rk", n, vel_j)
     half = np.maximum(-0.5 * beta, 0.0)
-    mean = np.clip(0.5 * (n_vi + n_vj), -half, half)
+    mean = 0.5 * (n_vi + n_vj)
+    keep = (n_vi - n_vj) >= beta  # their velocities meet the row: split at the mean
+    mean = np.where(keep, mean, np.clip(mean, -half, half))
     split = np.where(reciprocal, mean + 0.5 * acc * age, n_vj + acc * age)
     b = beta * own_share + split
     return Rows(a=n, b=np.where(mask, b, -np.inf), gap=np.where(mask, gap, np.inf), mask=mask)

@@ -18,11 +18,7 @@ Solving. Most agents have no binding constraint and are returned at once.
 An agent with one binding constraint that the projection onto it satisfies
 is solved in closed form (that projection is then the exact optimum). The
 rest are small QPs (3 unknowns, a row per neighbour) handed to DAQP, a dual
-active-set solver, one per agent; that path is rare in flight. In a jam the
-QPs are degenerate (rows from neighbours on opposite sides leave a sliver of
-commands, or u = 0 alone), and where DAQP finds no solution of a problem that
-zero velocity solves, the filter asks it again and, as a last resort, scales
-a command towards zero until it meets every row (:func:`_nearest`).
+active-set solver, one per agent; that path is rare in flight.
 """
 
 from __future__ import annotations
@@ -68,37 +64,26 @@ class SafetyResult:
     binding: np.ndarray
     """Constraints the law's command broke, (R,) int."""
     infeasible: np.ndarray
-    """No command met every constraint; the least violating one was taken, (R,) bool.
-    Never for states heard now (age 0) from neighbours that run the filter, over the
-    nominal hold or a longer one: zero velocity meets every row there, or every row
-    once those behind their gap are capped at braking (``braking``)."""
+    """No command met every constraint; the least violating one was taken, (R,) bool."""
     min_gap_m: np.ndarray
     """Smallest lead-point gap above its limit over the agent's constraints, (R,), m
     (inf with none): how close the agent is to needing the filter."""
-    braking: np.ndarray
-    """Rows already behind their gap asked for recovery that could not all be had: they
-    were capped at braking (kept from closing, not pushed apart), (R,) bool."""
 
 
 def _solve(
     nominal: np.ndarray, rows: Rows, vmax: float, hard: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The least-squares command under the rows, per agent; see the module docstring.
-
-    Returns the commands, how many rows the law's command broke, and the two flags of
-    :class:`SafetyResult`: ``infeasible`` and ``braking``.
-    """
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The least-squares command under the rows, per agent; see the module docstring."""
     a, b, mask = rows.a, rows.b, rows.mask
     r = nominal.shape[0]
     out = nominal.copy()
     infeasible = np.zeros(r, dtype=bool)
-    braking = np.zeros(r, dtype=bool)
     slack = b - np.einsum("rkj,rj->rk", a, nominal)  # > 0: broken by the law's command
     broken = mask & (slack > 0.0)
     binding = broken.sum(axis=1)
     todo = np.flatnonzero(binding > 0)
     if todo.size == 0:
-        return out, binding, infeasible, braking
+        return out, binding, infeasible
     # Closed form: project onto the most broken row; exact when it meets the others.
     worst = np.argmax(np.where(broken[todo], slack[todo], -np.inf), axis=1)
     a_w = a[todo, worst]
@@ -109,113 +94,35 @@ def _solve(
     out[todo[ok]] = cand[ok]
     for i in todo[~ok]:
         m = mask[i]
-        out[i], braking[i], infeasible[i] = _qp(
-            nominal[i], a[i][m], b[i][m], rows.gap[i][m], vmax, hard[i][m]
-        )
-    return out, binding, infeasible, braking
-
-
-def _met(a: np.ndarray, x: np.ndarray, b: np.ndarray, flag: int) -> bool:
-    return flag in _DAQP_OPTIMAL and bool(np.all(a @ x >= b - 1e-6))
-
-
-_SING_TOL = 1e-15
-"""DAQP's singularity tolerance for the retry of a jammed agent's problem (its default,
-3.7e-11, takes a pair of nearly opposite rows for linearly dependent)."""
-
-
-def _within(a: np.ndarray, x: np.ndarray, bound: np.ndarray) -> np.ndarray:
-    """x scaled towards zero, t x with the largest t in [0, 1] that meets every row, for
-    rows that zero velocity meets (``bound`` <= 0, to rounding); t x is in the box, a
-    symmetric one, wherever x is."""
-    ax = a @ x
-    bound = np.minimum(bound, 0.0)
-    short = ax < bound
-    t = np.min(np.where(short, bound / np.where(short, ax, -1.0), 1.0), initial=1.0)
-    out: np.ndarray = max(t, 0.0) * x
-    return out
-
-
-def _nearest(
-    h: np.ndarray, f: np.ndarray, a: np.ndarray, bound: np.ndarray, vmax: float
-) -> np.ndarray | None:
-    """min |u - nominal|^2 s.t. a u >= bound, |u_k| <= vmax, or None if DAQP finds none
-    and zero velocity does not meet the rows either (the rows may truly conflict).
-
-    A jammed agent's problem is feasible but degenerate: an agent at the limit from
-    neighbours on opposite sides has rows a u >= 0 and -a' u >= 0 with a' within 1e-4 of
-    a, and with a wall or the floor the rows leave it nothing but u = 0. DAQP can call
-    that problem infeasible (its active set near singular). Where zero velocity meets
-    every row, the problem is not empty: DAQP is asked again with a finer singularity
-    tolerance, and should that fail too, the law's command (clipped to the box) or
-    DAQP's soft answer scaled towards zero until it meets every row is taken, whichever
-    is nearer the law's: never the exact optimum's equal, but a command that keeps
-    every row, where the optimum itself is all but u = 0.
-    """
-    k = a.shape[0]
-    upper = np.concatenate([np.full(3, vmax), np.full(k, 1e30)])
-    lower = np.concatenate([np.full(3, -vmax), bound])
-    x, _, flag, _ = daqp.solve(h, f, a, upper, lower)
-    if _met(a, x, bound, flag):
-        return np.asarray(x)
-    if np.any(bound > _TOL):
-        return None
-    x, _, flag, _ = daqp.solve(h, f, a, upper, lower, sing_tol=_SING_TOL)
-    if _met(a, x, bound, flag):
-        return np.asarray(x)
-    nominal = -f
-    tries = [np.clip(nominal, -vmax, vmax)]
-    sense = np.concatenate([np.zeros(3), np.full(k, 8)]).astype(np.int32)
-    x, _, flag, _ = daqp.solve(h, f, a, upper, lower, sense)
-    if flag in _DAQP_OPTIMAL:
-        tries.append(np.clip(np.asarray(x), -vmax, vmax))
-    scaled = [_within(a, t, bound) for t in tries]
-    return min(scaled, key=lambda u: float(np.sum((u - nominal) ** 2)))
+        out[i], infeasible[i] = _qp(nominal[i], a[i][m], b[i][m], vmax, hard[i][m])
+    return out, binding, infeasible
 
 
 def _qp(
-    nominal: np.ndarray,
-    a: np.ndarray,
-    b: np.ndarray,
-    gap: np.ndarray,
-    vmax: float,
-    hard: np.ndarray,
-) -> tuple[np.ndarray, bool, bool]:
-    """min |u - nominal|^2 s.t. a u >= b, |u_k| <= vmax; returns (u, braking, infeasible).
+    nominal: np.ndarray, a: np.ndarray, b: np.ndarray, vmax: float, hard: np.ndarray
+) -> tuple[np.ndarray, bool]:
+    """min |u - nominal|^2 s.t. a u >= b, |u_k| <= vmax.
 
-    Rows whose gap is non-negative ask no more than braking gives (b <= 0: u = 0 meets
-    them, see :mod:`swarm_core.barriers`). Rows whose gap is already negative (the state
-    left the safe set: a vehicle that did not track as modelled) ask for recovery, b > 0,
-    and those of several neighbours can conflict. Then their recovery is given up in
-    order, lead rows first: each is capped at b = 0 (the pair or obstacle kept from
-    closing, not pushed apart), which u = 0 meets, so the problem always has a solution
-    for states heard now (``braking``), and :func:`_nearest` finds one even where the
-    solver stumbles on a jam's degenerate rows. Only what u = 0 need not meet (the age
-    terms of old states, a neighbour that does not run the filter closing in) can
-    leave it empty; then, as before, the lead rows, then all rows, become soft
-    (``infeasible``).
+    When the rows conflict, the lead-point rows give way first (a negative lead gap says
+    the vehicle did not track as modelled; the position rows still hold the distance),
+    then, if even the position rows conflict, every row (DAQP's soft constraints).
     """
     h = np.eye(3)
     f = -np.asarray(nominal, dtype=float)
     k = a.shape[0]
     upper = np.concatenate([np.full(3, vmax), np.full(k, 1e30)])
+    lower = np.concatenate([np.full(3, -vmax), b])
     a = np.ascontiguousarray(a, dtype=float)
-    behind = gap < 0.0
-    capped = np.where(behind, np.minimum(b, 0.0), b)
-    for cap, braked in ((np.zeros(k, bool), False), (behind & ~hard, True), (behind, True)):
-        if braked and not np.any(cap):
-            continue
-        x = _nearest(h, f, a, np.where(cap, capped, b), vmax)
-        if x is not None:
-            return x, braked, False
-    lower = np.concatenate([np.full(3, -vmax), capped])
+    x, _, flag, _ = daqp.solve(h, f, a, upper, lower)
+    if flag in _DAQP_OPTIMAL and np.all(a @ x >= b - 1e-6):
+        return np.asarray(x), False
     for soft in (~hard, np.ones(k, dtype=bool)):
         sense = np.concatenate([np.zeros(3), np.where(soft, 8, 0)]).astype(np.int32)
         x, _, flag, _ = daqp.solve(h, f, a, upper, lower, sense)
-        if flag in _DAQP_OPTIMAL and np.all((a @ x >= capped - 1e-6) | soft):
-            return np.asarray(x), True, True
+        if flag in _DAQP_OPTIMAL and np.all((a @ x >= b - 1e-6) | soft):
+            return np.asarray(x), True
     # Nothing better is known: brake (zero velocity is inside the box).
-    return np.zeros(3), True, True
+    return np.zeros(3), True
 
 
 def _result(
@@ -224,7 +131,6 @@ def _result(
     binding: np.ndarray,
     infeasible: np.ndarray,
     gaps: np.ndarray,
-    braking: np.ndarray | None = None,
 ) -> SafetyResult:
     change = np.linalg.norm(filtered - nominal, axis=1)
     changed = np.any(filtered != nominal, axis=1)
@@ -236,7 +142,6 @@ def _result(
         binding=binding,
         infeasible=infeasible,
         min_gap_m=min_gap,
-        braking=np.zeros_like(infeasible) if braking is None else braking,
     )
 
 
@@ -328,8 +233,7 @@ def filter_agents(
         raise ParameterError("safety: position uncertainties must be finite and >= 0")
     if not params.enabled:
         z = np.zeros(r)
-        off = z.astype(bool)
-        return SafetyResult(nominal.copy(), off, z, z.astype(int), off, z, off.copy())
+        return SafetyResult(nominal.copy(), z.astype(bool), z, z.astype(int), z.astype(bool), z)
     if walls is not None and walls.normals.shape[:1] != (r,):
         raise ParameterError(f"safety: walls must be for R = {r} agents")
     hold, pair_hold = _holds(hold_s, others_hold_s, dt_s, r, k)
@@ -355,8 +259,8 @@ def filter_agents(
     rows = Rows(**stacked)
     pairs = zip(parts, taus, strict=True)
     hard = np.concatenate([np.full(p.b.shape, tau == 0.0) for p, tau in pairs], axis=1)
-    filtered, binding, infeasible, braking = _solve(nominal, rows, params.max_speed_mps, hard)
-    return _result(nominal, filtered, binding, infeasible, rows.gap, braking)
+    filtered, binding, infeasible = _solve(nominal, rows, params.max_speed_mps, hard)
+    return _result(nominal, filtered, binding, infeasible, rows.gap)
 
 
 def own_drift_m(
