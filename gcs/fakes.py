@@ -13,13 +13,8 @@ A fake vehicle is an ArduCopter unless ``autopilots`` says "px4" for it; a
 fake PX4 keeps PX4's hand-over rules, as our SITL and a real PX4 do: it takes
 off in AUTO.TAKEOFF and holds in AUTO.LOITER, refuses OFFBOARD until
 setpoints have been arriving, and leaves OFFBOARD for AUTO.RTL when they stop
-for its COM_OF_LOSS_T (``offboard_loss_s`` until set; PX4's COM_OBL_RC_ACT
-default without RC ends in Return).
-
-Parameters: each fake vehicle holds its autopilot's setpoint timeout
-(GUID_TIMEOUT 3 s, COM_OF_LOSS_T ``offboard_loss_s``) and answers a read or a
-write at its first poll, as a vehicle that echoes PARAM_VALUE; a test may make
-a name silent (missing), read-only (the old value echoed) or clamped.
+for ``offboard_loss_s`` (COM_OF_LOSS_T; PX4's COM_OBL_RC_ACT default without
+RC ends in Return).
 
 This is the seam of Crazyswarm2's perfect-tracking backend: the swarm layer
 tested without the flight stack. The end-to-end tests over UDP stay the proof
@@ -28,7 +23,6 @@ that the real station and vehicles behave as these fakes say.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import time
 from dataclasses import dataclass, field
@@ -40,7 +34,6 @@ from gcs.errors import CommandError
 from gcs.mavlink import packets
 from gcs.mavlink.autopilots import PX4
 from gcs.mavlink.fleet import LOST_AFTER_S, VehicleRecord
-from gcs.mavlink.params import ParamError, same_value
 from gcs.mesh import AgentState
 from swarm_core import frames
 from swarm_mavlink import ardupilot as ap
@@ -99,40 +92,6 @@ class FakePending:
         return True
 
 
-class FakeParam:
-    """A parameter read or write answered at its first poll (the value, or silence)."""
-
-    def __init__(self, station: FakeStation, v: VehicleRecord, name: str, value) -> None:
-        self.station, self.vehicle, self.name, self.asked = station, v, name, value
-        self.attempts = 1
-        self.value: float | None = None
-        self.rtt_s: float | None = None
-        self.done = False
-
-    @property
-    def as_asked(self) -> bool:
-        return self.done and (
-            self.asked is None or (self.value is not None and same_value(self.value, self.asked))
-        )
-
-    def describe(self) -> str:
-        what = "read" if self.asked is None else f"set to {self.asked:g}"
-        return f"vehicle {self.vehicle.key}: {self.name} {what}"
-
-    def poll(self) -> bool:
-        if self.done:
-            return True
-        st, table = self.station, self.station.params_of(self.vehicle)
-        if self.name in st.params_silent or self.name not in table:
-            raise ParamError(f"{self.describe()}: no answer", name=self.name, value=self.asked)
-        if self.asked is not None and self.name not in st.params_read_only:
-            low, high = st.params_clamp.get(self.name, (-float("inf"), float("inf")))
-            table[self.name] = min(max(float(self.asked), low), high)
-            st.param_writes.append((self.vehicle.agent_id, self.name, table[self.name]))
-        self.value, self.rtt_s, self.done = table[self.name], 0.0, True
-        return True
-
-
 class FakeStation:
     """``count`` ready vehicles on the ground, ``spacing_m`` apart east, sharing one home."""
 
@@ -168,18 +127,6 @@ class FakeStation:
         """Command name -> the reason it is refused with (tests set it)."""
         self.attempts: dict[str, int] = {}
         """Command name -> the attempts its refusal reports (1 unless a test says)."""
-        self.vehicle_clock_rate = 1.0
-        self.param_writes: list[tuple[int, str, float]] = []
-        """Every parameter write a vehicle took: (agent id, name, the value it holds)."""
-        self.params_silent: set[str] = set()
-        """Names no vehicle answers (tests set it: a missing parameter, a lost link)."""
-        self.params_read_only: set[str] = set()
-        """Names a write of which is refused, the old value echoed (ArduPilot's read-only)."""
-        self.params_clamp: dict[str, tuple[float, float]] = {}
-        """Name -> (low, high) a written value is clamped to."""
-        self.background: list[FakeParam] = []
-        """Writes left to the station (fire and forget), answered at the next pump."""
-        self._params: dict[tuple[str, int], dict[str, float]] = {}
         self._vehicles: list[VehicleRecord] = []
         self._sims: dict[tuple[str, int], _Sim] = {}
         for i in range(count):
@@ -193,9 +140,6 @@ class FakeStation:
             v.pos_ned_m, v.vel_ned_mps = np.array([0.0, spacing_m * i, 0.0]), np.zeros(3)
             self._vehicles.append(v)
             self._sims[v.key] = _Sim()
-            is_px4 = v.autopilot == mav.MAV_AUTOPILOT_PX4
-            own = {"COM_OF_LOSS_T": offboard_loss_s} if is_px4 else {"GUID_TIMEOUT": 3.0}
-            self._params[v.key] = own
 
     # ----------------------------------------------------------- the station's face
 
@@ -236,7 +180,7 @@ class FakeStation:
                 vehicle.mode in (px4.AUTO_LAND, px4.AUTO_RTL)
                 or (
                     vehicle.mode == px4.OFFBOARD
-                    and self.t_s - sim.setpoint_s > self._offboard_loss_s(vehicle)
+                    and self.t_s - sim.setpoint_s > self.offboard_loss_s
                 )
             ):
                 return "Arming denied: Resolve system health failures first"
@@ -265,14 +209,6 @@ class FakeStation:
             return self.set_mode(vehicle, px4.AUTO_RTL, **kw)
         return self.set_mode(vehicle, packets.RTL, **kw)
 
-    def param_start(
-        self, vehicle: VehicleRecord, name: str, value=None, *, background=False, **kw
-    ) -> FakeParam:
-        pending = FakeParam(self, vehicle, name, value)
-        if background:
-            self.background.append(pending)
-        return pending
-
     def hold(self, vehicle: VehicleRecord, **kw) -> FakePending | None:
         """As the real station: nothing for an ArduCopter (GUID_TIMEOUT holds it), Hold for
         a PX4."""
@@ -283,10 +219,6 @@ class FakeStation:
     def pump(self, timeout_s: float = 0.1) -> None:
         """One position period of every vehicle, reported as the real station would."""
         self.t_s += self.period_s
-        for pending in list(self.background):
-            with contextlib.suppress(ParamError):  # the real station logs it
-                pending.poll()
-            self.background.remove(pending)
         for v in self._vehicles:
             sim = self._sims[v.key]
             if sim.silent:
@@ -296,7 +228,7 @@ class FakeStation:
             if (
                 v.flavour is PX4
                 and v.mode == px4.OFFBOARD
-                and self.t_s - sim.setpoint_s > self._offboard_loss_s(v)
+                and self.t_s - sim.setpoint_s > self.offboard_loss_s
             ):
                 self._land(v, px4.AUTO_RTL)  # COM_OBL_RC_ACT 0 without RC: Return
                 v.statustexts.append("Failsafe activated")
@@ -311,13 +243,6 @@ class FakeStation:
                 callback()
 
     # ----------------------------------------------------------- what tests do to vehicles
-
-    def params_of(self, vehicle: VehicleRecord) -> dict[str, float]:
-        """The vehicle's parameters as it holds them now (tests may change them)."""
-        return self._params[vehicle.key]
-
-    def _offboard_loss_s(self, vehicle: VehicleRecord) -> float:
-        return self._params[vehicle.key].get("COM_OF_LOSS_T", self.offboard_loss_s)
 
     def silence(self, vehicle: VehicleRecord, silent: bool = True) -> None:
         """Stop (or resume) the vehicle's reports: lost after ``lost_after_s``."""
@@ -348,7 +273,7 @@ class FakeStation:
         if (
             vehicle.flavour is PX4
             and mode == px4.OFFBOARD
-            and self.t_s - sim.setpoint_s > self._offboard_loss_s(vehicle)
+            and self.t_s - sim.setpoint_s > self.offboard_loss_s
         ):
             return "Switching to Offboard is currently not available"
         vehicle.mode = mode

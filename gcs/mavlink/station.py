@@ -33,7 +33,6 @@ from gcs.mavlink.commands import PendingCommand
 from gcs.mavlink.fleet import LOST_AFTER_S, FleetRegistry, VehicleRecord
 from gcs.mavlink.heartbeat import Heartbeat
 from gcs.mavlink.links import Link, expand, open_link
-from gcs.mavlink.params import ParamError, PendingParam, param_name
 
 log = logging.getLogger("gcs")
 
@@ -92,10 +91,6 @@ class GroundStation:
         self._vehicle_clock_rate = 1.0
         self._selector: selectors.BaseSelector | None = None
         self._acks: dict[tuple[str, int, int], int] = {}
-        self._params: dict[tuple[str, int, str], tuple[float, int]] = {}
-        """(link, sysid, param_id) -> (value, type) of the last PARAM_VALUE from its autopilot."""
-        self._background: list[PendingParam] = []
-        """Parameter writes left to the station (:meth:`param_start` ``background``)."""
         self.rx_perf_s = 0.0
         """perf_counter() when the link being folded was found readable (control-loop latency)."""
         self.after_link: list[Callable[[], None]] = []
@@ -182,11 +177,6 @@ class GroundStation:
         """The result of the last COMMAND_ACK for ``command`` from that vehicle, consumed
         (None if none came since the last pop)."""
         return self._acks.pop((link, sysid, command), None)
-
-    def pop_param(self, link: str, sysid: int, name: str) -> tuple[float, int] | None:
-        """(value, MAV_PARAM_TYPE) of the last PARAM_VALUE of ``name`` from that vehicle,
-        consumed (None if none came since the last pop)."""
-        return self._params.pop((link, sysid, name), None)
 
     def tap(self, callback: Callable[[str, str, int | None, object, bytes], None]) -> None:
         """Call ``callback(direction, link, sysid, msg, packet)`` for every packet: ``"in"``
@@ -297,13 +287,7 @@ class GroundStation:
             # SET_MESSAGE_INTERVAL across a reboot, so ask again.
             log.info("vehicle %s back%s", rec.key, "" if was_lost else " (rebooted)")
             self._request_streams(link, rec)
-        kind = msg.get_type()
-        if kind == "PARAM_VALUE" and rec is not None and msg.get_srcComponent() == rec.compid:
-            key = (link.name, rec.sysid, param_name(msg.param_id))
-            self._params[key] = (float(msg.param_value), int(msg.param_type))
-        if self._background:
-            self._poll_background()
-        if kind == "COMMAND_ACK" and rec is not None:
+        if msg.get_type() == "COMMAND_ACK" and rec is not None:
             self._acks[(link.name, rec.sysid, msg.command)] = msg.result
             if (
                 msg.command == mav.MAV_CMD_SET_MESSAGE_INTERVAL
@@ -413,37 +397,6 @@ class GroundStation:
             limit = (timeout_s + 0.1) * (retries + 1) + 1.0  # the pending command ends first
             self.wait_for(pending.poll, timeout_s=limit, what=f"ACK of {command}")
         return pending
-
-    def param_start(
-        self,
-        vehicle: VehicleRecord,
-        name: str,
-        value: float | None = None,
-        *,
-        timeout_s: float = 1.0,
-        retries: int = 3,
-        background: bool = False,
-    ) -> PendingParam:
-        """Read (``value`` None) or write a REAL32 parameter without waiting: poll the
-        returned :class:`~gcs.mavlink.params.PendingParam` as you pump.
-
-        ``background``: fire and forget; the station polls it as messages arrive and
-        logs how it ended (a mission's last word, sent as it finishes).
-        """
-        pending = PendingParam(self, vehicle, name, value, timeout_s=timeout_s, retries=retries)
-        if background:
-            self._background.append(pending)
-        return pending
-
-    def _poll_background(self) -> None:
-        for pending in list(self._background):
-            try:
-                if not pending.poll():
-                    continue
-                log.info("%s: it holds %g", pending.describe(), pending.value)
-            except ParamError as e:
-                log.warning("%s", e)
-            self._background.remove(pending)
 
     def set_mode(self, vehicle: VehicleRecord, custom_mode: int, **kw) -> PendingCommand:
         """DO_SET_MODE to ``custom_mode`` in the vehicle's autopilot's encoding."""

@@ -9,7 +9,6 @@ from dataclasses import dataclass, field
 from gcs.agent import Agent
 from gcs.mavlink.commands import PendingCommand
 from gcs.mavlink.fleet import VehicleRecord
-from gcs.mavlink.params import PendingParam
 from gcs.mission.ports import EndpointPort
 from gcs.mission.states import Phase
 
@@ -43,16 +42,6 @@ class Member:
     restarts: int = 0
     """Times it fell back while taking off and was prepared again."""
     steps_done: set[str] = field(default_factory=set)
-    backstop: PendingParam | None = None
-    """The read or write of its setpoint timeout in flight (GUID_TIMEOUT, COM_OF_LOSS_T)."""
-    backstop_step: str = ""
-    """Where the backstop is: "" (not begun), read (in flight), known (read; ``backstop`` is
-    that answered read until the write at altitude), set (in flight), done (either way)."""
-    backstop_own_s: float | None = None
-    """Its own setpoint timeout before the mission, s, once a write of ours may have changed
-    it (what the mission's end puts back); None: nothing to put back."""
-    backstop_s: float | None = None
-    """The setpoint timeout it says it holds, s (None: unknown)."""
     last_step_vehicle_s: float = -math.inf
     """Vehicle time of the position its agent last stepped on, s."""
     track: collections.deque = field(default_factory=lambda: collections.deque(maxlen=400))

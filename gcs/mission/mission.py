@@ -170,7 +170,7 @@ class SwarmMission:
         self.recording = MissionRecording(telemetry, mission_id)
         self.health = LoopHealth(self.period_s, lambda factor: self.gs.lower_streams(factor))
         self.health.governor_of = lambda: self.agents.governor  # its brakes said as events
-        self.preparation = Preparation(gs, altitude_m, params=params, period_s=self.period_s)
+        self.preparation = Preparation(gs, altitude_m)
         self.separation = SeparationAlarm.for_params(params)
         """Two vehicles closer than the safety filter's limit (delta / 2 with it off)."""
         self.arrival = ArrivalHold(arrive_m, hold_s)
@@ -455,7 +455,6 @@ class SwarmMission:
         self._subscriptions = []
         for m in self.members.values():
             m.endpoint.close()
-        self.preparation.restore_all(self.members.values())  # each vehicle's own backstop
         result = self.result
         result.state, result.reason, result.arrived = self.state, self.reason, self.arrived
         result.latency_s = np.array(self.health.latency_s)

@@ -10,18 +10,6 @@ one member one step further (a command sent, or an answer polled), so a
 swarm of a hundred is ready in the time of one, and a vehicle that joins
 mid-mission is taken off while the others fly. A step is believed only from
 what the vehicle says of itself (its HEARTBEAT), never from an ACK alone.
-
-Beside that sequence, each member's own backstop for a silent ground station
-(GUID_TIMEOUT, COM_OF_LOSS_T) is read from the first pass and, once it has
-climbed, set to what the mission needs (:mod:`.backstop`); it is ready only
-once that has settled. Not a step before arming: the value matters only once
-the swarm flies it (the take-off and the climb are the autopilot's own), a
-vehicle that never answers (a missing parameter, a lossy link) spends its
-tries while it climbs instead of on the ground, and at altitude the link's
-loss and the vehicles' clock rate the rule needs have been measured. A
-vehicle that refuses or is silent is not failed for it: it flies with its
-own value, and a WARNING names the vehicle and that value.
-:meth:`Preparation.restore_all` puts the own values back when the mission ends.
 """
 
 from __future__ import annotations
@@ -30,12 +18,9 @@ import logging
 
 from gcs.errors import CommandError
 from gcs.mavlink.fleet import height_above_home_m
-from gcs.mavlink.params import ParamError, PendingParam, same_value
-from gcs.mission import backstop
 from gcs.mission.divergence import battery_failsafe
 from gcs.mission.member import Member, retries_for
 from gcs.mission.states import Phase
-from swarm_core import SwarmParams
 
 log = logging.getLogger("gcs.mission")
 
@@ -45,24 +30,13 @@ MAX_HANDOVER_REFUSALS = 5
 """Times the control mode may be refused at hand-over (PX4's OFFBOARD) before it counts."""
 MODE_CONFIRM_S = 2.0
 """GUIDED is asked again when the HEARTBEAT has not said so this long after the ACK, s."""
-BACKSTOP_PARAM = "setpoint_timeout_s"
-"""The autopilot's parameter the backstop is (:attr:`gcs.mavlink.autopilots.Autopilot.params`)."""
-PARAM_TIMEOUT_S = 1.0
-"""How long one try of a parameter read or write waits for its PARAM_VALUE, s."""
 
 
 class Preparation:
-    """Takes members from the ground to ``altitude_m`` through the station ``gs``.
+    """Takes members from the ground to ``altitude_m`` through the station ``gs``."""
 
-    With ``params`` (the mission's), each member's backstop is set on the way
-    (:mod:`.backstop`; ``period_s`` is the control period, s of vehicle time).
-    """
-
-    def __init__(
-        self, gs, altitude_m: float, *, params: SwarmParams | None = None, period_s: float = 0.1
-    ) -> None:
+    def __init__(self, gs, altitude_m: float) -> None:
         self.gs, self.altitude_m = gs, altitude_m
-        self.params, self.period_s = params, period_s
 
     def step(self, m: Member) -> str | None:
         """One non-blocking step of ``m``'s sequence; why it failed, or None.
@@ -71,7 +45,6 @@ class Preparation:
         """
         v = m.vehicle
         now_wall = self.gs.now_s()
-        self._backstop(m)
         if m.pending is not None:
             try:
                 if not m.pending.poll():
@@ -140,9 +113,8 @@ class Preparation:
             elif now_wall - m.arm_acked_s > MODE_CONFIRM_S:
                 m.steps_done.discard("arm")  # accepted, never seen armed: ask again
         elif climbed and (in_control or not flavour.needs_setpoint_stream):
-            if self._settled(m):  # else: wait for its backstop's answer
-                m.phase, m.feeding = Phase.READY, flavour.needs_setpoint_stream
-                log.info("vehicle %s at %.1f m, ready", v.key, altitude)
+            m.phase, m.feeding = Phase.READY, flavour.needs_setpoint_stream
+            log.info("vehicle %s at %.1f m, ready", v.key, altitude)
         elif climbed and v.armed and v.mode not in flavour.own_way_home:
             self._hand_over(m, now_wall)
         elif (
@@ -161,124 +133,6 @@ class Preparation:
                 return f"battery failsafe while taking off ({battery})"
             return self._restart(m, "fell back while taking off")
         return None
-
-    # ----------------------------------------------------------- the backstop
-
-    def target_s(self, m: Member, jitter_s: float = 0.0) -> float | None:
-        """The backstop ``m`` is to hold, s of its clock (None: no rule for its autopilot)."""
-        v = m.vehicle
-        if self.params is None or v.flavour.name not in backstop.LIMITS:
-            return None
-        return backstop.backstop_s(
-            self.params,
-            v.flavour.name,
-            period_s=self.period_s,
-            loss=1.0 - v.link_quality,
-            jitter_s=jitter_s,
-            clock_rate=float(getattr(self.gs, "vehicle_clock_rate", 1.0)),
-        )
-
-    def _param(self, m: Member, value: float | None = None, **kw) -> PendingParam:
-        name = m.vehicle.flavour.params[BACKSTOP_PARAM].name
-        return self.gs.param_start(
-            m.vehicle, name, value, timeout_s=PARAM_TIMEOUT_S, retries=retries_for(m.vehicle), **kw
-        )
-
-    def _backstop(self, m: Member) -> None:
-        """One non-blocking step of reading (at once), then setting (:meth:`_settled`)
-        ``m``'s backstop; never fails it."""
-        if m.backstop_step in ("done", "known") or self.params is None:
-            return
-        v = m.vehicle
-        if m.backstop is None:
-            supported = BACKSTOP_PARAM in v.flavour.params and hasattr(self.gs, "param_start")
-            if not supported or self.target_s(m) is None:
-                m.backstop_step = "done"  # nothing to set it with: it keeps its own
-            elif not v.lost:
-                m.backstop_step, m.backstop = "read", self._param(m)
-            return
-        name = m.backstop.name
-        try:
-            if not m.backstop.poll():
-                return
-        except ParamError as e:
-            m.backstop, m.backstop_step = None, "done"
-            own = "its own value" if m.backstop_s is None else f"its own {m.backstop_s:g} s"
-            log.warning("vehicle %s: %s; it flies with %s", v.key, e, own)
-            return
-        answered = m.backstop
-        said = answered.value
-        assert said is not None  # answered
-        if m.backstop_step == "read":
-            m.backstop_s, m.backstop_step = said, "known"  # the read kept: its round trip
-            return
-        m.backstop = None
-        m.backstop_step = "done"
-        kept = m.backstop_own_s
-        m.backstop_s = said
-        if answered.as_asked:
-            log.info("vehicle %s: %s set to %g s (its own: %g s)", v.key, name, said, kept)
-        elif kept is not None and same_value(said, kept):
-            m.backstop_own_s = None  # refused: nothing of ours to take back
-            log.warning(
-                "vehicle %s: %s = %g s refused; it flies with its own %g s",
-                v.key,
-                name,
-                answered.asked,
-                said,
-            )
-        else:
-            log.warning(
-                "vehicle %s: %s = %g s asked, it holds %g s; it flies with that",
-                v.key,
-                name,
-                answered.asked,
-                said,
-            )
-
-    def _settled(self, m: Member) -> bool:
-        """Its backstop is settled (set, refused, or nothing to set): it may be ready.
-
-        The write goes now, at altitude, not with the read: by then the link's loss and
-        the vehicles' clock rate (a sped-up SITL) have been measured over the climb.
-        """
-        if self.params is None or m.backstop_step == "done":
-            return True
-        read = m.backstop
-        if m.backstop_step != "known" or read is None or read.value is None:
-            return False  # its read is in flight
-        v, own, name = m.vehicle, read.value, read.name
-        target = self.target_s(m, read.rtt_s or 0.0)
-        if target is None or same_value(own, target):
-            m.backstop, m.backstop_step = None, "done"
-            log.info("vehicle %s: %s is %g s already", v.key, name, own)
-            return True
-        m.backstop_own_s = own  # from now on ours may be in force: put it back at the end
-        m.backstop_step, m.backstop = "set", self._param(m, target)
-        return False
-
-    def restore_all(self, members) -> int:
-        """Put back the backstop of every member a write of ours may have changed, without
-        waiting: the station retries (a bounded number of times) and logs the answer.
-
-        For every end (done, aborted, failed): a held or landed vehicle is served by its
-        own value again, as after a fail-safe, where every vehicle is braked and held.
-        Returns the writes sent; never raises (it runs as a mission finishes).
-        """
-        sent = 0
-        for m in members:
-            own = m.backstop_own_s
-            if own is None:
-                continue
-            m.backstop_own_s, m.backstop, m.backstop_step = None, None, "done"
-            try:
-                self._param(m, own, background=True)
-                sent += 1
-            except Exception:
-                log.exception("vehicle %s: putting back its own backstop failed", m.vehicle.key)
-        return sent
-
-    # ----------------------------------------------------------- hand-over
 
     def _hand_over(self, m: Member, now_wall: float) -> None:
         """At altitude, not yet in the control mode (PX4 in AUTO.LOITER): feed it setpoints,
