@@ -29,6 +29,10 @@ def test_the_fault_model_loses_duplicates_and_delays_as_asked():
 
 
 @pytest.mark.e2e
+# The flight alone takes about 50 s; beside another end-to-end test on two cores the speed
+# governor slows a swarm whose commands come late (as it must), and it takes longer. The
+# mission's own bound is its run(timeout_s=240).
+@pytest.mark.timeout(300)
 def test_case2_arrives_in_formation_through_20_percent_loss_and_100_ms_delay():
     s = load_scenario("case2")
     block = free_ports(6)
