@@ -32,7 +32,12 @@ the body first answers only once all 50 MB are in."""
 
 
 @pytest.mark.e2e
-@pytest.mark.timeout(420)  # the stack up, two 10 s floods, then a 150 m flight
+@pytest.mark.timeout(420)
+@pytest.mark.xfail(
+    strict=False,
+    reason="issue 26, open: in 1 of 4 fresh-clone suite runs the mission did not arrive "
+    "within 240 s (aborted; the overrun and refusal checks had passed); not yet explained",
+)  # the stack up, two 10 s floods, then a 150 m flight
 def test_floods_beside_a_thirty_vehicle_flight_cost_no_overrun_and_it_arrives():
     body = bf.flood_body()
     with (
